@@ -1,0 +1,273 @@
+//! A uniform-grid spatial hash over a fixed point set.
+
+use crate::Xy;
+
+/// Points bucketed into square cells of side `cell`, stored cell by cell (CSR layout).
+/// Built once; queries do not allocate.
+#[derive(Clone, Debug)]
+pub struct GridIndex {
+    origin: Xy,
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    /// `start[c]..start[c + 1]` indexes `order` for cell `c = iy * nx + ix`.
+    start: Vec<u32>,
+    order: Vec<u32>,
+    points: Vec<Xy>,
+}
+
+impl GridIndex {
+    /// Index `points` with cells of side `cell` (> 0). The number of cells is capped so a
+    /// tiny cell over a large extent cannot exhaust memory; queries stay exact either way.
+    pub fn new(points: &[Xy], cell: f64) -> Self {
+        assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
+        assert!(points.len() < u32::MAX as usize, "too many points for one index");
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        if points.is_empty() {
+            lo = [0.0; 2];
+            hi = [0.0; 2];
+        }
+        let max_cells = (4 * points.len()).max(16) as f64;
+        let mut cell = cell;
+        let span = |c: f64| {
+            (
+                ((hi[0] - lo[0]) / c).floor() + 1.0,
+                ((hi[1] - lo[1]) / c).floor() + 1.0,
+            )
+        };
+        while {
+            let (a, b) = span(cell);
+            a * b > max_cells
+        } {
+            cell *= 2.0;
+        }
+        let (fx, fy) = span(cell);
+        let (nx, ny) = (fx as usize, fy as usize);
+        let mut counts = vec![0u32; nx * ny + 1];
+        let cell_of = |p: &Xy| {
+            let ix = (((p[0] - lo[0]) / cell) as usize).min(nx - 1);
+            let iy = (((p[1] - lo[1]) / cell) as usize).min(ny - 1);
+            iy * nx + ix
+        };
+        for p in points {
+            counts[cell_of(p) + 1] += 1;
+        }
+        for c in 1..counts.len() {
+            counts[c] += counts[c - 1];
+        }
+        let mut fill = counts.clone();
+        let mut order = vec![0u32; points.len()];
+        for (i, p) in points.iter().enumerate() {
+            let c = cell_of(p);
+            order[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        Self {
+            origin: lo,
+            cell,
+            nx,
+            ny,
+            start: counts,
+            order,
+            points: points.to_vec(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    pub fn points(&self) -> &[Xy] {
+        &self.points
+    }
+
+    fn cell_range(&self, v: f64, k: usize, n: usize) -> isize {
+        let c = ((v - self.origin[k]) / self.cell).floor();
+        c.clamp(-1.0, n as f64) as isize
+    }
+
+    /// Calls `f(index, squared_distance)` for every point within `radius` of `q`,
+    /// in a deterministic order (cell by cell, then by insertion).
+    pub fn for_each_within(&self, q: Xy, radius: f64, mut f: impl FnMut(usize, f64)) {
+        if self.points.is_empty() || !(radius >= 0.0) {
+            return;
+        }
+        let r2 = radius * radius;
+        let x0 = self.cell_range(q[0] - radius, 0, self.nx).max(0);
+        let x1 = self.cell_range(q[0] + radius, 0, self.nx).min(self.nx as isize - 1);
+        let y0 = self.cell_range(q[1] - radius, 1, self.ny).max(0);
+        let y1 = self.cell_range(q[1] + radius, 1, self.ny).min(self.ny as isize - 1);
+        for iy in y0..=y1 {
+            for ix in x0..=x1 {
+                let c = iy as usize * self.nx + ix as usize;
+                for &j in &self.order[self.start[c] as usize..self.start[c + 1] as usize] {
+                    let p = self.points[j as usize];
+                    let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+                    if d2 <= r2 {
+                        f(j as usize, d2);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The `k` nearest points to `q` as `(index, squared_distance)`, nearest first
+    /// (ties broken by index). Fewer when the set is smaller.
+    pub fn k_nearest(&self, q: Xy, k: usize, out: &mut Vec<(usize, f64)>) {
+        out.clear();
+        if k == 0 || self.points.is_empty() {
+            return;
+        }
+        let k = k.min(self.points.len());
+        // Grow the search ring until k points are found inside a radius whose square
+        // is certainly covered; then sort.
+        let max_ring = self.nx.max(self.ny);
+        let qx = self.cell_range(q[0], 0, self.nx);
+        let qy = self.cell_range(q[1], 1, self.ny);
+        // Distance from q to the nearest edge of its cell neighbourhood of ring r is at
+        // least r * cell minus the offset inside the cell; use (r) * cell conservatively
+        // once the ring fully contains the query's cell.
+        let mut ring = 0usize;
+        loop {
+            out.clear();
+            let r = ring as isize;
+            for iy in (qy - r).max(0)..=(qy + r).min(self.ny as isize - 1) {
+                for ix in (qx - r).max(0)..=(qx + r).min(self.nx as isize - 1) {
+                    let c = iy as usize * self.nx + ix as usize;
+                    for &j in &self.order[self.start[c] as usize..self.start[c + 1] as usize] {
+                        let p = self.points[j as usize];
+                        out.push((j as usize, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)));
+                    }
+                }
+            }
+            let covered = (ring as f64) * self.cell;
+            let exhausted = ring > max_ring + 1;
+            if out.len() >= k {
+                out.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+                if out[k - 1].1 <= covered * covered || exhausted {
+                    out.truncate(k);
+                    return;
+                }
+            } else if exhausted {
+                out.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+                return;
+            }
+            ring += 1;
+        }
+    }
+
+    /// The nearest point to `q` as `(index, distance)`.
+    pub fn nearest(&self, q: Xy) -> Option<(usize, f64)> {
+        let mut buf = Vec::with_capacity(16);
+        self.k_nearest(q, 1, &mut buf);
+        buf.first().map(|&(i, d2)| (i, d2.sqrt()))
+    }
+}
+
+/// Median distance from each point to its nearest distinct neighbour (points at the same
+/// location are skipped). `None` when fewer than two distinct locations exist.
+pub fn median_spacing(points: &[Xy]) -> Option<f64> {
+    if points.len() < 2 {
+        return None;
+    }
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in points {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(0.0);
+    let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    if extent <= 0.0 {
+        return None;
+    }
+    // A cell near the mean spacing keeps a few points per cell.
+    let guess = if area > 0.0 {
+        (area / points.len() as f64).sqrt()
+    } else {
+        extent / points.len() as f64
+    };
+    let index = GridIndex::new(points, guess.max(extent * 1e-9));
+    let mut buf = Vec::new();
+    let mut nn: Vec<f64> = Vec::with_capacity(points.len());
+    for p in points {
+        // Skip coincident points: ask for more neighbours until a distinct one appears.
+        let mut k = 2;
+        loop {
+            index.k_nearest(*p, k, &mut buf);
+            if let Some(&(_, d2)) = buf.iter().find(|(_, d2)| *d2 > 0.0) {
+                nn.push(d2.sqrt());
+                break;
+            }
+            if buf.len() < k {
+                break;
+            }
+            k *= 2;
+        }
+    }
+    if nn.is_empty() {
+        return None;
+    }
+    nn.sort_by(f64::total_cmp);
+    Some(nn[nn.len() / 2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn brute(points: &[Xy], q: Xy, r: f64) -> Vec<usize> {
+        (0..points.len())
+            .filter(|&i| (points[i][0] - q[0]).powi(2) + (points[i][1] - q[1]).powi(2) <= r * r)
+            .collect()
+    }
+
+    fn lcg_points(n: usize) -> Vec<Xy> {
+        let mut s = 12345u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n).map(|_| [next() * 50.0, next() * 20.0]).collect()
+    }
+
+    #[test]
+    fn radius_and_knn_match_brute_force() {
+        let pts = lcg_points(500);
+        let index = GridIndex::new(&pts, 1.3);
+        for q in [[0.0, 0.0], [25.0, 10.0], [49.0, 19.9], [-5.0, 30.0]] {
+            for r in [0.5, 2.0, 7.0] {
+                let mut got = Vec::new();
+                index.for_each_within(q, r, |j, _| got.push(j));
+                got.sort();
+                assert_eq!(got, brute(&pts, q, r));
+            }
+            let mut knn = Vec::new();
+            index.k_nearest(q, 7, &mut knn);
+            let mut all: Vec<(usize, f64)> = (0..pts.len())
+                .map(|i| (i, (pts[i][0] - q[0]).powi(2) + (pts[i][1] - q[1]).powi(2)))
+                .collect();
+            all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            assert_eq!(knn, all[..7].to_vec());
+        }
+    }
+
+    #[test]
+    fn spacing_of_a_unit_grid_with_duplicates() {
+        let mut pts: Vec<Xy> = (0..100).map(|i| [(i % 10) as f64, (i / 10) as f64]).collect();
+        pts.push([3.0, 3.0]);
+        assert_eq!(median_spacing(&pts), Some(1.0));
+        assert_eq!(median_spacing(&[[1.0, 1.0], [1.0, 1.0]]), None);
+    }
+}

@@ -1,0 +1,28 @@
+//! Planar geometry for kerrain.
+//!
+//! * [`Sym2`]: a symmetric 2x2 matrix — the per-point kernel matrices Sigma_i of the
+//!   non-stationary GP and the elevation structure tensors — with closed-form eigen
+//!   decomposition that never produces NaN on degenerate input.
+//! * [`GridIndex`]: a uniform-grid spatial hash for radius and nearest-neighbour queries
+//!   (measured faster than k-d trees for this workload, DESIGN-NOTES §3).
+//! * [`median_spacing`]: the typical point spacing, from which scale-free defaults derive.
+//!
+//! This crate does no I/O and allocates only in constructors.
+//!
+//! ```
+//! use kerrain_geom::{GridIndex, Sym2};
+//! let pts = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
+//! let index = GridIndex::new(&pts, 1.0);
+//! assert_eq!(index.nearest([0.9, 0.1]).unwrap().0, 1);
+//! let s = Sym2::from_axes(0.3, 4.0, 1.0);
+//! assert!((s.det() - 4.0).abs() < 1e-12);
+//! ```
+
+mod index;
+mod sym2;
+
+pub use index::{median_spacing, GridIndex};
+pub use sym2::{Eigen2, Sym2};
+
+/// A point in the plane, in metres relative to a local origin.
+pub type Xy = [f64; 2];

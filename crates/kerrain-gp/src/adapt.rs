@@ -1,0 +1,359 @@
+//! Local kernel adaptation: the paper's Section III-C and Algorithm 1.
+//!
+//! 1. Gradients `∇y` at every training point from a least-squares plane through the raw
+//!    samples within `gradient_radius` (a wide window, ~2.5 spacings, beat a 4-neighbour
+//!    one: DESIGN-NOTES §1.4). They are computed once.
+//! 2. `EST(x_i)`: the average of `∇y ∇yᵀ` over neighbours weighted by the current kernel
+//!    `Σ_i` (eq. 6).
+//! 3. A rule maps the tensor to a target kernel `Σ_i*` (Direct Inverse, Bounded Linear,
+//!    Bounded Inverse). The small axis goes along the eigenvector of the largest
+//!    eigenvalue — across the edge, along the strongest ascent.
+//! 4. `Σ_i <- η_i Σ_i* + (1 - η_i) Σ_i`, with the learning rate `η_i` from the
+//!    leave-one-out data fit and the kernel complexity. Repeat until no kernel moves by
+//!    more than `tolerance` (relative, Frobenius) or `max_iterations`.
+
+use faer::Par;
+use kerrain_geom::{GridIndex, Sym2, Xy};
+use serde::{Deserialize, Serialize};
+
+use crate::nonstationary::{KernelField, NonStationaryCov};
+use crate::posterior::Posterior;
+use crate::solver::SolverKind;
+use crate::stationary::{lml_from_factor, SeHyper};
+use crate::GpError;
+
+/// The paper's three adaptation rules.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdaptationRule {
+    /// `Σ = EST⁻¹`, its eigenvalues clamped to `[min_std², max_std²]` so flat ground
+    /// (a vanishing tensor) gives a large finite kernel.
+    DirectInverse,
+    /// `a_k = λ̄_k σ_min² + (1 - λ̄_k) σ_max²`.
+    BoundedLinear,
+    /// `a_k = σ_max² σ_min² / (λ̄_k σ_max² + (1 - λ̄_k) σ_min²)`.
+    BoundedInverse,
+}
+
+/// `η = 1 / (1 + exp(slope · (df · c - offset)))`: the paper's "modified sigmoid"
+/// `sigmoid(-df · c; δ)` with `δ = (slope, offset)`. `df ∈ (0, 1]` is the normalised
+/// leave-one-out likelihood of `y_i` and `c = |Σ_0| / |Σ_i|` the kernel complexity
+/// `1/|Σ_i|` relative to the initial (stationary) kernel, which makes `δ` unit-free.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearningRate {
+    pub slope: f64,
+    pub offset: f64,
+}
+
+impl Default for LearningRate {
+    fn default() -> Self {
+        // Chosen on the paper's artificial terrain (docs/results/paper-fig3.md): a point
+        // fitted as well as its noise allows (df ~ 0.6) moves about a third of the way,
+        // a badly fitted one (df -> 0) about 90 %.
+        Self {
+            slope: 5.0,
+            offset: 0.5,
+        }
+    }
+}
+
+impl LearningRate {
+    pub fn eta(&self, df: f64, complexity: f64) -> f64 {
+        1.0 / (1.0 + (self.slope * (df * complexity - self.offset)).exp())
+    }
+}
+
+/// Parameters of the adaptation loop. Lengths in metres.
+#[derive(Clone, Debug)]
+pub struct AdaptationParams {
+    pub rule: AdaptationRule,
+    pub sigma_min: f64,
+    pub sigma_max: f64,
+    pub max_iterations: usize,
+    pub tolerance: f64,
+    pub gradient_radius: f64,
+    pub learning_rate: LearningRate,
+    /// Direct Inverse only: bounds on kernel standard deviations (its rule has none).
+    pub min_std: f64,
+    pub max_std: f64,
+}
+
+impl AdaptationParams {
+    pub fn validate(&self) -> Result<(), GpError> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(GpError::InvalidParameter {
+                    name,
+                    reason: format!("must be positive and finite, got {v}"),
+                })
+            }
+        };
+        pos("sigma_min", self.sigma_min)?;
+        pos("sigma_max", self.sigma_max)?;
+        pos("gradient_radius", self.gradient_radius)?;
+        pos("min_std", self.min_std)?;
+        pos("max_std", self.max_std)?;
+        if self.sigma_min > self.sigma_max {
+            return Err(GpError::InvalidParameter {
+                name: "sigma_min",
+                reason: format!("sigma_min {} exceeds sigma_max {}", self.sigma_min, self.sigma_max),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What one iteration did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IterationStats {
+    pub mean_eta: f64,
+    pub max_relative_change: f64,
+    /// LML of the model the iteration started from.
+    pub lml: f64,
+}
+
+/// The history of an adaptation run.
+#[derive(Clone, Debug, Default)]
+pub struct AdaptationTrace {
+    pub iterations: Vec<IterationStats>,
+    pub converged: bool,
+    /// Learning rates of each iteration, per training point.
+    pub etas: Vec<Vec<f64>>,
+}
+
+/// The adapted model, ready to predict.
+pub struct Adapted {
+    pub field: KernelField,
+    pub trace: AdaptationTrace,
+    pub posterior: Posterior,
+    /// LML of the final model.
+    pub lml: f64,
+}
+
+/// Least-squares plane gradients at every point of `index` (targets `y`). Where the
+/// neighbourhood is too small or collinear the window doubles (twice); then `[0, 0]`.
+pub fn local_gradients(index: &GridIndex, y: &[f64], radius: f64) -> Vec<[f64; 2]> {
+    let pts = index.points();
+    let mut out = Vec::with_capacity(pts.len());
+    for &p in pts {
+        let mut g = [0.0, 0.0];
+        let mut r = radius;
+        for _ in 0..3 {
+            let (mut n, mut sx, mut sy, mut sz) = (0.0, 0.0, 0.0, 0.0);
+            index.for_each_within(p, r, |j, _| {
+                n += 1.0;
+                sx += pts[j][0] - p[0];
+                sy += pts[j][1] - p[1];
+                sz += y[j];
+            });
+            if n >= 3.0 {
+                let (mx, my, mz) = (sx / n, sy / n, sz / n);
+                let (mut cxx, mut cxy, mut cyy, mut cxz, mut cyz) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                index.for_each_within(p, r, |j, _| {
+                    let dx = pts[j][0] - p[0] - mx;
+                    let dy = pts[j][1] - p[1] - my;
+                    let dz = y[j] - mz;
+                    cxx += dx * dx;
+                    cxy += dx * dy;
+                    cyy += dy * dy;
+                    cxz += dx * dz;
+                    cyz += dy * dz;
+                });
+                let det = cxx * cyy - cxy * cxy;
+                // Collinear (or coincident) neighbourhoods have no plane.
+                if det > 1e-9 * (cxx + cyy).powi(2) && det > 0.0 {
+                    g = [(cyy * cxz - cxy * cyz) / det, (cxx * cyz - cxy * cxz) / det];
+                    break;
+                }
+            }
+            r *= 2.0;
+        }
+        out.push(g);
+    }
+    out
+}
+
+/// `EST(x_i)`: the `Σ_i`-weighted average of `g gᵀ` over neighbours within `cutoff`.
+pub fn structure_tensor(index: &GridIndex, grads: &[[f64; 2]], i: usize, sigma: &Sym2, cutoff: f64) -> Sym2 {
+    let p = index.points()[i];
+    let Some(inv) = sigma.inverse() else {
+        return Sym2::outer(grads[i]);
+    };
+    let radius = (3.0 * sigma.eigen().lambda1.max(0.0).sqrt()).min(cutoff);
+    let mut sum = Sym2::default();
+    let mut wsum = 0.0;
+    index.for_each_within(p, radius, |j, _| {
+        let d = [index.points()[j][0] - p[0], index.points()[j][1] - p[1]];
+        let w = (-0.5 * inv.quad(d)).exp();
+        sum = sum.add(&Sym2::outer(grads[j]).scale(w));
+        wsum += w;
+    });
+    if wsum > 0.0 {
+        sum.scale(1.0 / wsum)
+    } else {
+        Sym2::outer(grads[i])
+    }
+}
+
+/// The target kernel `Σ*` a rule derives from a structure tensor.
+pub fn apply_rule(est: &Sym2, params: &AdaptationParams) -> Sym2 {
+    let e = est.eigen();
+    let l1 = e.lambda1.max(0.0);
+    let l2 = e.lambda2.max(0.0);
+    match params.rule {
+        AdaptationRule::DirectInverse => {
+            let (lo, hi) = (params.min_std.powi(2), params.max_std.powi(2));
+            // 1/λ with λ -> 0 is clamped, not infinite.
+            let inv = |l: f64| if l > 0.0 { (1.0 / l).clamp(lo, hi) } else { hi };
+            Sym2::from_axes(e.theta, inv(l1), inv(l2))
+        }
+        rule => {
+            let sum = l1 + l2;
+            // A vanishing tensor (flat ground) has no preferred direction: isotropic.
+            let (b1, b2) = if sum > 0.0 && sum.is_finite() { (l1 / sum, l2 / sum) } else { (0.5, 0.5) };
+            let (s2min, s2max) = (params.sigma_min.powi(2), params.sigma_max.powi(2));
+            let axis = |b: f64| match rule {
+                AdaptationRule::BoundedLinear => b * s2min + (1.0 - b) * s2max,
+                _ => s2max * s2min / (b * s2max + (1.0 - b) * s2min),
+            };
+            Sym2::from_axes(e.theta, axis(b1), axis(b2))
+        }
+    }
+}
+
+/// Runs Algorithm 1 from the stationary kernel `hyper`; `y` centred. `index` holds the
+/// training locations (its point order is the order of `y`).
+pub fn adapt_kernels(
+    index: &GridIndex,
+    y: &[f64],
+    hyper: &SeHyper,
+    params: &AdaptationParams,
+    solver: SolverKind,
+    par: Par,
+) -> Result<Adapted, GpError> {
+    params.validate()?;
+    let xy: &[Xy] = index.points();
+    let n = xy.len();
+    let grads = local_gradients(index, y, params.gradient_radius);
+    let sigma0 = hyper.sigma();
+    let det0 = sigma0.det();
+    let mut field = KernelField::uniform(n, sigma0);
+    let mut trace = AdaptationTrace::default();
+    let cutoff = 3.0 * params.sigma_max.max(params.max_std.min(params.sigma_max * 10.0));
+    let factorize = |field: &KernelField| -> Result<Posterior, GpError> {
+        let cov = NonStationaryCov::new(xy, field, hyper.signal_var, hyper.noise_var);
+        Ok(Posterior::new(solver.factorize(&cov, par)?, y))
+    };
+    let mut posterior = factorize(&field)?;
+    for _ in 0..params.max_iterations {
+        let lml = lml_from_factor(posterior.factor(), y).0;
+        let (loo_mean, loo_var) = posterior.leave_one_out(y);
+        let mut etas = Vec::with_capacity(n);
+        let mut next = Vec::with_capacity(n);
+        let mut max_change: f64 = 0.0;
+        for i in 0..n {
+            let df = (-0.5 * (y[i] - loo_mean[i]).powi(2) / loo_var[i]).exp();
+            let complexity = det0 / field.sigmas[i].det();
+            let eta = params.learning_rate.eta(df, complexity);
+            let est = structure_tensor(index, &grads, i, &field.sigmas[i], cutoff);
+            let target = apply_rule(&est, params);
+            let old = field.sigmas[i];
+            let new = target.scale(eta).add(&old.scale(1.0 - eta));
+            max_change = max_change.max(new.add(&old.scale(-1.0)).norm() / old.norm());
+            etas.push(eta);
+            next.push(new);
+        }
+        trace.iterations.push(IterationStats {
+            mean_eta: etas.iter().sum::<f64>() / n as f64,
+            max_relative_change: max_change,
+            lml,
+        });
+        trace.etas.push(etas);
+        field.sigmas = next;
+        posterior = factorize(&field)?;
+        if max_change < params.tolerance {
+            trace.converged = true;
+            break;
+        }
+    }
+    let lml = lml_from_factor(posterior.factor(), y).0;
+    Ok(Adapted {
+        field,
+        trace,
+        posterior,
+        lml,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(rule: AdaptationRule) -> AdaptationParams {
+        AdaptationParams {
+            rule,
+            sigma_min: 0.1,
+            sigma_max: 2.0,
+            max_iterations: 3,
+            tolerance: 1e-3,
+            gradient_radius: 2.5,
+            learning_rate: LearningRate::default(),
+            min_std: 0.01,
+            max_std: 10.0,
+        }
+    }
+
+    #[test]
+    fn rules_on_degenerate_tensors_have_no_nan() {
+        for rule in [AdaptationRule::DirectInverse, AdaptationRule::BoundedLinear, AdaptationRule::BoundedInverse] {
+            for est in [Sym2::default(), Sym2::diag(1.0, 1.0), Sym2::outer([0.0, 3.0]), Sym2::outer([1e-200, 0.0])] {
+                let s = apply_rule(&est, &params(rule));
+                assert!(s.is_finite() && s.det() > 0.0, "{rule:?} {est:?} -> {s:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn bounded_linear_puts_the_small_axis_across_the_edge() {
+        let p = params(AdaptationRule::BoundedLinear);
+        // A step along x: gradients point along x.
+        let s = apply_rule(&Sym2::outer([5.0, 0.0]), &p);
+        assert!((s.a - p.sigma_min.powi(2)).abs() < 1e-12);
+        assert!((s.c - p.sigma_max.powi(2)).abs() < 1e-12);
+        // Flat: isotropic, halfway between the bounds in variance.
+        let f = apply_rule(&Sym2::default(), &p);
+        let mid = 0.5 * (p.sigma_min.powi(2) + p.sigma_max.powi(2));
+        assert!((f.a - mid).abs() < 1e-12 && (f.c - mid).abs() < 1e-12 && f.b == 0.0);
+        // Bounded inverse stays inside the bounds too.
+        let bi = apply_rule(&Sym2::outer([1.0, 1.0]), &params(AdaptationRule::BoundedInverse));
+        let e = bi.eigen();
+        assert!(e.lambda2 >= p.sigma_min.powi(2) * (1.0 - 1e-12) && e.lambda1 <= p.sigma_max.powi(2) * (1.0 + 1e-12));
+    }
+
+    #[test]
+    fn gradients_of_a_plane_are_exact() {
+        let pts: Vec<Xy> = (0..100).map(|i| [(i % 10) as f64, (i / 10) as f64]).collect();
+        let y: Vec<f64> = pts.iter().map(|p| 0.5 * p[0] - 0.25 * p[1] + 3.0).collect();
+        let index = GridIndex::new(&pts, 1.0);
+        for g in local_gradients(&index, &y, 2.5) {
+            assert!((g[0] - 0.5).abs() < 1e-12 && (g[1] + 0.25).abs() < 1e-12);
+        }
+        // Collinear points: no plane, no NaN.
+        let line: Vec<Xy> = (0..10).map(|i| [i as f64, 2.0 * i as f64]).collect();
+        let yl: Vec<f64> = (0..10).map(|i| i as f64).collect();
+        for g in local_gradients(&GridIndex::new(&line, 1.0), &yl, 2.5) {
+            assert_eq!(g, [0.0, 0.0]);
+        }
+    }
+
+    #[test]
+    fn learning_rate_is_high_for_bad_fit_and_low_for_good_fit() {
+        let lr = LearningRate::default();
+        assert!(lr.eta(0.0, 1.0) > 0.9);
+        assert!(lr.eta(1.0, 1.0) < 0.1);
+        assert!(lr.eta(0.5, 100.0) < 1e-10);
+    }
+}

@@ -1,0 +1,15 @@
+use thiserror::Error;
+
+/// Errors of the GP layer. The caller adds which file or tile it was working on.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum GpError {
+    #[error("covariance matrix is not positive definite (pivot {pivot} of {n}); the data may be degenerate")]
+    NotPositiveDefinite { pivot: usize, n: usize },
+    #[error("need at least {needed} training points, got {got}")]
+    TooFewPoints { needed: usize, got: usize },
+    #[error("hyperparameter learning failed: {0}")]
+    Learning(String),
+    #[error("invalid parameter {name}: {reason}")]
+    InvalidParameter { name: &'static str, reason: String },
+}

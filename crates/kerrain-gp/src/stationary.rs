@@ -1,0 +1,337 @@
+//! The stationary squared-exponential GP: kernel, log marginal likelihood with analytic
+//! gradient, and multi-start L-BFGS learning.
+//!
+//! `k(x, x') = sf² exp(-½ Σ_k (x_k - x'_k)² / l_k²)`. The paper's eq. 2 divides by `l_k`;
+//! we read that as the usual squared length-scale (RW06 eq. 5.1), which is what the
+//! paper's sigma_min / sigma_max (standard deviations) and sklearn's RBF mean.
+
+use faer::Par;
+use kerrain_geom::{Sym2, Xy};
+use serde::{Deserialize, Serialize};
+
+use crate::optimize::{minimize, LbfgsOptions};
+use crate::solver::{Covariance, Factorization, SolverKind};
+use crate::GpError;
+
+/// Hyperparameters of the stationary kernel plus noise.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeHyper {
+    /// sf², the prior variance of the terrain height (m²).
+    pub signal_var: f64,
+    /// l1, l2 along x and y (m).
+    pub length_scales: [f64; 2],
+    /// sigma_n², the measurement noise variance (m²).
+    pub noise_var: f64,
+}
+
+impl SeHyper {
+    /// The kernel matrix `diag(l1², l2²)` these length-scales correspond to.
+    pub fn sigma(&self) -> Sym2 {
+        Sym2::diag(self.length_scales[0].powi(2), self.length_scales[1].powi(2))
+    }
+
+    pub fn k(&self, d: [f64; 2]) -> f64 {
+        let [l1, l2] = self.length_scales;
+        self.signal_var * (-0.5 * ((d[0] / l1).powi(2) + (d[1] / l2).powi(2))).exp()
+    }
+
+    fn validate(&self) -> Result<(), GpError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !ok(self.signal_var) || !ok(self.length_scales[0]) || !ok(self.length_scales[1]) {
+            return Err(GpError::InvalidParameter {
+                name: "hyperparameters",
+                reason: format!("signal variance and length-scales must be positive and finite: {self:?}"),
+            });
+        }
+        if !(self.noise_var.is_finite() && self.noise_var >= 0.0) {
+            return Err(GpError::InvalidParameter {
+                name: "noise_var",
+                reason: format!("must be >= 0 and finite, got {}", self.noise_var),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The stationary covariance over a set of training locations.
+pub struct SeCov<'a> {
+    pub xy: &'a [Xy],
+    pub hyper: SeHyper,
+}
+
+impl Covariance for SeCov<'_> {
+    fn len(&self) -> usize {
+        self.xy.len()
+    }
+    fn k(&self, i: usize, j: usize) -> f64 {
+        let (a, b) = (self.xy[i], self.xy[j]);
+        self.hyper.k([a[0] - b[0], a[1] - b[1]])
+    }
+    fn noise_var(&self) -> f64 {
+        self.hyper.noise_var
+    }
+}
+
+/// Log marginal likelihood `log p(y | X, theta)` of centred targets, from a factorisation.
+pub fn lml_from_factor(factor: &dyn Factorization, y: &[f64]) -> (f64, Vec<f64>) {
+    let mut alpha = y.to_vec();
+    factor.solve_in_place(&mut alpha);
+    let fit: f64 = y.iter().zip(&alpha).map(|(a, b)| a * b).sum();
+    let n = y.len() as f64;
+    (
+        -0.5 * fit - 0.5 * factor.log_det() - 0.5 * n * (2.0 * std::f64::consts::PI).ln(),
+        alpha,
+    )
+}
+
+/// Log-space parameters `[ln sf, ln l1, ln l2, ln sn]` ↔ hyperparameters. The noise
+/// variance is `sn² + noise_floor`, so it can never reach zero (keeps K SPD on
+/// noise-free or duplicated data).
+#[derive(Clone, Copy, Debug)]
+pub struct LogParams {
+    pub noise_floor: f64,
+}
+
+impl LogParams {
+    pub fn hyper(&self, t: &[f64]) -> SeHyper {
+        SeHyper {
+            signal_var: (2.0 * t[0]).exp(),
+            length_scales: [t[1].exp(), t[2].exp()],
+            noise_var: (2.0 * t[3]).exp() + self.noise_floor,
+        }
+    }
+
+    pub fn theta(&self, h: &SeHyper) -> [f64; 4] {
+        [
+            0.5 * h.signal_var.ln(),
+            h.length_scales[0].ln(),
+            h.length_scales[1].ln(),
+            0.5 * (h.noise_var - self.noise_floor).max(self.noise_floor.max(1e-300)).ln(),
+        ]
+    }
+}
+
+/// LML and its gradient with respect to the log parameters (dense, exact).
+pub fn lml_and_gradient(
+    xy: &[Xy],
+    y: &[f64],
+    theta: &[f64],
+    params: LogParams,
+    par: Par,
+) -> Result<(f64, [f64; 4]), GpError> {
+    let hyper = params.hyper(theta);
+    let cov = SeCov { xy, hyper };
+    let factor = SolverKind::Dense.factorize(&cov, par)?;
+    let (lml, alpha) = lml_from_factor(factor.as_ref(), y);
+    let [l1, l2] = hyper.length_scales;
+    let mut grad = [0.0; 4];
+    let sn2_free = (2.0 * theta[3]).exp();
+    factor.for_each_inverse_entry(&mut |i, j, kinv| {
+        let w = alpha[i] * alpha[j] - kinv;
+        let w = if i == j { 0.5 * w } else { w }; // the pair stands for (i,j) and (j,i)
+        let dx = xy[i][0] - xy[j][0];
+        let dy = xy[i][1] - xy[j][1];
+        let kf = hyper.k([dx, dy]);
+        grad[0] += w * 2.0 * kf;
+        grad[1] += w * kf * (dx / l1).powi(2);
+        grad[2] += w * kf * (dy / l2).powi(2);
+        if i == j {
+            grad[3] += w * 2.0 * sn2_free;
+        }
+    });
+    Ok((lml, grad))
+}
+
+/// How to learn the stationary hyperparameters.
+#[derive(Clone, Debug)]
+pub struct StationaryFitOptions {
+    /// Starting points; empty means the data-derived defaults of [`default_starts`].
+    pub starts: Vec<SeHyper>,
+    /// Learn on at most this many points (a seeded random subset beyond it).
+    pub max_points: usize,
+    /// Seed of that subset.
+    pub seed: u64,
+    /// Noise variance floor relative to the variance of `y`.
+    pub noise_floor_rel: f64,
+    pub lbfgs: LbfgsOptions,
+}
+
+impl Default for StationaryFitOptions {
+    fn default() -> Self {
+        Self {
+            starts: Vec::new(),
+            max_points: 2000,
+            seed: 0x6b65_7272_6169_6e00,
+            noise_floor_rel: 1e-6,
+            lbfgs: LbfgsOptions::default(),
+        }
+    }
+}
+
+/// Learned hyperparameters.
+#[derive(Clone, Debug)]
+pub struct StationaryFit {
+    pub hyper: SeHyper,
+    /// LML at `hyper` on the points used for learning.
+    pub lml: f64,
+    pub points_used: usize,
+    pub evaluations: usize,
+}
+
+/// Starting points from the data: a mid-range isotropic start, a short and a long one,
+/// and the two anisotropic ones (short-x/long-y, long-x/short-y) — the LML has several
+/// optima (DESIGN-NOTES §1.1).
+pub fn default_starts(xy: &[Xy], y: &[f64], spacing: f64) -> Vec<SeHyper> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in xy {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(spacing);
+    let n = y.len().max(1) as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    let var = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).max(1e-12);
+    let short = 3.0 * spacing;
+    let start = |l1: f64, l2: f64, noise_frac: f64| SeHyper {
+        signal_var: var,
+        length_scales: [l1, l2],
+        noise_var: var * noise_frac,
+    };
+    vec![
+        start(extent / 5.0, extent / 5.0, 0.04),
+        start(short, short, 0.01),
+        start(short, extent / 2.0, 0.01),
+        start(extent / 2.0, short, 0.01),
+        start(extent, extent, 0.1),
+    ]
+}
+
+/// A seeded subset of `0..n` of size `k` (partial Fisher–Yates with splitmix64), sorted.
+pub fn seeded_subset(n: usize, k: usize, seed: u64) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..n).collect();
+    if k >= n {
+        return idx;
+    }
+    let mut state = seed;
+    let mut next = || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    };
+    for i in 0..k {
+        let j = i + (next() % (n - i) as u64) as usize;
+        idx.swap(i, j);
+    }
+    idx.truncate(k);
+    idx.sort_unstable();
+    idx
+}
+
+/// Learns the hyperparameters by maximising the LML from every start; keeps the best.
+/// `y` must be centred by the caller.
+pub fn fit_stationary(
+    xy: &[Xy],
+    y: &[f64],
+    spacing: f64,
+    opts: &StationaryFitOptions,
+    par: Par,
+) -> Result<StationaryFit, GpError> {
+    if xy.len() < 3 {
+        return Err(GpError::TooFewPoints { needed: 3, got: xy.len() });
+    }
+    let subset = seeded_subset(xy.len(), opts.max_points, opts.seed);
+    let (sx, sy): (Vec<Xy>, Vec<f64>) = subset.iter().map(|&i| (xy[i], y[i])).unzip();
+    let n = sy.len() as f64;
+    let mean = sy.iter().sum::<f64>() / n;
+    let var = sy.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    let params = LogParams {
+        noise_floor: opts.noise_floor_rel * var.max(1e-12),
+    };
+    let starts = if opts.starts.is_empty() {
+        default_starts(&sx, &sy, spacing)
+    } else {
+        opts.starts.clone()
+    };
+    let mut best: Option<StationaryFit> = None;
+    let mut evaluations = 0;
+    for s in &starts {
+        s.validate()?;
+        let objective = |t: &[f64]| {
+            lml_and_gradient(&sx, &sy, t, params, par)
+                .ok()
+                .map(|(v, g)| (-v, g.iter().map(|d| -d).collect()))
+        };
+        let Some(m) = minimize(objective, &params.theta(s), &opts.lbfgs) else {
+            continue;
+        };
+        evaluations += m.evaluations;
+        let fit = StationaryFit {
+            hyper: params.hyper(&m.x),
+            lml: -m.value,
+            points_used: sx.len(),
+            evaluations: 0,
+        };
+        if best.as_ref().is_none_or(|b| fit.lml > b.lml) {
+            best = Some(fit);
+        }
+    }
+    let mut best = best.ok_or_else(|| GpError::Learning("the LML could not be evaluated at any start".into()))?;
+    best.evaluations = evaluations;
+    Ok(best)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data() -> (Vec<Xy>, Vec<f64>) {
+        let xy: Vec<Xy> = (0..60).map(|i| [(i % 8) as f64 * 0.9 + 0.1 * (i as f64).sin(), (i / 8) as f64 * 1.1]).collect();
+        let y: Vec<f64> = xy.iter().map(|p| (0.5 * p[0]).sin() + 0.3 * p[1] + 0.05 * (7.0 * p[0]).cos()).collect();
+        let m = y.iter().sum::<f64>() / y.len() as f64;
+        (xy, y.iter().map(|v| v - m).collect())
+    }
+
+    #[test]
+    fn lml_gradient_matches_central_differences() {
+        let (xy, y) = data();
+        let params = LogParams { noise_floor: 1e-8 };
+        let theta = [0.1, 0.4, -0.2, -1.5];
+        let (_, g) = lml_and_gradient(&xy, &y, &theta, params, Par::Seq).unwrap();
+        for k in 0..4 {
+            let h = 1e-5;
+            let mut tp = theta;
+            let mut tm = theta;
+            tp[k] += h;
+            tm[k] -= h;
+            let fp = lml_and_gradient(&xy, &y, &tp, params, Par::Seq).unwrap().0;
+            let fm = lml_and_gradient(&xy, &y, &tm, params, Par::Seq).unwrap().0;
+            let fd = (fp - fm) / (2.0 * h);
+            let rel = (fd - g[k]).abs() / fd.abs().max(1e-8);
+            assert!(rel < 1e-6, "component {k}: analytic {} vs fd {fd} (rel {rel:e})", g[k]);
+        }
+    }
+
+    #[test]
+    fn fit_increases_lml_over_every_start() {
+        let (xy, y) = data();
+        let fit = fit_stationary(&xy, &y, 1.0, &StationaryFitOptions::default(), Par::Seq).unwrap();
+        let params = LogParams { noise_floor: 1e-6 * y.iter().map(|v| v * v).sum::<f64>() / y.len() as f64 };
+        for s in default_starts(&xy, &y, 1.0) {
+            let start = lml_and_gradient(&xy, &y, &params.theta(&s), params, Par::Seq).unwrap().0;
+            assert!(fit.lml >= start - 1e-9, "fit {} below start {start}", fit.lml);
+        }
+    }
+
+    #[test]
+    fn subset_is_seeded_and_sorted() {
+        let a = seeded_subset(100, 10, 7);
+        assert_eq!(a, seeded_subset(100, 10, 7));
+        assert_ne!(a, seeded_subset(100, 10, 8));
+        assert!(a.windows(2).all(|w| w[0] < w[1]));
+    }
+}
