@@ -1,1 +1,6 @@
+//! End-to-end tests of the `kerrain` binary and the library crates together.
+//! Each test gets its own temporary directory (see `Dir`).
 
+mod cli;
+mod paper;
+mod util;

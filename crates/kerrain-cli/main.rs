@@ -1,1 +1,30 @@
-fn main() {}
+//! The `kerrain` command line: parses arguments, calls the library crates, prints
+//! errors as one line and maps them to exit codes (0 ok, 1 error, 2 usage).
+
+mod cli;
+mod config;
+mod experiment;
+mod predict;
+mod synth;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let args = cli::Cli::parse();
+    let result = match args.command {
+        cli::Command::Predict(a) => predict::run(&a),
+        cli::Command::Experiment(a) => experiment::run(&a),
+        cli::Command::Synth(a) => synth::run(&a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the context chain joined, outermost first.
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("kerrain: error: {}", chain.join(": "));
+            ExitCode::from(1)
+        }
+    }
+}

@@ -21,7 +21,10 @@ impl GridIndex {
     /// tiny cell over a large extent cannot exhaust memory; queries stay exact either way.
     pub fn new(points: &[Xy], cell: f64) -> Self {
         assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
-        assert!(points.len() < u32::MAX as usize, "too many points for one index");
+        assert!(
+            points.len() < u32::MAX as usize,
+            "too many points for one index"
+        );
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         for p in points {
             for k in 0..2 {
@@ -99,14 +102,18 @@ impl GridIndex {
     /// Calls `f(index, squared_distance)` for every point within `radius` of `q`,
     /// in a deterministic order (cell by cell, then by insertion).
     pub fn for_each_within(&self, q: Xy, radius: f64, mut f: impl FnMut(usize, f64)) {
-        if self.points.is_empty() || !(radius >= 0.0) {
+        if self.points.is_empty() || radius.is_nan() || radius < 0.0 {
             return;
         }
         let r2 = radius * radius;
         let x0 = self.cell_range(q[0] - radius, 0, self.nx).max(0);
-        let x1 = self.cell_range(q[0] + radius, 0, self.nx).min(self.nx as isize - 1);
+        let x1 = self
+            .cell_range(q[0] + radius, 0, self.nx)
+            .min(self.nx as isize - 1);
         let y0 = self.cell_range(q[1] - radius, 1, self.ny).max(0);
-        let y1 = self.cell_range(q[1] + radius, 1, self.ny).min(self.ny as isize - 1);
+        let y1 = self
+            .cell_range(q[1] + radius, 1, self.ny)
+            .min(self.ny as isize - 1);
         for iy in y0..=y1 {
             for ix in x0..=x1 {
                 let c = iy as usize * self.nx + ix as usize;
@@ -236,7 +243,9 @@ mod tests {
     fn lcg_points(n: usize) -> Vec<Xy> {
         let mut s = 12345u64;
         let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         (0..n).map(|_| [next() * 50.0, next() * 20.0]).collect()
@@ -265,7 +274,9 @@ mod tests {
 
     #[test]
     fn spacing_of_a_unit_grid_with_duplicates() {
-        let mut pts: Vec<Xy> = (0..100).map(|i| [(i % 10) as f64, (i / 10) as f64]).collect();
+        let mut pts: Vec<Xy> = (0..100)
+            .map(|i| [(i % 10) as f64, (i / 10) as f64])
+            .collect();
         pts.push([3.0, 3.0]);
         assert_eq!(median_spacing(&pts), Some(1.0));
         assert_eq!(median_spacing(&[[1.0, 1.0], [1.0, 1.0]]), None);

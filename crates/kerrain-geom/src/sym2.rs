@@ -114,12 +114,20 @@ mod tests {
 
     #[test]
     fn eigen_reconstructs_random_matrices() {
-        for (a, b, c) in [(3.0, 1.0, 2.0), (1.0, -2.0, 1.0), (5.0, 0.0, 1.0), (1.0, 0.0, 5.0)] {
+        for (a, b, c) in [
+            (3.0, 1.0, 2.0),
+            (1.0, -2.0, 1.0),
+            (5.0, 0.0, 1.0),
+            (1.0, 0.0, 5.0),
+        ] {
             let m = Sym2::new(a, b, c);
             let e = m.eigen();
             assert!(e.lambda1 >= e.lambda2);
             let r = Sym2::from_axes(e.theta, e.lambda1, e.lambda2);
-            assert!(close(r.a, a) && close(r.b, b) && close(r.c, c), "{m:?} -> {r:?}");
+            assert!(
+                close(r.a, a) && close(r.b, b) && close(r.c, c),
+                "{m:?} -> {r:?}"
+            );
         }
     }
 

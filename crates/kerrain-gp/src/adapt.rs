@@ -48,12 +48,14 @@ pub struct LearningRate {
 
 impl Default for LearningRate {
     fn default() -> Self {
-        // Chosen on the paper's artificial terrain (docs/results/paper-fig3.md): a point
-        // fitted as well as its noise allows (df ~ 0.6) moves about a third of the way,
-        // a badly fitted one (df -> 0) about 90 %.
+        // Chosen on the paper's artificial terrain, as the paper did ("determined
+        // empirically"), by `kerrain experiment paper-fig3` over slope {2, 3, 5, 10} x
+        // offset {0.2 .. 2} (docs/results/learning-rate.md): a badly fitted point
+        // (df -> 0) moves 95 % of the way, a well fitted stationary one (df c = 1) 73 %,
+        // and kernels that shrank to a third of their area (c = 3) about 5 %.
         Self {
-            slope: 5.0,
-            offset: 0.5,
+            slope: 2.0,
+            offset: 1.5,
         }
     }
 }
@@ -99,7 +101,10 @@ impl AdaptationParams {
         if self.sigma_min > self.sigma_max {
             return Err(GpError::InvalidParameter {
                 name: "sigma_min",
-                reason: format!("sigma_min {} exceeds sigma_max {}", self.sigma_min, self.sigma_max),
+                reason: format!(
+                    "sigma_min {} exceeds sigma_max {}",
+                    self.sigma_min, self.sigma_max
+                ),
             });
         }
         Ok(())
@@ -177,7 +182,13 @@ pub fn local_gradients(index: &GridIndex, y: &[f64], radius: f64) -> Vec<[f64; 2
 }
 
 /// `EST(x_i)`: the `Σ_i`-weighted average of `g gᵀ` over neighbours within `cutoff`.
-pub fn structure_tensor(index: &GridIndex, grads: &[[f64; 2]], i: usize, sigma: &Sym2, cutoff: f64) -> Sym2 {
+pub fn structure_tensor(
+    index: &GridIndex,
+    grads: &[[f64; 2]],
+    i: usize,
+    sigma: &Sym2,
+    cutoff: f64,
+) -> Sym2 {
     let p = index.points()[i];
     let Some(inv) = sigma.inverse() else {
         return Sym2::outer(grads[i]);
@@ -213,7 +224,11 @@ pub fn apply_rule(est: &Sym2, params: &AdaptationParams) -> Sym2 {
         rule => {
             let sum = l1 + l2;
             // A vanishing tensor (flat ground) has no preferred direction: isotropic.
-            let (b1, b2) = if sum > 0.0 && sum.is_finite() { (l1 / sum, l2 / sum) } else { (0.5, 0.5) };
+            let (b1, b2) = if sum > 0.0 && sum.is_finite() {
+                (l1 / sum, l2 / sum)
+            } else {
+                (0.5, 0.5)
+            };
             let (s2min, s2max) = (params.sigma_min.powi(2), params.sigma_max.powi(2));
             let axis = |b: f64| match rule {
                 AdaptationRule::BoundedLinear => b * s2min + (1.0 - b) * s2max,
@@ -242,7 +257,10 @@ pub fn adapt_kernels(
     let det0 = sigma0.det();
     let mut field = KernelField::uniform(n, sigma0);
     let mut trace = AdaptationTrace::default();
-    let cutoff = 3.0 * params.sigma_max.max(params.max_std.min(params.sigma_max * 10.0));
+    let cutoff = 3.0
+        * params
+            .sigma_max
+            .max(params.max_std.min(params.sigma_max * 10.0));
     let factorize = |field: &KernelField| -> Result<Posterior, GpError> {
         let cov = NonStationaryCov::new(xy, field, hyper.signal_var, hyper.noise_var);
         Ok(Posterior::new(solver.factorize(&cov, par)?, y))
@@ -308,8 +326,17 @@ mod tests {
 
     #[test]
     fn rules_on_degenerate_tensors_have_no_nan() {
-        for rule in [AdaptationRule::DirectInverse, AdaptationRule::BoundedLinear, AdaptationRule::BoundedInverse] {
-            for est in [Sym2::default(), Sym2::diag(1.0, 1.0), Sym2::outer([0.0, 3.0]), Sym2::outer([1e-200, 0.0])] {
+        for rule in [
+            AdaptationRule::DirectInverse,
+            AdaptationRule::BoundedLinear,
+            AdaptationRule::BoundedInverse,
+        ] {
+            for est in [
+                Sym2::default(),
+                Sym2::diag(1.0, 1.0),
+                Sym2::outer([0.0, 3.0]),
+                Sym2::outer([1e-200, 0.0]),
+            ] {
                 let s = apply_rule(&est, &params(rule));
                 assert!(s.is_finite() && s.det() > 0.0, "{rule:?} {est:?} -> {s:?}");
             }
@@ -328,14 +355,22 @@ mod tests {
         let mid = 0.5 * (p.sigma_min.powi(2) + p.sigma_max.powi(2));
         assert!((f.a - mid).abs() < 1e-12 && (f.c - mid).abs() < 1e-12 && f.b == 0.0);
         // Bounded inverse stays inside the bounds too.
-        let bi = apply_rule(&Sym2::outer([1.0, 1.0]), &params(AdaptationRule::BoundedInverse));
+        let bi = apply_rule(
+            &Sym2::outer([1.0, 1.0]),
+            &params(AdaptationRule::BoundedInverse),
+        );
         let e = bi.eigen();
-        assert!(e.lambda2 >= p.sigma_min.powi(2) * (1.0 - 1e-12) && e.lambda1 <= p.sigma_max.powi(2) * (1.0 + 1e-12));
+        assert!(
+            e.lambda2 >= p.sigma_min.powi(2) * (1.0 - 1e-12)
+                && e.lambda1 <= p.sigma_max.powi(2) * (1.0 + 1e-12)
+        );
     }
 
     #[test]
     fn gradients_of_a_plane_are_exact() {
-        let pts: Vec<Xy> = (0..100).map(|i| [(i % 10) as f64, (i / 10) as f64]).collect();
+        let pts: Vec<Xy> = (0..100)
+            .map(|i| [(i % 10) as f64, (i / 10) as f64])
+            .collect();
         let y: Vec<f64> = pts.iter().map(|p| 0.5 * p[0] - 0.25 * p[1] + 3.0).collect();
         let index = GridIndex::new(&pts, 1.0);
         for g in local_gradients(&index, &y, 2.5) {
@@ -353,7 +388,8 @@ mod tests {
     fn learning_rate_is_high_for_bad_fit_and_low_for_good_fit() {
         let lr = LearningRate::default();
         assert!(lr.eta(0.0, 1.0) > 0.9);
-        assert!(lr.eta(1.0, 1.0) < 0.1);
+        assert!(lr.eta(1.0, 1.0) < lr.eta(0.2, 1.0));
+        assert!(lr.eta(1.0, 3.0) < 0.1);
         assert!(lr.eta(0.5, 100.0) < 1e-10);
     }
 }

@@ -17,14 +17,20 @@ pub struct KernelField {
 
 impl KernelField {
     pub fn uniform(n: usize, sigma: Sym2) -> Self {
-        Self { sigmas: vec![sigma; n] }
+        Self {
+            sigmas: vec![sigma; n],
+        }
     }
 }
 
 /// `sf² q_i q_j |S|^-½ exp(-½ dᵀ S⁻¹ d)` with `q = |Σ|^¼` precomputed.
 #[inline]
 pub fn ns_kernel(signal_var: f64, d: [f64; 2], si: &Sym2, qi: f64, sj: &Sym2, qj: f64) -> f64 {
-    let s = Sym2::new(0.5 * (si.a + sj.a), 0.5 * (si.b + sj.b), 0.5 * (si.c + sj.c));
+    let s = Sym2::new(
+        0.5 * (si.a + sj.a),
+        0.5 * (si.b + sj.b),
+        0.5 * (si.c + sj.c),
+    );
     let det = s.det();
     // dᵀ S⁻¹ d without forming the inverse.
     let q = (s.c * d[0] * d[0] - 2.0 * s.b * d[0] * d[1] + s.a * d[1] * d[1]) / det;
@@ -42,7 +48,11 @@ pub struct NonStationaryCov<'a> {
 
 impl<'a> NonStationaryCov<'a> {
     pub fn new(xy: &'a [Xy], field: &'a KernelField, signal_var: f64, noise_var: f64) -> Self {
-        assert_eq!(xy.len(), field.sigmas.len(), "one kernel per training point");
+        assert_eq!(
+            xy.len(),
+            field.sigmas.len(),
+            "one kernel per training point"
+        );
         Self {
             xy,
             sigmas: &field.sigmas,
@@ -132,7 +142,10 @@ impl<'a> KernelAveraging<'a> {
         if wsum > 0.0 {
             sum.scale(1.0 / wsum)
         } else {
-            let (j, _) = self.index.nearest(q).expect("kernel averaging over an empty training set");
+            let (j, _) = self
+                .index
+                .nearest(q)
+                .expect("kernel averaging over an empty training set");
             self.field.sigmas[j]
         }
     }
@@ -145,7 +158,14 @@ mod tests {
 
     #[test]
     fn equal_kernels_reproduce_the_stationary_covariance() {
-        let xy: Vec<Xy> = (0..50).map(|i| [(i as f64 * 0.37).sin() * 5.0, (i as f64 * 0.91).cos() * 3.0 + i as f64 * 0.1]).collect();
+        let xy: Vec<Xy> = (0..50)
+            .map(|i| {
+                [
+                    (i as f64 * 0.37).sin() * 5.0,
+                    (i as f64 * 0.91).cos() * 3.0 + i as f64 * 0.1,
+                ]
+            })
+            .collect();
         let hyper = SeHyper {
             signal_var: 2.3,
             length_scales: [1.7, 0.6],

@@ -52,7 +52,8 @@ where
 {
     let n = x0.len();
     let mut x = x0.to_vec();
-    let (mut fx, mut g) = f(&x).filter(|(v, g)| v.is_finite() && g.iter().all(|d| d.is_finite()))?;
+    let (mut fx, mut g) =
+        f(&x).filter(|(v, g)| v.is_finite() && g.iter().all(|d| d.is_finite()))?;
     let mut evaluations = 1;
     let mut s_hist: Vec<Vec<f64>> = Vec::new();
     let mut y_hist: Vec<Vec<f64>> = Vec::new();
@@ -90,7 +91,7 @@ where
         }
         let mut d: Vec<f64> = q.iter().map(|v| -v).collect();
         let mut slope = dot(&d, &g);
-        if !(slope < 0.0) {
+        if slope.is_nan() || slope >= 0.0 {
             // Not a descent direction: restart from steepest descent.
             s_hist.clear();
             y_hist.clear();
@@ -98,13 +99,20 @@ where
             slope = dot(&d, &g);
         }
         let norm = d.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let mut step = if norm > opts.max_step { opts.max_step / norm } else { 1.0 };
+        let mut step = if norm > opts.max_step {
+            opts.max_step / norm
+        } else {
+            1.0
+        };
         let mut accepted = None;
         for _ in 0..40 {
             let xn: Vec<f64> = x.iter().zip(&d).map(|(xi, di)| xi + step * di).collect();
             evaluations += 1;
             if let Some((fv, gv)) = f(&xn) {
-                if fv.is_finite() && gv.iter().all(|v| v.is_finite()) && fv <= fx + 1e-4 * step * slope {
+                if fv.is_finite()
+                    && gv.iter().all(|v| v.is_finite())
+                    && fv <= fx + 1e-4 * step * slope
+                {
                     accepted = Some((xn, fv, gv));
                     break;
                 }
@@ -150,7 +158,10 @@ mod tests {
         let f = |x: &[f64]| {
             let (a, b) = (x[0], x[1]);
             let v = (1.0 - a).powi(2) + 100.0 * (b - a * a).powi(2);
-            let g = vec![-2.0 * (1.0 - a) - 400.0 * a * (b - a * a), 200.0 * (b - a * a)];
+            let g = vec![
+                -2.0 * (1.0 - a) - 400.0 * a * (b - a * a),
+                200.0 * (b - a * a),
+            ];
             Some((v, g))
         };
         let opts = LbfgsOptions {
@@ -158,7 +169,10 @@ mod tests {
             ..Default::default()
         };
         let m = minimize(f, &[-1.2, 1.0], &opts).unwrap();
-        assert!((m.x[0] - 1.0).abs() < 1e-5 && (m.x[1] - 1.0).abs() < 1e-5, "{m:?}");
+        assert!(
+            (m.x[0] - 1.0).abs() < 1e-5 && (m.x[1] - 1.0).abs() < 1e-5,
+            "{m:?}"
+        );
     }
 
     #[test]

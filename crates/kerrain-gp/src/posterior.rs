@@ -46,7 +46,12 @@ impl Posterior {
     /// training targets, from `diag(K^-1)` (RW06 eq. 5.12), with no refits.
     pub fn leave_one_out(&self, y: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let d = self.factor.inverse_diag();
-        let mean = y.iter().zip(&self.alpha).zip(&d).map(|((yi, a), di)| yi - a / di).collect();
+        let mean = y
+            .iter()
+            .zip(&self.alpha)
+            .zip(&d)
+            .map(|((yi, a), di)| yi - a / di)
+            .collect();
         let var = d.iter().map(|di| 1.0 / di).collect();
         (mean, var)
     }
@@ -69,12 +74,20 @@ impl Posterior {
         while start < m {
             let b = BLOCK.min(m - start);
             for c in 0..b {
-                let col = block.col_mut(c).try_as_col_major_mut().expect("contiguous column");
+                let col = block
+                    .col_mut(c)
+                    .try_as_col_major_mut()
+                    .expect("contiguous column");
                 cross(start + c, col.as_slice_mut());
             }
             let cols = block.as_ref().subcols(0, b);
             for c in 0..b {
-                let mean: f64 = cols.col(c).iter().zip(&self.alpha).map(|(k, a)| k * a).sum();
+                let mean: f64 = cols
+                    .col(c)
+                    .iter()
+                    .zip(&self.alpha)
+                    .map(|(k, a)| k * a)
+                    .sum();
                 out.mean.push(mean);
             }
             let reduction = self.factor.inv_quad_forms(cols);

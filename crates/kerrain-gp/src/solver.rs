@@ -53,7 +53,11 @@ pub enum SolverKind {
 }
 
 impl SolverKind {
-    pub fn factorize(self, cov: &dyn Covariance, par: Par) -> Result<Box<dyn Factorization>, GpError> {
+    pub fn factorize(
+        self,
+        cov: &dyn Covariance,
+        par: Par,
+    ) -> Result<Box<dyn Factorization>, GpError> {
         match self {
             SolverKind::Dense => Ok(Box::new(DenseFactor::new(cov, par)?)),
         }
@@ -84,7 +88,11 @@ impl DenseFactor {
     /// Factorises the lower triangle of `a` in place.
     pub fn from_lower(mut l: Mat<f64>, par: Par) -> Result<Self, GpError> {
         let n = l.nrows();
-        let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default()));
+        let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
+            n,
+            par,
+            Default::default(),
+        ));
         llt::factor::cholesky_in_place(
             l.as_mut(),
             Default::default(),
@@ -112,7 +120,12 @@ impl DenseFactor {
         let n = self.l.nrows();
         let mut out = Mat::<f64>::zeros(n, n);
         let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, self.par));
-        llt::inverse::inverse(out.as_mut(), self.l.as_ref(), self.par, MemStack::new(&mut mem));
+        llt::inverse::inverse(
+            out.as_mut(),
+            self.l.as_ref(),
+            self.par,
+            MemStack::new(&mut mem),
+        );
         for j in 0..n {
             for i in 0..j {
                 out[(i, j)] = out[(j, i)];
@@ -138,7 +151,11 @@ impl Factorization for DenseFactor {
     fn solve_in_place(&self, rhs: &mut [f64]) {
         let n = rhs.len();
         let mut col = faer::MatMut::from_column_major_slice_mut(rhs, n, 1);
-        faer::linalg::triangular_solve::solve_lower_triangular_in_place(self.l.as_ref(), col.as_mut(), self.par);
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+            self.l.as_ref(),
+            col.as_mut(),
+            self.par,
+        );
         faer::linalg::triangular_solve::solve_upper_triangular_in_place(
             self.l.as_ref().transpose(),
             col.as_mut(),
@@ -162,7 +179,11 @@ impl Factorization for DenseFactor {
 
     fn inv_quad_forms(&self, cross: MatRef<'_, f64>) -> Vec<f64> {
         let mut w = cross.to_owned();
-        faer::linalg::triangular_solve::solve_lower_triangular_in_place(self.l.as_ref(), w.as_mut(), self.par);
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+            self.l.as_ref(),
+            w.as_mut(),
+            self.par,
+        );
         (0..w.ncols())
             .map(|c| w.col(c).iter().map(|v| v * v).sum())
             .collect()
@@ -189,15 +210,19 @@ mod tests {
 
     #[test]
     fn dense_factor_solves_and_inverts() {
-        let cov = Toy((0..30).map(|i| [(i % 6) as f64 * 0.7, (i / 6) as f64 * 0.9]).collect());
+        let cov = Toy((0..30)
+            .map(|i| [(i % 6) as f64 * 0.7, (i / 6) as f64 * 0.9])
+            .collect());
         let f = DenseFactor::new(&cov, Par::Seq).unwrap();
         let n = cov.len();
         let b: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
         let mut x = b.clone();
         f.solve_in_place(&mut x);
-        for i in 0..n {
-            let r: f64 = (0..n).map(|j| (cov.k(i, j) + if i == j { 0.1 } else { 0.0 }) * x[j]).sum();
-            assert!((r - b[i]).abs() < 1e-10);
+        for (i, bi) in b.iter().enumerate() {
+            let r: f64 = (0..n)
+                .map(|j| (cov.k(i, j) + if i == j { 0.1 } else { 0.0 }) * x[j])
+                .sum();
+            assert!((r - bi).abs() < 1e-10);
         }
         let inv = f.inverse();
         let diag = f.inverse_diag();

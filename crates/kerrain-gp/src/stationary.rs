@@ -41,7 +41,9 @@ impl SeHyper {
         if !ok(self.signal_var) || !ok(self.length_scales[0]) || !ok(self.length_scales[1]) {
             return Err(GpError::InvalidParameter {
                 name: "hyperparameters",
-                reason: format!("signal variance and length-scales must be positive and finite: {self:?}"),
+                reason: format!(
+                    "signal variance and length-scales must be positive and finite: {self:?}"
+                ),
             });
         }
         if !(self.noise_var.is_finite() && self.noise_var >= 0.0) {
@@ -85,29 +87,61 @@ pub fn lml_from_factor(factor: &dyn Factorization, y: &[f64]) -> (f64, Vec<f64>)
     )
 }
 
-/// Log-space parameters `[ln sf, ln l1, ln l2, ln sn]` ↔ hyperparameters. The noise
-/// variance is `sn² + noise_floor`, so it can never reach zero (keeps K SPD on
-/// noise-free or duplicated data).
+/// Unconstrained parameters `[ln sf, t1, t2, ln sn]` ↔ hyperparameters.
+///
+/// The noise variance is `sn² + noise_floor`, so it never reaches zero (keeps K SPD on
+/// noise-free or duplicated data). Length-scales live in `[lo, hi]` through
+/// `ln l = ln lo + (ln hi - ln lo) sigmoid(t)`: interior optima are unchanged, but the
+/// degenerate optimum "l -> 0 along one axis, l -> inf along the other" of tiny data
+/// sets is bounded (sklearn bounds its kernels the same way, with fixed limits).
 #[derive(Clone, Copy, Debug)]
 pub struct LogParams {
     pub noise_floor: f64,
+    pub length_bounds: [f64; 2],
+}
+
+fn sigmoid(t: f64) -> f64 {
+    1.0 / (1.0 + (-t).exp())
 }
 
 impl LogParams {
+    fn log_span(&self) -> (f64, f64) {
+        let lo = self.length_bounds[0].ln();
+        (lo, self.length_bounds[1].ln() - lo)
+    }
+
+    fn length(&self, t: f64) -> f64 {
+        let (lo, span) = self.log_span();
+        (lo + span * sigmoid(t)).exp()
+    }
+
+    /// `d ln l / d t`.
+    fn dlog_length(&self, t: f64) -> f64 {
+        let s = sigmoid(t);
+        self.log_span().1 * s * (1.0 - s)
+    }
+
     pub fn hyper(&self, t: &[f64]) -> SeHyper {
         SeHyper {
             signal_var: (2.0 * t[0]).exp(),
-            length_scales: [t[1].exp(), t[2].exp()],
+            length_scales: [self.length(t[1]), self.length(t[2])],
             noise_var: (2.0 * t[3]).exp() + self.noise_floor,
         }
     }
 
     pub fn theta(&self, h: &SeHyper) -> [f64; 4] {
+        let (lo, span) = self.log_span();
+        let t = |l: f64| {
+            let s = ((l.ln() - lo) / span).clamp(1e-9, 1.0 - 1e-9);
+            (s / (1.0 - s)).ln()
+        };
         [
             0.5 * h.signal_var.ln(),
-            h.length_scales[0].ln(),
-            h.length_scales[1].ln(),
-            0.5 * (h.noise_var - self.noise_floor).max(self.noise_floor.max(1e-300)).ln(),
+            t(h.length_scales[0]),
+            t(h.length_scales[1]),
+            0.5 * (h.noise_var - self.noise_floor)
+                .max(self.noise_floor.max(1e-300))
+                .ln(),
         ]
     }
 }
@@ -127,6 +161,7 @@ pub fn lml_and_gradient(
     let [l1, l2] = hyper.length_scales;
     let mut grad = [0.0; 4];
     let sn2_free = (2.0 * theta[3]).exp();
+    let (dl1, dl2) = (params.dlog_length(theta[1]), params.dlog_length(theta[2]));
     factor.for_each_inverse_entry(&mut |i, j, kinv| {
         let w = alpha[i] * alpha[j] - kinv;
         let w = if i == j { 0.5 * w } else { w }; // the pair stands for (i,j) and (j,i)
@@ -134,8 +169,8 @@ pub fn lml_and_gradient(
         let dy = xy[i][1] - xy[j][1];
         let kf = hyper.k([dx, dy]);
         grad[0] += w * 2.0 * kf;
-        grad[1] += w * kf * (dx / l1).powi(2);
-        grad[2] += w * kf * (dy / l2).powi(2);
+        grad[1] += w * kf * (dx / l1).powi(2) * dl1;
+        grad[2] += w * kf * (dy / l2).powi(2) * dl2;
         if i == j {
             grad[3] += w * 2.0 * sn2_free;
         }
@@ -154,6 +189,10 @@ pub struct StationaryFitOptions {
     pub seed: u64,
     /// Noise variance floor relative to the variance of `y`.
     pub noise_floor_rel: f64,
+    /// Length-scale bounds: this many point spacings ...
+    pub min_length_spacings: f64,
+    /// ... to this many times the diagonal of the data's bounding box.
+    pub max_length_extents: f64,
     pub lbfgs: LbfgsOptions,
 }
 
@@ -164,6 +203,8 @@ impl Default for StationaryFitOptions {
             max_points: 2000,
             seed: 0x6b65_7272_6169_6e00,
             noise_floor_rel: 1e-6,
+            min_length_spacings: 0.1,
+            max_length_extents: 100.0,
             lbfgs: LbfgsOptions::default(),
         }
     }
@@ -209,6 +250,22 @@ pub fn default_starts(xy: &[Xy], y: &[f64], spacing: f64) -> Vec<SeHyper> {
     ]
 }
 
+/// `[min_length_spacings * spacing, max_length_extents * extent]`.
+pub fn length_bounds(xy: &[Xy], spacing: f64, opts: &StationaryFitOptions) -> [f64; 2] {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in xy {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]).max(spacing);
+    [
+        opts.min_length_spacings * spacing,
+        opts.max_length_extents * extent,
+    ]
+}
+
 /// A seeded subset of `0..n` of size `k` (partial Fisher–Yates with splitmix64), sorted.
 pub fn seeded_subset(n: usize, k: usize, seed: u64) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..n).collect();
@@ -242,7 +299,10 @@ pub fn fit_stationary(
     par: Par,
 ) -> Result<StationaryFit, GpError> {
     if xy.len() < 3 {
-        return Err(GpError::TooFewPoints { needed: 3, got: xy.len() });
+        return Err(GpError::TooFewPoints {
+            needed: 3,
+            got: xy.len(),
+        });
     }
     let subset = seeded_subset(xy.len(), opts.max_points, opts.seed);
     let (sx, sy): (Vec<Xy>, Vec<f64>) = subset.iter().map(|&i| (xy[i], y[i])).unzip();
@@ -251,6 +311,7 @@ pub fn fit_stationary(
     let var = sy.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
     let params = LogParams {
         noise_floor: opts.noise_floor_rel * var.max(1e-12),
+        length_bounds: length_bounds(&sx, spacing, opts),
     };
     let starts = if opts.starts.is_empty() {
         default_starts(&sx, &sy, spacing)
@@ -280,7 +341,8 @@ pub fn fit_stationary(
             best = Some(fit);
         }
     }
-    let mut best = best.ok_or_else(|| GpError::Learning("the LML could not be evaluated at any start".into()))?;
+    let mut best = best
+        .ok_or_else(|| GpError::Learning("the LML could not be evaluated at any start".into()))?;
     best.evaluations = evaluations;
     Ok(best)
 }
@@ -290,8 +352,18 @@ mod tests {
     use super::*;
 
     fn data() -> (Vec<Xy>, Vec<f64>) {
-        let xy: Vec<Xy> = (0..60).map(|i| [(i % 8) as f64 * 0.9 + 0.1 * (i as f64).sin(), (i / 8) as f64 * 1.1]).collect();
-        let y: Vec<f64> = xy.iter().map(|p| (0.5 * p[0]).sin() + 0.3 * p[1] + 0.05 * (7.0 * p[0]).cos()).collect();
+        let xy: Vec<Xy> = (0..60)
+            .map(|i| {
+                [
+                    (i % 8) as f64 * 0.9 + 0.1 * (i as f64).sin(),
+                    (i / 8) as f64 * 1.1,
+                ]
+            })
+            .collect();
+        let y: Vec<f64> = xy
+            .iter()
+            .map(|p| (0.5 * p[0]).sin() + 0.3 * p[1] + 0.05 * (7.0 * p[0]).cos())
+            .collect();
         let m = y.iter().sum::<f64>() / y.len() as f64;
         (xy, y.iter().map(|v| v - m).collect())
     }
@@ -299,7 +371,10 @@ mod tests {
     #[test]
     fn lml_gradient_matches_central_differences() {
         let (xy, y) = data();
-        let params = LogParams { noise_floor: 1e-8 };
+        let params = LogParams {
+            noise_floor: 1e-8,
+            length_bounds: [0.05, 500.0],
+        };
         let theta = [0.1, 0.4, -0.2, -1.5];
         let (_, g) = lml_and_gradient(&xy, &y, &theta, params, Par::Seq).unwrap();
         for k in 0..4 {
@@ -312,7 +387,11 @@ mod tests {
             let fm = lml_and_gradient(&xy, &y, &tm, params, Par::Seq).unwrap().0;
             let fd = (fp - fm) / (2.0 * h);
             let rel = (fd - g[k]).abs() / fd.abs().max(1e-8);
-            assert!(rel < 1e-6, "component {k}: analytic {} vs fd {fd} (rel {rel:e})", g[k]);
+            assert!(
+                rel < 1e-6,
+                "component {k}: analytic {} vs fd {fd} (rel {rel:e})",
+                g[k]
+            );
         }
     }
 
@@ -320,10 +399,19 @@ mod tests {
     fn fit_increases_lml_over_every_start() {
         let (xy, y) = data();
         let fit = fit_stationary(&xy, &y, 1.0, &StationaryFitOptions::default(), Par::Seq).unwrap();
-        let params = LogParams { noise_floor: 1e-6 * y.iter().map(|v| v * v).sum::<f64>() / y.len() as f64 };
+        let params = LogParams {
+            noise_floor: 1e-6 * y.iter().map(|v| v * v).sum::<f64>() / y.len() as f64,
+            length_bounds: length_bounds(&xy, 1.0, &StationaryFitOptions::default()),
+        };
         for s in default_starts(&xy, &y, 1.0) {
-            let start = lml_and_gradient(&xy, &y, &params.theta(&s), params, Par::Seq).unwrap().0;
-            assert!(fit.lml >= start - 1e-9, "fit {} below start {start}", fit.lml);
+            let start = lml_and_gradient(&xy, &y, &params.theta(&s), params, Par::Seq)
+                .unwrap()
+                .0;
+            assert!(
+                fit.lml >= start - 1e-9,
+                "fit {} below start {start}",
+                fit.lml
+            );
         }
     }
 

@@ -1,1 +1,253 @@
+//! One interface over every method kerrain offers: the paper's GP variants and the
+//! interpolation baselines. A caller (a tile, the `predict` command, an experiment)
+//! hands over training points and query locations and gets means and, for the GP
+//! methods, latent variances back.
+//!
+//! Scale-free defaults: lengths the user does not set derive from the training set's
+//! median nearest-neighbour spacing `s` (see [`ModelConfig`]). Coordinates are shifted
+//! to a local origin (the centre of the training bounding box) before any kernel is
+//! evaluated, so UTM-sized offsets cost no precision.
 
+mod config;
+mod method;
+
+pub use config::{AdaptationConfig, ConfigError, ModelConfig, PredictionConfig, StationaryConfig};
+pub use kerrain_gp::{AdaptationTrace, KernelField, SeHyper, StationaryFit};
+pub use method::Method;
+
+use faer::Par;
+use kerrain_geom::{median_spacing, GridIndex, Xy};
+use kerrain_gp::adapt::{adapt_kernels, AdaptationParams};
+use kerrain_gp::nonstationary::KernelAveraging;
+use kerrain_gp::stationary::{fit_stationary, lml_from_factor, StationaryFitOptions};
+use kerrain_gp::{GpError, NonStationaryCov, Posterior, SeCov, SolverKind};
+use kerrain_interp::{Idw, Interpolator, Nearest, Tin};
+use thiserror::Error;
+
+/// Errors of the model layer.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    #[error("need at least 3 training points, got {0}")]
+    TooFewPoints(usize),
+    #[error("all training points lie at one x, y location; no surface can be fitted")]
+    Degenerate,
+    #[error("training point {index} has a non-finite coordinate")]
+    NonFinite { index: usize },
+    #[error(transparent)]
+    Gp(#[from] GpError),
+}
+
+/// Training points in a local frame, with the derived quantities every method needs.
+pub struct TrainingSet {
+    origin: Xy,
+    index: GridIndex,
+    z: Vec<f64>,
+    mean: f64,
+    spacing: f64,
+    extent: f64,
+}
+
+impl TrainingSet {
+    /// `points` are absolute `x, y, z`.
+    pub fn new(points: &[[f64; 3]]) -> Result<Self, ModelError> {
+        if points.len() < 3 {
+            return Err(ModelError::TooFewPoints(points.len()));
+        }
+        if let Some(index) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+            return Err(ModelError::NonFinite { index });
+        }
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+        let xy: Vec<Xy> = points
+            .iter()
+            .map(|p| [p[0] - origin[0], p[1] - origin[1]])
+            .collect();
+        let spacing = median_spacing(&xy).ok_or(ModelError::Degenerate)?;
+        let z: Vec<f64> = points.iter().map(|p| p[2]).collect();
+        let mean = z.iter().sum::<f64>() / z.len() as f64;
+        Ok(Self {
+            origin,
+            index: GridIndex::new(&xy, spacing),
+            z,
+            mean,
+            spacing,
+            extent: (hi[0] - lo[0]).hypot(hi[1] - lo[1]),
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.z.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.z.is_empty()
+    }
+
+    /// Median nearest-neighbour distance (m).
+    pub fn spacing(&self) -> f64 {
+        self.spacing
+    }
+
+    pub fn local(&self, q: Xy) -> Xy {
+        [q[0] - self.origin[0], q[1] - self.origin[1]]
+    }
+
+    fn centred(&self) -> Vec<f64> {
+        self.z.iter().map(|v| v - self.mean).collect()
+    }
+}
+
+/// What a GP method learned, for reports and figures.
+#[derive(Clone, Debug)]
+pub struct GpDiagnostics {
+    pub hyper: SeHyper,
+    /// LML of the final model on all training points.
+    pub lml: f64,
+    pub trace: Option<AdaptationTrace>,
+    pub field: Option<KernelField>,
+}
+
+/// Predictions at the query points, in query order.
+#[derive(Clone, Debug)]
+pub struct ModelOutput {
+    pub mean: Vec<f64>,
+    /// Latent variance (of the terrain height); `None` for the baselines.
+    pub var: Option<Vec<f64>>,
+    /// Learned measurement noise variance (add it for the variance of a new measurement).
+    pub noise_var: Option<f64>,
+    pub gp: Option<GpDiagnostics>,
+}
+
+/// Learns the stationary hyperparameters (or takes the configured fixed ones).
+pub fn learn_stationary(
+    train: &TrainingSet,
+    cfg: &ModelConfig,
+) -> Result<StationaryFit, ModelError> {
+    let xy = train.index.points();
+    let y = train.centred();
+    if let Some(hyper) = cfg.stationary.fixed {
+        let cov = SeCov { xy, hyper };
+        let factor = SolverKind::Dense.factorize(&cov, Par::Seq)?;
+        return Ok(StationaryFit {
+            hyper,
+            lml: lml_from_factor(factor.as_ref(), &y).0,
+            points_used: xy.len(),
+            evaluations: 1,
+        });
+    }
+    let opts = StationaryFitOptions {
+        max_points: cfg.stationary.max_points,
+        ..Default::default()
+    };
+    Ok(fit_stationary(xy, &y, train.spacing, &opts, Par::Seq)?)
+}
+
+/// Predicts at absolute `queries` with `method`. GP methods use `fit` when given (it
+/// must come from [`learn_stationary`] on the same set and config), else learn it.
+pub fn predict(
+    train: &TrainingSet,
+    fit: Option<&StationaryFit>,
+    queries: &[Xy],
+    method: Method,
+    cfg: &ModelConfig,
+) -> Result<ModelOutput, ModelError> {
+    let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
+    let baseline = |m: Vec<f64>| ModelOutput {
+        mean: m,
+        var: None,
+        noise_var: None,
+        gp: None,
+    };
+    let (index, z) = (&train.index, &train.z);
+    match method {
+        Method::Tin => return Ok(baseline(Tin::new(index, z).predict(&local))),
+        Method::Idw => return Ok(baseline(Idw::new(index, z).predict(&local))),
+        Method::Nearest => return Ok(baseline(Nearest::new(index, z).predict(&local))),
+        _ => {}
+    }
+    let learned;
+    let fit = match fit {
+        Some(f) => f,
+        None => {
+            learned = learn_stationary(train, cfg)?;
+            &learned
+        }
+    };
+    let hyper = fit.hyper;
+    let y = train.centred();
+    let xy = index.points();
+    let (pred, lml, trace, field) = match method.adaptation_rule() {
+        None => {
+            let cov = SeCov { xy, hyper };
+            let posterior = Posterior::new(SolverKind::Dense.factorize(&cov, Par::Seq)?, &y);
+            let lml = lml_from_factor(posterior.factor(), &y).0;
+            let pred = posterior.predict(
+                local.len(),
+                |q, out| {
+                    for (j, o) in out.iter_mut().enumerate() {
+                        *o = hyper.k([local[q][0] - xy[j][0], local[q][1] - xy[j][1]]);
+                    }
+                },
+                |_| hyper.signal_var,
+            );
+            (pred, lml, None, None)
+        }
+        Some(rule) => {
+            let a = &cfg.adaptation;
+            let s = train.spacing;
+            let params = AdaptationParams {
+                rule,
+                sigma_min: a
+                    .sigma_min
+                    .unwrap_or(AdaptationConfig::SIGMA_MIN_SPACINGS * s),
+                sigma_max: a
+                    .sigma_max
+                    .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * s),
+                max_iterations: a.max_iterations,
+                tolerance: a.tolerance,
+                gradient_radius: a.gradient_window * s,
+                learning_rate: a.learning_rate,
+                min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
+                max_std: train.extent.max(s),
+            };
+            let adapted = adapt_kernels(index, &y, &hyper, &params, SolverKind::Dense, Par::Seq)?;
+            let averaging = KernelAveraging::new(
+                index,
+                &adapted.field,
+                cfg.prediction.kernel_averaging_std * s,
+                PredictionConfig::COINCIDE_SPACINGS * s,
+            );
+            let cov = NonStationaryCov::new(xy, &adapted.field, hyper.signal_var, hyper.noise_var);
+            let pred = adapted.posterior.predict(
+                local.len(),
+                |q, out| {
+                    let sq = averaging.kernel_at(local[q]);
+                    let qq = sq.det().sqrt().sqrt();
+                    for (j, o) in out.iter_mut().enumerate() {
+                        *o = cov.cross(local[q], &sq, qq, j);
+                    }
+                },
+                |_| hyper.signal_var,
+            );
+            (pred, adapted.lml, Some(adapted.trace), Some(adapted.field))
+        }
+    };
+    Ok(ModelOutput {
+        mean: pred.mean.iter().map(|m| m + train.mean).collect(),
+        var: Some(pred.var),
+        noise_var: Some(hyper.noise_var),
+        gp: Some(GpDiagnostics {
+            hyper,
+            lml,
+            trace,
+            field,
+        }),
+    })
+}

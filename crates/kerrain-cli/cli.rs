@@ -1,0 +1,86 @@
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+use kerrain_model::Method;
+
+/// Terrain elevation and variance from laser points by adaptive non-stationary GP
+/// regression (Lang, Plagemann & Burgard, RSS 2007).
+#[derive(Parser, Debug)]
+#[command(name = "kerrain", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Learn from TRAIN (x y z) and predict mean and variance at QUERY (x y).
+    Predict(PredictArgs),
+    /// Run one of the paper's experiments and write its tables.
+    Experiment(ExperimentArgs),
+    /// Write a synthetic terrain with ground truth.
+    Synth(SynthArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct PredictArgs {
+    /// Training points: whitespace-separated `x y z`, `#` comments, extra columns ignored.
+    #[arg(long)]
+    pub train: PathBuf,
+    /// Query locations: `x y`, extra columns ignored.
+    #[arg(long)]
+    pub at: PathBuf,
+    /// Output: `x y mean variance`, one line per query, in query order.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// standard, direct-inverse, bounded-linear, bounded-inverse, tin, idw or nearest.
+    #[arg(long, default_value = "bounded-linear")]
+    pub method: Method,
+    /// Model file (TOML), e.g. configs/paper-synthetic.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Report the variance of a new measurement (adds the learned noise variance).
+    #[arg(long)]
+    pub with_noise: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ExperimentArgs {
+    /// Which experiment: `paper-fig3`.
+    pub name: String,
+    /// Seeds per setting.
+    #[arg(long, default_value_t = 10)]
+    pub seeds: u64,
+    /// Directory for the markdown and CSV results.
+    #[arg(long, default_value = "docs/results")]
+    pub out_dir: PathBuf,
+    /// Model file (TOML).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Comma-separated methods (default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<Method>,
+    /// Comma-separated noise standard deviations (default: the paper's).
+    #[arg(long, value_delimiter = ',')]
+    pub noises: Vec<f64>,
+    /// Comma-separated removed fractions (default: 0, 0.15, 0.30).
+    #[arg(long, value_delimiter = ',')]
+    pub removed: Vec<f64>,
+}
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Which terrain: `paper` (the paper's Fig. 2 artificial terrain).
+    pub scene: String,
+    /// White-noise standard deviation added to the heights.
+    #[arg(long, default_value_t = 0.3)]
+    pub noise: f64,
+    /// Fraction of cells removed at random.
+    #[arg(long, default_value_t = 0.0)]
+    pub removed: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory: train.xyz, grid.xyz (x y true-z), removed.txt.
+    #[arg(long)]
+    pub out: PathBuf,
+}

@@ -1,0 +1,26 @@
+//! Reading model files.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use kerrain_model::ModelConfig;
+
+/// The model configuration in `path`, or the defaults. Errors name the file and, from
+/// the TOML parser, the line and key.
+pub fn load(path: Option<&Path>) -> Result<ModelConfig> {
+    let Some(path) = path else {
+        return Ok(ModelConfig::default());
+    };
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read config", path.display()))?;
+    let cfg: ModelConfig = toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {}",
+            path.display(),
+            e.to_string().replace('\n', " ").trim()
+        )
+    })?;
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(cfg)
+}

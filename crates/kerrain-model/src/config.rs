@@ -1,0 +1,161 @@
+//! Model configuration: the `[stationary]`, `[adaptation]` and `[prediction]` tables of
+//! a model file such as `configs/paper-synthetic.toml`. Unknown keys are rejected.
+//! Lengths are metres unless the name says "spacings" (multiples of the training set's
+//! median nearest-neighbour distance `s`).
+
+use kerrain_gp::{LearningRate, SeHyper};
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    #[serde(default)]
+    pub stationary: StationaryConfig,
+    #[serde(default)]
+    pub adaptation: AdaptationConfig,
+    #[serde(default)]
+    pub prediction: PredictionConfig,
+}
+
+/// Learning the stationary GP.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StationaryConfig {
+    /// Learn hyperparameters on at most this many points (a seeded random subset).
+    pub max_points: usize,
+    /// Skip learning and use these (`signal_var`, `length_scales`, `noise_var`).
+    pub fixed: Option<SeHyper>,
+}
+
+impl Default for StationaryConfig {
+    fn default() -> Self {
+        Self {
+            max_points: 2000,
+            fixed: None,
+        }
+    }
+}
+
+/// Algorithm 1.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdaptationConfig {
+    /// Smallest kernel standard deviation (m). Default `0.001 s`.
+    pub sigma_min: Option<f64>,
+    /// Largest kernel standard deviation (m). Default `5 s`.
+    pub sigma_max: Option<f64>,
+    pub max_iterations: usize,
+    /// Stop when no kernel changes by more than this (relative Frobenius norm).
+    pub tolerance: f64,
+    /// Radius of the plane fit for gradients (spacings).
+    pub gradient_window: f64,
+    pub learning_rate: LearningRate,
+}
+
+impl AdaptationConfig {
+    /// The default bounds are the paper's artificial-terrain settings (sigma_min 0.001,
+    /// sigma_max 5 on a unit grid) expressed in point spacings, so `predict` behaves the
+    /// same on data of any scale.
+    pub const SIGMA_MIN_SPACINGS: f64 = 0.001;
+    pub const SIGMA_MAX_SPACINGS: f64 = 5.0;
+}
+
+impl Default for AdaptationConfig {
+    fn default() -> Self {
+        Self {
+            sigma_min: None,
+            sigma_max: None,
+            max_iterations: 5,
+            tolerance: 0.01,
+            gradient_window: 2.5,
+            learning_rate: LearningRate::default(),
+        }
+    }
+}
+
+/// Prediction at unseen points.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictionConfig {
+    /// Std of the Gaussian weights that average training kernels at a query (spacings).
+    pub kernel_averaging_std: f64,
+}
+
+impl PredictionConfig {
+    /// A query closer than this to a training point takes its kernel (spacings).
+    pub const COINCIDE_SPACINGS: f64 = 1e-6;
+}
+
+impl Default for PredictionConfig {
+    fn default() -> Self {
+        Self {
+            kernel_averaging_std: 1.5,
+        }
+    }
+}
+
+/// A configuration value that cannot be used, by its dotted key.
+#[derive(Debug, thiserror::Error)]
+#[error("invalid `{key}`: {reason}")]
+pub struct ConfigError {
+    pub key: &'static str,
+    pub reason: String,
+}
+
+impl ModelConfig {
+    /// Checks values the TOML types allow but the model cannot use.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let err = |key, reason: String| Err(ConfigError { key, reason });
+        let a = &self.adaptation;
+        for (key, v) in [
+            ("adaptation.sigma_min", a.sigma_min),
+            ("adaptation.sigma_max", a.sigma_max),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    return err(key, format!("must be a positive length in metres, got {v}"));
+                }
+            }
+        }
+        if let (Some(lo), Some(hi)) = (a.sigma_min, a.sigma_max) {
+            if lo > hi {
+                return err(
+                    "adaptation.sigma_min",
+                    format!("{lo} is larger than adaptation.sigma_max {hi}"),
+                );
+            }
+        }
+        if a.max_iterations == 0 {
+            return err("adaptation.max_iterations", "must be at least 1".into());
+        }
+        if a.tolerance.is_nan() || a.tolerance < 0.0 {
+            return err(
+                "adaptation.tolerance",
+                format!("must be >= 0, got {}", a.tolerance),
+            );
+        }
+        if !(a.gradient_window > 0.0 && a.gradient_window.is_finite()) {
+            return err(
+                "adaptation.gradient_window",
+                format!("must be positive, got {}", a.gradient_window),
+            );
+        }
+        if !(a.learning_rate.slope.is_finite() && a.learning_rate.offset.is_finite()) {
+            return err(
+                "adaptation.learning_rate",
+                "slope and offset must be finite".into(),
+            );
+        }
+        let k = self.prediction.kernel_averaging_std;
+        if !(k > 0.0 && k.is_finite()) {
+            return err(
+                "prediction.kernel_averaging_std",
+                format!("must be positive, got {k}"),
+            );
+        }
+        if self.stationary.max_points < 3 {
+            return err("stationary.max_points", "must be at least 3".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The bundled example: the paper's artificial terrain with noise 0.3 and 15 % of the
+# cells removed, predicted by the adaptive GP (Bounded Linear) and the stationary GP,
+# scored against the noise-free truth. Output in out/example/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --quiet
+k=target/release/kerrain
+dir=out/example
+$k synth paper --noise 0.3 --removed 0.15 --seed 1 --out "$dir"
+for m in standard bounded-linear tin; do
+  $k predict --train "$dir/train.xyz" --at "$dir/grid.xyz" --out "$dir/$m.txt" \
+    --method "$m" --config configs/paper-synthetic.toml
+  # grid.xyz holds the truth in column 3; the prediction's mean is column 3 too.
+  paste <(grep -v '^#' "$dir/grid.xyz") <(grep -v '^#' "$dir/$m.txt") |
+    awk -v m="$m" '{ e = $6 - $3; s += e * e; n++ } END { printf "%-15s MSE against truth at all %d cells: %.4f\n", m, n, s / n }'
+done
+echo "predictions (x y mean variance) in $dir/"
