@@ -24,11 +24,15 @@ pub mod nonstationary;
 pub mod optimize;
 pub mod posterior;
 pub mod solver;
+pub mod sparse;
 pub mod stationary;
+pub mod taper;
 
 pub use adapt::{AdaptationParams, AdaptationRule, AdaptationTrace, LearningRate};
 pub use error::GpError;
 pub use nonstationary::{KernelAveraging, KernelField, NonStationaryCov};
 pub use posterior::{Posterior, Prediction};
 pub use solver::{Covariance, DenseFactor, Factorization, SolverKind};
+pub use sparse::SparseFactor;
 pub use stationary::{SeCov, SeHyper, StationaryFit, StationaryFitOptions};
+pub use taper::{wendland, Tapered};

@@ -23,6 +23,11 @@ pub trait Covariance: Sync {
     fn k(&self, i: usize, j: usize) -> f64;
     /// Noise variance added on the diagonal.
     fn noise_var(&self) -> f64;
+    /// Training locations and the radius beyond which `k` is exactly zero, for
+    /// compactly supported (tapered) covariances; `None` for global ones.
+    fn support(&self) -> Option<(&[kerrain_geom::Xy], f64)> {
+        None
+    }
 }
 
 /// A factorised `K + sigma_n² I`.
@@ -37,8 +42,9 @@ pub trait Factorization: Send + Sync {
     fn solve_in_place(&self, rhs: &mut [f64]);
     /// `diag((K + sigma_n² I)^-1)`.
     fn inverse_diag(&self) -> Vec<f64>;
-    /// Calls `f(i, j, (K^-1)_ij)` for `j <= i` on every pair where the covariance may be
-    /// nonzero (all pairs for a dense factor). Used for the LML gradient's trace term.
+    /// Calls `f(i, j, (K^-1)_ij)` once for each unordered pair `{i, j}` (and each `i = j`)
+    /// where the covariance may be nonzero (all pairs for a dense factor). Used for the
+    /// LML gradient's trace term.
     fn for_each_inverse_entry(&self, f: &mut dyn FnMut(usize, usize, f64));
     /// For each column `k` of the `n x m` matrix `cross`: `k^T (K + sigma_n² I)^-1 k`.
     fn inv_quad_forms(&self, cross: MatRef<'_, f64>) -> Vec<f64>;
@@ -47,9 +53,11 @@ pub trait Factorization: Send + Sync {
 /// Which factorisation to use.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum SolverKind {
-    /// Dense Cholesky (faer), exact. O(n²) memory, O(n³) time.
+    /// Dense Cholesky (faer), exact. O(n²) memory, O(n³) time. The reference.
     #[default]
     Dense,
+    /// Supernodal sparse Cholesky (faer, AMD) of a compactly supported covariance.
+    Sparse,
 }
 
 impl SolverKind {
@@ -60,6 +68,7 @@ impl SolverKind {
     ) -> Result<Box<dyn Factorization>, GpError> {
         match self {
             SolverKind::Dense => Ok(Box::new(DenseFactor::new(cov, par)?)),
+            SolverKind::Sparse => Ok(Box::new(crate::sparse::SparseFactor::new(cov, par)?)),
         }
     }
 }

@@ -1,0 +1,413 @@
+//! Sparse Cholesky of a compactly supported covariance (faer, supernodal, AMD ordering)
+//! with selected inversion.
+//!
+//! Assembly finds the pairs within the support radius through a [`GridIndex`]. The
+//! factor is of `P (K + sigma_n² I) Pᵀ` for faer's fill-reducing permutation `P`.
+//!
+//! Selected inversion (Takahashi's recurrence, supernode by supernode from the last):
+//! with the block column `[L_ss; L_Ps]` of supernode `s` and `W = L_Ps L_ss⁻¹`,
+//! `Z_Ps = -Z_PP W` and `Z_ss = L_ss⁻ᵀ L_ss⁻¹ - Z_Psᵀ W`, where `Z = K⁻¹`. `Z_PP` lies on the
+//! factor's pattern, already computed, so the whole of `Z` on that pattern costs about
+//! as much as the factorisation — `diag(K⁻¹)` and the LML gradient's trace term come
+//! without any dense inverse.
+
+use std::sync::OnceLock;
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymbolicCholeskyRaw, SymmetricOrdering,
+};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Conj, Mat, MatMut, MatRef, Par, Side};
+use kerrain_geom::GridIndex;
+
+use crate::solver::{Covariance, Factorization};
+use crate::GpError;
+
+/// Supernodal Cholesky factor of a sparse covariance.
+pub struct SparseFactor {
+    symbolic: SymbolicCholesky<usize>,
+    values: Vec<f64>,
+    /// `fwd[p]` = original index of permuted position `p`.
+    fwd: Vec<usize>,
+    log_det: f64,
+    nnz_lower: usize,
+    par: Par,
+    inverse: OnceLock<Vec<f64>>,
+}
+
+impl SparseFactor {
+    /// Assembles and factorises. `cov.support()` must give the compact support.
+    pub fn new(cov: &dyn Covariance, par: Par) -> Result<Self, GpError> {
+        let (xy, radius) = cov.support().ok_or(GpError::InvalidParameter {
+            name: "solver",
+            reason: "the sparse solver needs a compactly supported (tapered) covariance".into(),
+        })?;
+        let n = cov.len();
+        let index = GridIndex::new(xy, radius);
+        let noise = cov.noise_var();
+        let mut triplets = Vec::new();
+        for j in 0..n {
+            index.for_each_within(xy[j], radius, |i, _| {
+                if i > j {
+                    let v = cov.k(i, j);
+                    if v != 0.0 {
+                        triplets.push(Triplet::new(i, j, v));
+                    }
+                } else if i == j {
+                    triplets.push(Triplet::new(j, j, cov.k(j, j) + noise));
+                }
+            });
+        }
+        let nnz_lower = triplets.len();
+        let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets)
+            .map_err(|e| GpError::Learning(format!("sparse assembly failed: {e:?}")))?;
+        Self::from_lower(a.as_ref(), nnz_lower, par)
+    }
+
+    fn from_lower(
+        a: faer::sparse::SparseColMatRef<'_, usize, f64>,
+        nnz_lower: usize,
+        par: Par,
+    ) -> Result<Self, GpError> {
+        let n = a.nrows();
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        let symbolic =
+            factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
+                .map_err(|e| GpError::Learning(format!("symbolic factorisation failed: {e:?}")))?;
+        let mut values = vec![0.0; symbolic.len_val()];
+        let mut mem =
+            MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
+        symbolic
+            .factorize_numeric_llt(
+                &mut values,
+                a,
+                Side::Lower,
+                LltRegularization::default(),
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .map_err(|e| match e {
+                faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+                    GpError::NotPositiveDefinite { pivot: index, n }
+                }
+            })?;
+        let fwd = match symbolic.perm() {
+            Some(p) => p.arrays().0.to_vec(),
+            None => (0..n).collect(),
+        };
+        let mut this = Self {
+            symbolic,
+            values,
+            fwd,
+            log_det: 0.0,
+            nnz_lower,
+            par,
+            inverse: OnceLock::new(),
+        };
+        let mut log_det = 0.0;
+        this.for_each_supernode(|_, start, ncols, _, l| {
+            for c in 0..ncols {
+                log_det += 2.0 * l[(c, c)].ln();
+            }
+            let _ = start;
+        });
+        this.log_det = log_det;
+        Ok(this)
+    }
+
+    /// Stored entries in the lower triangle of `K` (including the diagonal).
+    pub fn nnz_lower(&self) -> usize {
+        self.nnz_lower
+    }
+
+    /// Stored entries of the factor `L`.
+    pub fn nnz_factor(&self) -> usize {
+        self.values.len()
+    }
+
+    fn supernodal(
+        &self,
+    ) -> &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize> {
+        match self.symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(s) => s,
+            SymbolicCholeskyRaw::Simplicial(_) => {
+                unreachable!("supernodal factorisation was forced")
+            }
+        }
+    }
+
+    /// Calls `f(s, start, ncols, pattern, block)` for each supernode, where `block` is the
+    /// `(ncols + pattern.len()) x ncols` block column of `L`.
+    fn for_each_supernode(
+        &self,
+        mut f: impl FnMut(usize, usize, usize, &[usize], MatRef<'_, f64>),
+    ) {
+        let sym = self.supernodal();
+        let begin = sym.supernode_begin();
+        let end = sym.supernode_end();
+        let ptr = sym.col_ptr_for_val();
+        for s in 0..sym.n_supernodes() {
+            let (start, ncols) = (begin[s], end[s] - begin[s]);
+            let pattern = sym.supernode(s).pattern();
+            let block = MatRef::from_column_major_slice(
+                &self.values[ptr[s]..ptr[s + 1]],
+                ncols + pattern.len(),
+                ncols,
+            );
+            f(s, start, ncols, pattern, block);
+        }
+    }
+
+    /// `Z = (P K Pᵀ)⁻¹` on the factor's pattern, laid out like the factor's values.
+    fn selected_inverse(&self) -> &[f64] {
+        self.inverse.get_or_init(|| {
+            let sym = self.supernodal();
+            let begin = sym.supernode_begin();
+            let end = sym.supernode_end();
+            let ptr = sym.col_ptr_for_val();
+            let ns = sym.n_supernodes();
+            let n = self.fwd.len();
+            let mut owner = vec![0usize; n];
+            for s in 0..ns {
+                owner[begin[s]..end[s]].fill(s);
+            }
+            let mut z = vec![0.0; self.values.len()];
+            for s in (0..ns).rev() {
+                let (start, ncols) = (begin[s], end[s] - begin[s]);
+                let pattern = sym.supernode(s).pattern();
+                let np = pattern.len();
+                let nrows = ncols + np;
+                let l =
+                    MatRef::from_column_major_slice(&self.values[ptr[s]..ptr[s + 1]], nrows, ncols);
+                let lss = l.subrows(0, ncols);
+                // L_ss⁻¹ (dense lower-triangular inverse of the diagonal block).
+                let mut lss_inv = Mat::<f64>::identity(ncols, ncols);
+                faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+                    lss,
+                    lss_inv.as_mut(),
+                    Par::Seq,
+                );
+                // W = L_Ps L_ss⁻¹.
+                let w = l.subrows(ncols, np) * lss_inv.as_ref();
+                // Gather Z_PP from supernodes already done.
+                let mut zpp = Mat::<f64>::zeros(np, np);
+                for b in 0..np {
+                    let j = pattern[b];
+                    let t = owner[j];
+                    let (tstart, tncols) = (begin[t], end[t] - begin[t]);
+                    let tpat = sym.supernode(t).pattern();
+                    let tnrows = tncols + tpat.len();
+                    let col = j - tstart;
+                    let zt = &z[ptr[t]..ptr[t + 1]];
+                    for a in b..np {
+                        let i = pattern[a];
+                        let row = if i < tstart + tncols {
+                            i - tstart
+                        } else {
+                            tncols
+                                + tpat
+                                    .binary_search(&i)
+                                    .expect("Z_PP lies on the factor's pattern")
+                        };
+                        let v = zt[col * tnrows + row];
+                        zpp[(a, b)] = v;
+                        zpp[(b, a)] = v;
+                    }
+                }
+                let zps = -(&zpp * &w);
+                let zss = lss_inv.transpose() * lss_inv.as_ref() - zps.transpose() * &w;
+                let out = &mut z[ptr[s]..ptr[s + 1]];
+                for c in 0..ncols {
+                    for r in 0..ncols {
+                        out[c * nrows + r] = zss[(r, c)];
+                    }
+                    for r in 0..np {
+                        out[c * nrows + ncols + r] = zps[(r, c)];
+                    }
+                }
+                let _ = start;
+            }
+            z
+        })
+    }
+
+    fn solve_mat(&self, rhs: MatMut<'_, f64>) {
+        let ncols = rhs.ncols();
+        let mut mem = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(ncols, self.par));
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            rhs,
+            self.par,
+            MemStack::new(&mut mem),
+        );
+    }
+}
+
+impl Factorization for SparseFactor {
+    fn len(&self) -> usize {
+        self.fwd.len()
+    }
+
+    fn log_det(&self) -> f64 {
+        self.log_det
+    }
+
+    fn solve_in_place(&self, rhs: &mut [f64]) {
+        let n = rhs.len();
+        self.solve_mat(MatMut::from_column_major_slice_mut(rhs, n, 1));
+    }
+
+    fn inverse_diag(&self) -> Vec<f64> {
+        let z = self.selected_inverse();
+        let mut d = vec![0.0; self.len()];
+        let sym = self.supernodal();
+        let ptr = sym.col_ptr_for_val();
+        self.for_each_supernode(|s, start, ncols, pattern, _| {
+            let nrows = ncols + pattern.len();
+            for c in 0..ncols {
+                d[self.fwd[start + c]] = z[ptr[s] + c * nrows + c];
+            }
+        });
+        d
+    }
+
+    fn for_each_inverse_entry(&self, f: &mut dyn FnMut(usize, usize, f64)) {
+        let z = self.selected_inverse();
+        let ptr = self.supernodal().col_ptr_for_val();
+        self.for_each_supernode(|s, start, ncols, pattern, _| {
+            let nrows = ncols + pattern.len();
+            for c in 0..ncols {
+                let j = self.fwd[start + c];
+                for r in c..ncols {
+                    f(self.fwd[start + r], j, z[ptr[s] + c * nrows + r]);
+                }
+                for (r, &i) in pattern.iter().enumerate() {
+                    f(self.fwd[i], j, z[ptr[s] + c * nrows + ncols + r]);
+                }
+            }
+        });
+    }
+
+    fn inv_quad_forms(&self, cross: MatRef<'_, f64>) -> Vec<f64> {
+        let mut x = cross.to_owned();
+        self.solve_mat(x.as_mut());
+        (0..x.ncols())
+            .map(|c| {
+                x.col(c)
+                    .iter()
+                    .zip(cross.col(c).iter())
+                    .map(|(a, b)| a * b)
+                    .sum()
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nonstationary::{KernelField, NonStationaryCov};
+    use crate::solver::DenseFactor;
+    use crate::taper::Tapered;
+    use kerrain_geom::{Sym2, Xy};
+
+    fn jittered_grid(n_side: usize, seed: u64) -> Vec<Xy> {
+        let mut s = seed;
+        let mut next = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n_side * n_side)
+            .map(|i| {
+                [
+                    (i % n_side) as f64 * 0.1 + 0.08 * next(),
+                    (i / n_side) as f64 * 0.1 + 0.08 * next(),
+                ]
+            })
+            .collect()
+    }
+
+    fn rel(a: f64, b: f64) -> f64 {
+        (a - b).abs() / a.abs().max(b.abs()).max(1e-300)
+    }
+
+    /// Dense and sparse factorisations of the same tapered non-stationary problem agree.
+    #[test]
+    fn sparse_matches_dense_on_tapered_problems() {
+        for (side, radius) in [(12, 0.35), (25, 0.5), (40, 0.3)] {
+            let xy = jittered_grid(side, side as u64);
+            let n = xy.len();
+            let field = KernelField {
+                sigmas: (0..n)
+                    .map(|i| Sym2::from_axes(i as f64 * 0.3, 0.02 + 0.01 * (i % 5) as f64, 0.01))
+                    .collect(),
+            };
+            let ns = NonStationaryCov::new(&xy, &field, 1.3, 0.01);
+            let cov = Tapered::new(&ns, &xy, radius);
+            let dense = DenseFactor::new(&cov, Par::Seq).unwrap();
+            let sparse = SparseFactor::new(&cov, Par::Seq).unwrap();
+            assert!(
+                sparse.nnz_lower() < n * (n + 1) / 2,
+                "the problem must actually be sparse"
+            );
+            assert!(
+                rel(dense.log_det(), sparse.log_det()) < 1e-8,
+                "logdet {} vs {}",
+                dense.log_det(),
+                sparse.log_det()
+            );
+            let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
+            let (mut xd, mut xs) = (b.clone(), b.clone());
+            dense.solve_in_place(&mut xd);
+            sparse.solve_in_place(&mut xs);
+            let scale = xd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (a, c) in xd.iter().zip(&xs) {
+                assert!((a - c).abs() < 1e-8 * scale);
+            }
+            let inv = dense.inverse();
+            for (i, d) in sparse.inverse_diag().iter().enumerate() {
+                assert!(
+                    rel(*d, inv[(i, i)]) < 1e-8,
+                    "diag {i}: {d} vs {}",
+                    inv[(i, i)]
+                );
+            }
+            let mut seen = 0;
+            let inv_scale = (0..n).map(|i| inv[(i, i)]).fold(0.0f64, f64::max);
+            sparse.for_each_inverse_entry(&mut |i, j, v| {
+                assert!(
+                    (v - inv[(i, j)]).abs() < 1e-8 * inv_scale,
+                    "({i},{j}) {v} vs {}",
+                    inv[(i, j)]
+                );
+                seen += 1;
+            });
+            assert!(seen >= sparse.nnz_lower());
+            let cross = MatRef::from_column_major_slice(&b, n, 1);
+            assert!(
+                rel(
+                    dense.inv_quad_forms(cross)[0],
+                    sparse.inv_quad_forms(cross)[0]
+                ) < 1e-8
+            );
+        }
+    }
+
+    #[test]
+    fn sparse_needs_compact_support() {
+        let xy = jittered_grid(3, 1);
+        let field = KernelField::uniform(xy.len(), Sym2::diag(0.01, 0.01));
+        let ns = NonStationaryCov::new(&xy, &field, 1.0, 0.01);
+        assert!(SparseFactor::new(&ns, Par::Seq).is_err());
+    }
+}
