@@ -3,4 +3,5 @@
 
 mod cli;
 mod paper;
+mod sparse;
 mod util;

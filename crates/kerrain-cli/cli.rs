@@ -20,6 +20,32 @@ pub enum Command {
     Experiment(ExperimentArgs),
     /// Write a synthetic terrain with ground truth.
     Synth(SynthArgs),
+    /// Print benchmark figures (`sparse`: the solver stages, sparse and dense).
+    Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Which benchmark: `sparse`.
+    pub name: String,
+    /// Comma-separated point counts.
+    #[arg(long, value_delimiter = ',', default_value = "2000,4000,16000")]
+    pub sizes: Vec<usize>,
+    /// Points per m².
+    #[arg(long, default_value_t = 2.0)]
+    pub density: f64,
+    /// Taper radius in units of sigma_max.
+    #[arg(long, default_value_t = 3.0)]
+    pub taper_factor: f64,
+    /// Largest size the dense solver runs at.
+    #[arg(long, default_value_t = 4000)]
+    pub dense_max: usize,
+    /// Local-variance block side, in units of the taper radius.
+    #[arg(long, default_value_t = 0.25)]
+    pub block: f64,
+    /// Also write the markdown table here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -42,6 +68,16 @@ pub struct PredictArgs {
     /// Report the variance of a new measurement (adds the learned noise variance).
     #[arg(long)]
     pub with_noise: bool,
+    /// dense (exact, untapered unless the config sets solver.taper_factor) or sparse
+    /// (tapered, supernodal). Overrides the config's solver.kind; default sparse.
+    #[arg(long)]
+    pub solver: Option<Solver>,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum Solver {
+    Dense,
+    Sparse,
 }
 
 #[derive(Args, Debug)]

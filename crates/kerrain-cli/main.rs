@@ -1,6 +1,7 @@
 //! The `kerrain` command line: parses arguments, calls the library crates, prints
 //! errors as one line and maps them to exit codes (0 ok, 1 error, 2 usage).
 
+mod bench;
 mod cli;
 mod config;
 mod experiment;
@@ -17,6 +18,7 @@ fn main() -> ExitCode {
         cli::Command::Predict(a) => predict::run(&a),
         cli::Command::Experiment(a) => experiment::run(&a),
         cli::Command::Synth(a) => synth::run(&a),
+        cli::Command::Bench(a) => bench::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

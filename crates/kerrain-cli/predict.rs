@@ -3,12 +3,20 @@ use std::io::Write;
 use anyhow::{bail, Context, Result};
 use kerrain_io::write_atomic;
 use kerrain_io::xyz::{read_points, read_queries};
-use kerrain_model::{predict, TrainingSet};
+use kerrain_model::{predict, SolverChoice, TrainingSet};
 
 use crate::cli::PredictArgs;
 
 pub fn run(a: &PredictArgs) -> Result<()> {
-    let cfg = crate::config::load(a.config.as_deref())?;
+    let mut cfg = crate::config::load(a.config.as_deref())?;
+    if let Some(s) = a.solver {
+        cfg.solver.kind = match s {
+            crate::cli::Solver::Dense => SolverChoice::Dense,
+            crate::cli::Solver::Sparse => SolverChoice::Sparse,
+        };
+        cfg.validate()
+            .map_err(|e| anyhow::anyhow!("--solver: {e}"))?;
+    }
     let points = read_points(&a.train)?;
     if points.len() < 3 {
         bail!(
@@ -45,6 +53,14 @@ pub fn run(a: &PredictArgs) -> Result<()> {
                 h.signal_var, h.length_scales[0], h.length_scales[1], h.noise_var
             )?;
             writeln!(w, "# lml {}", gp.lml)?;
+            match gp.taper_radius {
+                Some(r) => writeln!(
+                    w,
+                    "# solver {:?}, taper radius {r}, nnz/row {:.1}",
+                    cfg.solver.kind, gp.nnz_per_row
+                )?,
+                None => writeln!(w, "# solver {:?}, untapered", cfg.solver.kind)?,
+            }
             if let Some(t) = &gp.trace {
                 writeln!(
                     w,

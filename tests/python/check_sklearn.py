@@ -5,7 +5,8 @@ For each data set (the paper's artificial terrain from `kerrain synth paper`, an
 lidar crop in tests/data/):
 1. scikit-learn's GaussianProcessRegressor with ConstantKernel * RBF(anisotropic) +
    WhiteKernel, several optimiser restarts, fitted to the same centred heights kerrain
-   uses (kerrain's constant mean is the training mean).
+   uses (kerrain's constant mean is the training mean). kerrain runs `--solver dense`
+   (exact, untapered: the model sklearn fits).
 2. `kerrain predict --method standard` learns its own hyperparameters: its LML must be
    >= sklearn's minus 0.01.
 3. `kerrain predict --method standard` with sklearn's hyperparameters fixed (config
@@ -68,7 +69,7 @@ def check(binary, name, train_path, tmp):
     np.savetxt(qpath, Q, fmt="%.17g")
 
     out = os.path.join(tmp, f"{name}.own")
-    run(binary, "predict", "--train", train_path, "--at", qpath, "--out", out, "--method", "standard")
+    run(binary, "predict", "--train", train_path, "--at", qpath, "--out", out, "--method", "standard", "--solver", "dense")
     own = read_header(out)
     ok = True
     print(f"{name}: n={len(y)}  sklearn LML {sk_lml:.4f} (sf2 {sf2:.4g}, l {ls[0]:.4g} {ls[1]:.4g}, sn2 {sn2:.4g})")
@@ -84,7 +85,7 @@ def check(binary, name, train_path, tmp):
         f.write("[stationary]\n")
         f.write(f"fixed = {{ signal_var = {sf2!r}, length_scales = [{ls[0]!r}, {ls[1]!r}], noise_var = {sn2 + float(gp.alpha)!r} }}\n")
     fixed = os.path.join(tmp, f"{name}.fixed")
-    run(binary, "predict", "--train", train_path, "--at", qpath, "--out", fixed, "--method", "standard", "--config", cfg, "--with-noise")
+    run(binary, "predict", "--train", train_path, "--at", qpath, "--out", fixed, "--method", "standard", "--config", cfg, "--with-noise", "--solver", "dense")
     ours = np.loadtxt(fixed, comments="#")
     mean, std = gp.predict(Q, return_std=True)
     # sklearn's std includes the WhiteKernel noise (not alpha): compare like with like.

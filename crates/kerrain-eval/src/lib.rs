@@ -6,5 +6,6 @@
 //!
 //! Returns strings; writing them is the caller's business.
 
+pub mod bench;
 pub mod metrics;
 pub mod paper_fig3;

@@ -20,6 +20,7 @@ use crate::nonstationary::{KernelField, NonStationaryCov};
 use crate::posterior::Posterior;
 use crate::solver::SolverKind;
 use crate::stationary::{lml_from_factor, SeHyper};
+use crate::taper::Tapered;
 use crate::GpError;
 
 /// The paper's three adaptation rules.
@@ -138,6 +139,24 @@ pub struct Adapted {
     pub lml: f64,
 }
 
+/// The posterior of the non-stationary model with kernels `field`, optionally tapered.
+pub fn factorize_field(
+    xy: &[Xy],
+    field: &KernelField,
+    hyper: &SeHyper,
+    y: &[f64],
+    solver: SolverKind,
+    taper_radius: Option<f64>,
+    par: Par,
+) -> Result<Posterior, GpError> {
+    let cov = NonStationaryCov::new(xy, field, hyper.signal_var, hyper.noise_var);
+    let factor = match taper_radius {
+        Some(r) => solver.factorize(&Tapered::new(&cov, xy, r), par)?,
+        None => solver.factorize(&cov, par)?,
+    };
+    Ok(Posterior::new(factor, y))
+}
+
 /// Least-squares plane gradients at every point of `index` (targets `y`). Where the
 /// neighbourhood is too small or collinear the window doubles (twice); then `[0, 0]`.
 pub fn local_gradients(index: &GridIndex, y: &[f64], radius: f64) -> Vec<[f64; 2]> {
@@ -240,13 +259,15 @@ pub fn apply_rule(est: &Sym2, params: &AdaptationParams) -> Sym2 {
 }
 
 /// Runs Algorithm 1 from the stationary kernel `hyper`; `y` centred. `index` holds the
-/// training locations (its point order is the order of `y`).
+/// training locations (its point order is the order of `y`). With `taper_radius` the
+/// covariance is tapered (required by the sparse solver).
 pub fn adapt_kernels(
     index: &GridIndex,
     y: &[f64],
     hyper: &SeHyper,
     params: &AdaptationParams,
     solver: SolverKind,
+    taper_radius: Option<f64>,
     par: Par,
 ) -> Result<Adapted, GpError> {
     params.validate()?;
@@ -261,10 +282,8 @@ pub fn adapt_kernels(
         * params
             .sigma_max
             .max(params.max_std.min(params.sigma_max * 10.0));
-    let factorize = |field: &KernelField| -> Result<Posterior, GpError> {
-        let cov = NonStationaryCov::new(xy, field, hyper.signal_var, hyper.noise_var);
-        Ok(Posterior::new(solver.factorize(&cov, par)?, y))
-    };
+    let factorize =
+        |field: &KernelField| factorize_field(xy, field, hyper, y, solver, taper_radius, par);
     let mut posterior = factorize(&field)?;
     for _ in 0..params.max_iterations {
         let lml = lml_from_factor(posterior.factor(), y).0;

@@ -33,6 +33,6 @@ pub use error::GpError;
 pub use nonstationary::{KernelAveraging, KernelField, NonStationaryCov};
 pub use posterior::{Posterior, Prediction};
 pub use solver::{Covariance, DenseFactor, Factorization, SolverKind};
-pub use sparse::SparseFactor;
+pub use sparse::{FactorTimings, SparseFactor};
 pub use stationary::{SeCov, SeHyper, StationaryFit, StationaryFitOptions};
 pub use taper::{wendland, Tapered};

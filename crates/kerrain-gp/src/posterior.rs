@@ -104,3 +104,102 @@ impl Posterior {
         out
     }
 }
+
+/// Predictions from a compactly supported covariance by local conditioning.
+///
+/// Means are exact: `k_*` is zero beyond the support radius `R`, so
+/// `k_*ᵀ alpha` only visits neighbours. Variances are conditioned on the training points
+/// near each block of queries: queries are grouped into square blocks of side `R`, and
+/// each block conditions on the points within `margin · R` of the block (a dense
+/// Cholesky of that neighbourhood, shared by the block's queries). Conditioning on a
+/// subset of the data never lowers a Gaussian variance, so the error is one-sided
+/// (`local >= exact`); `tests` and `docs/results/sparse.md` measure its size.
+pub struct CompactPredictor<'a> {
+    pub index: &'a kerrain_geom::GridIndex,
+    pub radius: f64,
+    pub margin: f64,
+    pub block: f64,
+}
+
+impl CompactPredictor<'_> {
+    /// `k(q, j)` for training point `j` and query `q` by `cross(q, j)`, `k(i, j)` among
+    /// training points by `train(i, j)` (without noise), `prior(q) = k(q, q)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn predict(
+        &self,
+        alpha: &[f64],
+        noise_var: f64,
+        queries: &[kerrain_geom::Xy],
+        cross: impl Fn(usize, usize) -> f64,
+        train: impl Fn(usize, usize) -> f64,
+        prior: impl Fn(usize) -> f64,
+    ) -> Prediction {
+        use std::collections::BTreeMap;
+        let m = queries.len();
+        let mut mean = vec![0.0; m];
+        let mut var = vec![0.0; m];
+        let r = self.radius * self.block;
+        // Block of each query: integer cell of side `block · R` (BTreeMap: deterministic order).
+        let mut blocks: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
+        for (q, x) in queries.iter().enumerate() {
+            blocks
+                .entry(((x[0] / r).floor() as i64, (x[1] / r).floor() as i64))
+                .or_default()
+                .push(q);
+        }
+        let pts = self.index.points();
+        let mut neighbours = Vec::new();
+        for (&(bx, by), qs) in &blocks {
+            // Points within margin·R of the block square (a disc around its centre that
+            // covers the square grown by margin·R).
+            let centre = [(bx as f64 + 0.5) * r, (by as f64 + 0.5) * r];
+            let reach = r * std::f64::consts::FRAC_1_SQRT_2 + self.radius * self.margin;
+            neighbours.clear();
+            self.index
+                .for_each_within(centre, reach, |j, _| neighbours.push(j));
+            neighbours.sort_unstable();
+            let nb = neighbours.len();
+            let mut kc = Mat::<f64>::zeros(nb, qs.len());
+            for (c, &q) in qs.iter().enumerate() {
+                let mut mu = 0.0;
+                for (a, &j) in neighbours.iter().enumerate() {
+                    let d = (pts[j][0] - queries[q][0]).hypot(pts[j][1] - queries[q][1]);
+                    if d < self.radius {
+                        let k = cross(q, j);
+                        kc[(a, c)] = k;
+                        mu += k * alpha[j];
+                    }
+                }
+                mean[q] = mu;
+            }
+            if nb == 0 {
+                for &q in qs {
+                    var[q] = prior(q);
+                }
+                continue;
+            }
+            let mut knn = Mat::<f64>::zeros(nb, nb);
+            for b in 0..nb {
+                for a in b..nb {
+                    knn[(a, b)] = train(neighbours[a], neighbours[b]);
+                }
+                knn[(b, b)] += noise_var;
+            }
+            let reduction = match crate::solver::DenseFactor::from_lower(knn, faer::Par::Seq) {
+                Ok(f) => f.inv_quad_forms(kc.as_ref()),
+                // A neighbourhood that is not numerically SPD: fall back to no reduction
+                // (the prior variance), which is conservative.
+                Err(_) => vec![0.0; qs.len()],
+            };
+            for (c, &q) in qs.iter().enumerate() {
+                let p = prior(q);
+                let mut v = p - reduction[c];
+                if v < 0.0 && v > -ROUNDOFF * p {
+                    v = 0.0;
+                }
+                var[q] = v;
+            }
+        }
+        Prediction { mean, var }
+    }
+}

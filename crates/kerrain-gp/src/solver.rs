@@ -38,6 +38,8 @@ pub trait Factorization: Send + Sync {
     }
     /// `log |K + sigma_n² I|`.
     fn log_det(&self) -> f64;
+    /// Entries of the lower triangle of `K` the factorisation used (incl. the diagonal).
+    fn nnz_lower(&self) -> usize;
     /// `rhs <- (K + sigma_n² I)^-1 rhs`.
     fn solve_in_place(&self, rhs: &mut [f64]);
     /// `diag((K + sigma_n² I)^-1)`.
@@ -155,6 +157,11 @@ impl Factorization for DenseFactor {
 
     fn log_det(&self) -> f64 {
         self.log_det
+    }
+
+    fn nnz_lower(&self) -> usize {
+        let n = self.l.nrows();
+        n * (n + 1) / 2
     }
 
     fn solve_in_place(&self, rhs: &mut [f64]) {

@@ -12,6 +12,7 @@
 //! without any dense inverse.
 
 use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
@@ -27,8 +28,17 @@ use kerrain_geom::GridIndex;
 use crate::solver::{Covariance, Factorization};
 use crate::GpError;
 
+/// Wall time of the stages of [`SparseFactor::new`], for benchmarks.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FactorTimings {
+    pub assembly: Duration,
+    pub symbolic: Duration,
+    pub numeric: Duration,
+}
+
 /// Supernodal Cholesky factor of a sparse covariance.
 pub struct SparseFactor {
+    timings: FactorTimings,
     symbolic: SymbolicCholesky<usize>,
     values: Vec<f64>,
     /// `fwd[p]` = original index of permuted position `p`.
@@ -47,6 +57,7 @@ impl SparseFactor {
             reason: "the sparse solver needs a compactly supported (tapered) covariance".into(),
         })?;
         let n = cov.len();
+        let t0 = Instant::now();
         let index = GridIndex::new(xy, radius);
         let noise = cov.noise_var();
         let mut triplets = Vec::new();
@@ -65,7 +76,14 @@ impl SparseFactor {
         let nnz_lower = triplets.len();
         let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets)
             .map_err(|e| GpError::Learning(format!("sparse assembly failed: {e:?}")))?;
-        Self::from_lower(a.as_ref(), nnz_lower, par)
+        let assembly = t0.elapsed();
+        let mut f = Self::from_lower(a.as_ref(), nnz_lower, par)?;
+        f.timings.assembly = assembly;
+        Ok(f)
+    }
+
+    pub fn timings(&self) -> FactorTimings {
+        self.timings
     }
 
     fn from_lower(
@@ -74,6 +92,7 @@ impl SparseFactor {
         par: Par,
     ) -> Result<Self, GpError> {
         let n = a.nrows();
+        let t0 = Instant::now();
         let params = CholeskySymbolicParams {
             supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
             ..Default::default()
@@ -81,6 +100,8 @@ impl SparseFactor {
         let symbolic =
             factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
                 .map_err(|e| GpError::Learning(format!("symbolic factorisation failed: {e:?}")))?;
+        let symbolic_time = t0.elapsed();
+        let t1 = Instant::now();
         let mut values = vec![0.0; symbolic.len_val()];
         let mut mem =
             MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
@@ -99,11 +120,17 @@ impl SparseFactor {
                     GpError::NotPositiveDefinite { pivot: index, n }
                 }
             })?;
+        let numeric = t1.elapsed();
         let fwd = match symbolic.perm() {
             Some(p) => p.arrays().0.to_vec(),
             None => (0..n).collect(),
         };
         let mut this = Self {
+            timings: FactorTimings {
+                assembly: Duration::ZERO,
+                symbolic: symbolic_time,
+                numeric,
+            },
             symbolic,
             values,
             fwd,
@@ -123,9 +150,9 @@ impl SparseFactor {
         Ok(this)
     }
 
-    /// Stored entries in the lower triangle of `K` (including the diagonal).
-    pub fn nnz_lower(&self) -> usize {
-        self.nnz_lower
+    /// Computes the selected inverse now (it is otherwise computed on first use).
+    pub fn prepare_inverse(&self) {
+        self.selected_inverse();
     }
 
     /// Stored entries of the factor `L`.
@@ -258,6 +285,10 @@ impl Factorization for SparseFactor {
 
     fn log_det(&self) -> f64 {
         self.log_det
+    }
+
+    fn nnz_lower(&self) -> usize {
+        self.nnz_lower
     }
 
     fn solve_in_place(&self, rhs: &mut [f64]) {

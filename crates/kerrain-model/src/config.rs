@@ -15,6 +15,85 @@ pub struct ModelConfig {
     pub adaptation: AdaptationConfig,
     #[serde(default)]
     pub prediction: PredictionConfig,
+    #[serde(default)]
+    pub solver: SolverConfig,
+}
+
+/// How the covariance is factorised.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolverChoice {
+    /// Dense Cholesky: exact, the reference; untapered unless `taper_factor` is set.
+    Dense,
+    /// Tapered covariance, supernodal sparse Cholesky.
+    #[default]
+    Sparse,
+}
+
+/// How predictive variances are computed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VarianceMode {
+    /// Exact for the factorised model (one solve per query). Default for `dense`.
+    Exact,
+    /// Local conditioning on the points near each block of queries (needs a taper).
+    /// Default for `sparse`.
+    Local,
+    /// `exact` for the dense solver, `local` for the sparse one.
+    #[default]
+    Auto,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverConfig {
+    pub kind: SolverChoice,
+    /// Taper radius `R = taper_factor * sigma_max`: the bounded rules keep every adapted
+    /// kernel's standard deviation at or below `sigma_max`, so `R` bounds the reach of
+    /// the adapted model (and sizes tile buffers). Wider kernels — a stationary fit with
+    /// length-scales beyond `sigma_max` — are truncated by the taper; docs/results/sparse.md
+    /// measures what that costs. Default [`SolverConfig::TAPER_FACTOR`] for `sparse`;
+    /// none (untapered) for `dense`.
+    pub taper_factor: Option<f64>,
+    pub variance: VarianceMode,
+    /// Local variances condition on points within `local_margin * R` of a block.
+    pub local_margin: f64,
+    /// Side of a local-variance block of queries, in units of R.
+    pub local_block: f64,
+}
+
+impl SolverConfig {
+    /// Chosen from the tapering-error measurement in docs/results/sparse.md.
+    pub const TAPER_FACTOR: f64 = 3.0;
+
+    /// The taper radius for kernels bounded by `sigma_max`, if tapered.
+    pub fn taper_radius(&self, sigma_max: f64) -> Option<f64> {
+        match (self.kind, self.taper_factor) {
+            (_, Some(c)) => Some(c * sigma_max),
+            (SolverChoice::Sparse, None) => Some(Self::TAPER_FACTOR * sigma_max),
+            (SolverChoice::Dense, None) => None,
+        }
+    }
+
+    pub fn local_variance(&self) -> bool {
+        match self.variance {
+            VarianceMode::Exact => false,
+            VarianceMode::Local => true,
+            VarianceMode::Auto => self.kind == SolverChoice::Sparse,
+        }
+    }
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        Self {
+            kind: SolverChoice::Sparse,
+            taper_factor: None,
+            variance: VarianceMode::Auto,
+            local_margin: 1.0,
+            local_block: 0.25,
+        }
+    }
 }
 
 /// Learning the stationary GP.
@@ -151,6 +230,25 @@ impl ModelConfig {
             return err(
                 "prediction.kernel_averaging_std",
                 format!("must be positive, got {k}"),
+            );
+        }
+        if let Some(c) = self.solver.taper_factor {
+            if !(c > 0.0 && c.is_finite()) {
+                return err("solver.taper_factor", format!("must be positive, got {c}"));
+            }
+        }
+        let m = self.solver.local_margin;
+        if !(m >= 0.0 && m.is_finite()) {
+            return err("solver.local_margin", format!("must be >= 0, got {m}"));
+        }
+        let b = self.solver.local_block;
+        if !(b > 0.0 && b.is_finite()) {
+            return err("solver.local_block", format!("must be positive, got {b}"));
+        }
+        if self.solver.local_variance() && self.solver.taper_radius(1.0).is_none() {
+            return err(
+                "solver.variance",
+                "\"local\" needs a taper (set solver.taper_factor)".into(),
             );
         }
         if self.stationary.max_points < 3 {

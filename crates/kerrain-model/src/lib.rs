@@ -11,16 +11,20 @@
 mod config;
 mod method;
 
-pub use config::{AdaptationConfig, ConfigError, ModelConfig, PredictionConfig, StationaryConfig};
+pub use config::{
+    AdaptationConfig, ConfigError, ModelConfig, PredictionConfig, SolverChoice, SolverConfig,
+    StationaryConfig, VarianceMode,
+};
 pub use kerrain_gp::{AdaptationTrace, KernelField, SeHyper, StationaryFit};
 pub use method::Method;
 
 use faer::Par;
-use kerrain_geom::{median_spacing, GridIndex, Xy};
-use kerrain_gp::adapt::{adapt_kernels, AdaptationParams};
+use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
+use kerrain_gp::adapt::{adapt_kernels, factorize_field, AdaptationParams};
 use kerrain_gp::nonstationary::KernelAveraging;
+use kerrain_gp::posterior::CompactPredictor;
 use kerrain_gp::stationary::{fit_stationary, lml_from_factor, StationaryFitOptions};
-use kerrain_gp::{GpError, NonStationaryCov, Posterior, SeCov, SolverKind};
+use kerrain_gp::{wendland, Covariance, GpError, NonStationaryCov, SeCov, SolverKind};
 use kerrain_interp::{Idw, Interpolator, Nearest, Tin};
 use thiserror::Error;
 
@@ -112,6 +116,10 @@ pub struct GpDiagnostics {
     pub lml: f64,
     pub trace: Option<AdaptationTrace>,
     pub field: Option<KernelField>,
+    /// Taper radius (m) when the covariance was tapered.
+    pub taper_radius: Option<f64>,
+    /// Stored lower-triangle entries of K per training point.
+    pub nnz_per_row: f64,
 }
 
 /// Predictions at the query points, in query order.
@@ -183,33 +191,31 @@ pub fn predict(
     let hyper = fit.hyper;
     let y = train.centred();
     let xy = index.points();
-    let (pred, lml, trace, field) = match method.adaptation_rule() {
+    let s = train.spacing;
+    let a = &cfg.adaptation;
+    let sigma_max = a
+        .sigma_max
+        .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * s);
+    let taper = cfg.solver.taper_radius(sigma_max);
+    let solver = match cfg.solver.kind {
+        SolverChoice::Dense => SolverKind::Dense,
+        SolverChoice::Sparse => SolverKind::Sparse,
+    };
+    // The stationary GP is the non-stationary one with every kernel equal to
+    // diag(l1², l2²) (identical to 1e-12, see kerrain-gp), so one path serves all.
+    let (field, posterior, trace) = match method.adaptation_rule() {
         None => {
-            let cov = SeCov { xy, hyper };
-            let posterior = Posterior::new(SolverKind::Dense.factorize(&cov, Par::Seq)?, &y);
-            let lml = lml_from_factor(posterior.factor(), &y).0;
-            let pred = posterior.predict(
-                local.len(),
-                |q, out| {
-                    for (j, o) in out.iter_mut().enumerate() {
-                        *o = hyper.k([local[q][0] - xy[j][0], local[q][1] - xy[j][1]]);
-                    }
-                },
-                |_| hyper.signal_var,
-            );
-            (pred, lml, None, None)
+            let field = KernelField::uniform(xy.len(), hyper.sigma());
+            let posterior = factorize_field(xy, &field, &hyper, &y, solver, taper, Par::Seq)?;
+            (field, posterior, None)
         }
         Some(rule) => {
-            let a = &cfg.adaptation;
-            let s = train.spacing;
             let params = AdaptationParams {
                 rule,
                 sigma_min: a
                     .sigma_min
                     .unwrap_or(AdaptationConfig::SIGMA_MIN_SPACINGS * s),
-                sigma_max: a
-                    .sigma_max
-                    .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * s),
+                sigma_max,
                 max_iterations: a.max_iterations,
                 tolerance: a.tolerance,
                 gradient_radius: a.gradient_window * s,
@@ -217,28 +223,72 @@ pub fn predict(
                 min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
                 max_std: train.extent.max(s),
             };
-            let adapted = adapt_kernels(index, &y, &hyper, &params, SolverKind::Dense, Par::Seq)?;
-            let averaging = KernelAveraging::new(
-                index,
-                &adapted.field,
-                cfg.prediction.kernel_averaging_std * s,
-                PredictionConfig::COINCIDE_SPACINGS * s,
-            );
-            let cov = NonStationaryCov::new(xy, &adapted.field, hyper.signal_var, hyper.noise_var);
-            let pred = adapted.posterior.predict(
-                local.len(),
-                |q, out| {
-                    let sq = averaging.kernel_at(local[q]);
-                    let qq = sq.det().sqrt().sqrt();
-                    for (j, o) in out.iter_mut().enumerate() {
-                        *o = cov.cross(local[q], &sq, qq, j);
-                    }
-                },
-                |_| hyper.signal_var,
-            );
-            (pred, adapted.lml, Some(adapted.trace), Some(adapted.field))
+            let adapted = adapt_kernels(index, &y, &hyper, &params, solver, taper, Par::Seq)?;
+            (adapted.field, adapted.posterior, Some(adapted.trace))
         }
     };
+    let lml = lml_from_factor(posterior.factor(), &y).0;
+    let nnz_per_row = posterior.factor().nnz_lower() as f64 / xy.len() as f64;
+    let averaging = KernelAveraging::new(
+        index,
+        &field,
+        cfg.prediction.kernel_averaging_std * s,
+        PredictionConfig::COINCIDE_SPACINGS * s,
+    );
+    let cov = NonStationaryCov::new(xy, &field, hyper.signal_var, hyper.noise_var);
+    let query_kernels: Vec<(Sym2, f64)> = local
+        .iter()
+        .map(|&q| {
+            let k = averaging.kernel_at(q);
+            (k, k.det().sqrt().sqrt())
+        })
+        .collect();
+    let taper_at = |q: usize, j: usize| {
+        taper.map_or(1.0, |r| {
+            wendland((local[q][0] - xy[j][0]).hypot(local[q][1] - xy[j][1]) / r)
+        })
+    };
+    let cross = |q: usize, j: usize| {
+        let t = taper_at(q, j);
+        if t == 0.0 {
+            0.0
+        } else {
+            t * cov.cross(local[q], &query_kernels[q].0, query_kernels[q].1, j)
+        }
+    };
+    let pred = match taper {
+        Some(radius) if cfg.solver.local_variance() => CompactPredictor {
+            index,
+            radius,
+            margin: cfg.solver.local_margin,
+            block: cfg.solver.local_block,
+        }
+        .predict(
+            posterior.alpha(),
+            hyper.noise_var,
+            &local,
+            cross,
+            |i, j| {
+                let t = wendland((xy[i][0] - xy[j][0]).hypot(xy[i][1] - xy[j][1]) / radius);
+                if t == 0.0 {
+                    0.0
+                } else {
+                    t * cov.k(i, j)
+                }
+            },
+            |_| hyper.signal_var,
+        ),
+        _ => posterior.predict(
+            local.len(),
+            |q, out| {
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = cross(q, j);
+                }
+            },
+            |_| hyper.signal_var,
+        ),
+    };
+    let field = method.adaptation_rule().map(|_| field);
     Ok(ModelOutput {
         mean: pred.mean.iter().map(|m| m + train.mean).collect(),
         var: Some(pred.var),
@@ -248,6 +298,8 @@ pub fn predict(
             lml,
             trace,
             field,
+            taper_radius: taper,
+            nnz_per_row,
         }),
     })
 }

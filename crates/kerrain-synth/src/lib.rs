@@ -3,3 +3,4 @@
 //! [`paper`]: the artificial terrain of the paper's Fig. 2 (Lang et al., RSS 2007).
 
 pub mod paper;
+pub mod surface;

@@ -1,0 +1,32 @@
+use std::io::Write;
+
+use anyhow::{bail, Result};
+use kerrain_eval::bench::{self, BenchOptions};
+use kerrain_io::write_atomic;
+
+use crate::cli::BenchArgs;
+
+pub fn run(a: &BenchArgs) -> Result<()> {
+    if a.name != "sparse" {
+        bail!("unknown benchmark '{}' (expected: sparse)", a.name);
+    }
+    let opts = BenchOptions {
+        sizes: a.sizes.clone(),
+        density: a.density,
+        taper_factor: a.taper_factor,
+        dense_max: a.dense_max,
+        block: a.block,
+        ..Default::default()
+    };
+    let command = std::iter::once("kerrain".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let rows = bench::run(&opts, &|msg| eprintln!("bench: {msg}"))?;
+    let md = bench::markdown(&rows, &opts, &command);
+    print!("{md}");
+    if let Some(out) = &a.out {
+        write_atomic(out, |w: &mut dyn Write| w.write_all(md.as_bytes()))?;
+    }
+    Ok(())
+}
