@@ -16,6 +16,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         taper_factor: a.taper_factor,
         dense_max: a.dense_max,
         block: a.block,
+        margin: a.margin,
         ..Default::default()
     };
     let command = std::iter::once("kerrain".to_string())

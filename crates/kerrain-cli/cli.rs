@@ -43,6 +43,9 @@ pub struct BenchArgs {
     /// Local-variance block side, in units of the taper radius.
     #[arg(long, default_value_t = 0.25)]
     pub block: f64,
+    /// Local-variance reach beyond the block, in units of the taper radius.
+    #[arg(long, default_value_t = 1.0)]
+    pub margin: f64,
     /// Also write the markdown table here.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -106,8 +109,15 @@ pub struct ExperimentArgs {
 
 #[derive(Args, Debug)]
 pub struct SynthArgs {
-    /// Which terrain: `paper` (the paper's Fig. 2 artificial terrain).
+    /// Which terrain: `paper` (the paper's Fig. 2 artificial terrain) or `surface`
+    /// (lidar-like jittered points over a slope with a curved step and a kerb).
     pub scene: String,
+    /// `surface` only: number of points.
+    #[arg(long, default_value_t = 10000)]
+    pub points: usize,
+    /// `surface` only: points per m².
+    #[arg(long, default_value_t = 2.0)]
+    pub density: f64,
     /// White-noise standard deviation added to the heights.
     #[arg(long, default_value_t = 0.3)]
     pub noise: f64,

@@ -7,8 +7,10 @@ use kerrain_synth::paper;
 use crate::cli::SynthArgs;
 
 pub fn run(a: &SynthArgs) -> Result<()> {
-    if a.scene != "paper" {
-        bail!("unknown scene '{}' (expected: paper)", a.scene);
+    match a.scene.as_str() {
+        "paper" => {}
+        "surface" => return surface(a),
+        other => bail!("unknown scene '{other}' (expected: paper, surface)"),
     }
     let s = paper::sample(a.noise, a.removed, a.seed);
     std::fs::create_dir_all(&a.out)?;
@@ -40,6 +42,23 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         )?;
         for r in &s.removed {
             writeln!(w, "{r}")?;
+        }
+        Ok(())
+    })?;
+    Ok(())
+}
+
+fn surface(a: &SynthArgs) -> Result<()> {
+    let pts = kerrain_synth::surface::jittered(a.points, a.density, a.noise, a.seed);
+    std::fs::create_dir_all(&a.out)?;
+    write_atomic(&a.out.join("train.xyz"), |w: &mut dyn Write| {
+        writeln!(
+            w,
+            "# kerrain synth surface --points {} --density {} --noise {} --seed {}",
+            a.points, a.density, a.noise, a.seed
+        )?;
+        for p in &pts {
+            writeln!(w, "{} {} {}", p[0], p[1], p[2])?;
         }
         Ok(())
     })?;

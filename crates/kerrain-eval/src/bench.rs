@@ -29,6 +29,8 @@ pub struct BenchOptions {
     pub cell: f64,
     /// Local-variance block side in units of R.
     pub block: f64,
+    /// Local-variance reach beyond the block, in units of R.
+    pub margin: f64,
 }
 
 impl Default for BenchOptions {
@@ -41,6 +43,7 @@ impl Default for BenchOptions {
             taper_factor: 3.0,
             cell: 0.1,
             block: 0.25,
+            margin: 1.0,
         }
     }
 }
@@ -153,7 +156,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
         let local = CompactPredictor {
             index: &index,
             radius,
-            margin: 1.0,
+            margin: opts.margin,
             block: opts.block,
         }
         .predict(
@@ -258,12 +261,13 @@ pub fn markdown(rows: &[BenchResult], opts: &BenchOptions, command: &str) -> Str
     let mut s = format!(
         "# Sparse solver benchmark\n\nMade by `{command}` on this machine (2 cores, ~1 core of throughput; \
          timings are single-threaded, `Par::Seq`). Points: `kerrain_synth::surface::jittered`, {} pts/m²; \
-         l = 3 s, sigma_max = 5 s, taper R = {} sigma_max; raster cell {} m over the points' extent. \
+         l = 3 s, sigma_max = 5 s, taper R = {} sigma_max; raster cell {} m over the points' extent; local variances in blocks of \
+         {} R conditioned on points within {} R of the block. \
          End-to-end = one Bounded Linear adaptation iteration + mean and variance at every raster cell \
          (dense variance timed on a sample of {} cells and scaled). Times in ms.\n\n\
          | n | solver | nnz/row | assembly | symbolic | numeric | diag(K⁻¹) | 1 adaptation iter | raster cells | us/cell | end-to-end | local var excess |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
-        opts.density, opts.taper_factor, opts.cell, opts.dense_cells
+        opts.density, opts.taper_factor, opts.cell, opts.block, opts.margin, opts.dense_cells
     );
     for r in rows {
         s += &format!(

@@ -20,6 +20,7 @@
 
 pub mod adapt;
 mod error;
+pub mod lowrank;
 pub mod nonstationary;
 pub mod optimize;
 pub mod posterior;
@@ -30,6 +31,7 @@ pub mod taper;
 
 pub use adapt::{AdaptationParams, AdaptationRule, AdaptationTrace, LearningRate};
 pub use error::GpError;
+pub use lowrank::LowRankSparseFactor;
 pub use nonstationary::{KernelAveraging, KernelField, NonStationaryCov};
 pub use posterior::{Posterior, Prediction};
 pub use solver::{Covariance, DenseFactor, Factorization, SolverKind};

@@ -61,8 +61,8 @@ impl SparseFactor {
         let index = GridIndex::new(xy, radius);
         let noise = cov.noise_var();
         let mut triplets = Vec::new();
-        for j in 0..n {
-            index.for_each_within(xy[j], radius, |i, _| {
+        for (j, &xj) in xy.iter().enumerate() {
+            index.for_each_within(xj, radius, |i, _| {
                 if i > j {
                     let v = cov.k(i, j);
                     if v != 0.0 {

@@ -200,7 +200,7 @@ impl Default for StationaryFitOptions {
     fn default() -> Self {
         Self {
             starts: Vec::new(),
-            max_points: 2000,
+            max_points: 1000,
             seed: 0x6b65_7272_6169_6e00,
             noise_floor_rel: 1e-6,
             min_length_spacings: 0.1,

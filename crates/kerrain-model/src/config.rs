@@ -101,6 +101,8 @@ impl Default for SolverConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct StationaryConfig {
     /// Learn hyperparameters on at most this many points (a seeded random subset).
+    /// 1000: as accurate as all points on a real crop at a fifth of the time
+    /// (docs/results/subsample.md).
     pub max_points: usize,
     /// Skip learning and use these (`signal_var`, `length_scales`, `noise_var`).
     pub fixed: Option<SeHyper>,
@@ -109,7 +111,7 @@ pub struct StationaryConfig {
 impl Default for StationaryConfig {
     fn default() -> Self {
         Self {
-            max_points: 2000,
+            max_points: 1000,
             fixed: None,
         }
     }
