@@ -139,7 +139,10 @@ fn local_variance_bounds_the_exact_one_from_above() {
     let l = predict(&d, s(&crop), s(&q), "local", &[]);
     let mut worst: f64 = 0.0;
     for (a, b) in e.iter().zip(&l) {
-        assert_eq!(a[2], b[2], "means are exact in both modes");
+        assert!(
+            (a[2] - b[2]).abs() <= 1e-12 * a[2].abs(),
+            "means are exact in both modes"
+        );
         assert!(
             b[3] >= a[3] - 1e-12 * a[3].max(1e-12),
             "local {} below exact {}",

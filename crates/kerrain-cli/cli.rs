@@ -44,7 +44,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 0.25)]
     pub block: f64,
     /// Local-variance reach beyond the block, in units of the taper radius.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 0.5)]
     pub margin: f64,
     /// Also write the markdown table here.
     #[arg(long)]

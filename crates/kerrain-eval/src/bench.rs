@@ -43,7 +43,7 @@ impl Default for BenchOptions {
             taper_factor: 3.0,
             cell: 0.1,
             block: 0.25,
-            margin: 1.0,
+            margin: 0.5,
         }
     }
 }

@@ -147,8 +147,9 @@ impl CompactPredictor<'_> {
                 .or_default()
                 .push(q);
         }
-        let pts = self.index.points();
         let mut neighbours = Vec::new();
+        // slot[j] = 1 + position of training point j in the current neighbourhood, or 0.
+        let mut slot = vec![0u32; alpha.len()];
         for (&(bx, by), qs) in &blocks {
             // Points within margin·R of the block square (a disc around its centre that
             // covers the square grown by margin·R).
@@ -160,17 +161,24 @@ impl CompactPredictor<'_> {
             neighbours.sort_unstable();
             let nb = neighbours.len();
             let mut kc = Mat::<f64>::zeros(nb, qs.len());
+            for (a, &j) in neighbours.iter().enumerate() {
+                slot[j] = a as u32 + 1;
+            }
             for (c, &q) in qs.iter().enumerate() {
+                // The mean over every point within R (exact, whatever the margin); each
+                // covariance is evaluated once and reused for the variance.
                 let mut mu = 0.0;
-                for (a, &j) in neighbours.iter().enumerate() {
-                    let d = (pts[j][0] - queries[q][0]).hypot(pts[j][1] - queries[q][1]);
-                    if d < self.radius {
-                        let k = cross(q, j);
-                        kc[(a, c)] = k;
-                        mu += k * alpha[j];
+                self.index.for_each_within(queries[q], self.radius, |j, _| {
+                    let k = cross(q, j);
+                    mu += k * alpha[j];
+                    if slot[j] > 0 {
+                        kc[(slot[j] as usize - 1, c)] = k;
                     }
-                }
+                });
                 mean[q] = mu;
+            }
+            for &j in neighbours.iter() {
+                slot[j] = 0;
             }
             if nb == 0 {
                 for &q in qs {

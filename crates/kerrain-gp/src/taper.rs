@@ -42,7 +42,9 @@ impl<'a, C: Covariance> Tapered<'a, C> {
     /// The taper between an arbitrary location and training point `j`.
     pub fn taper_at(&self, x: Xy, j: usize) -> f64 {
         let p = self.xy[j];
-        wendland((x[0] - p[0]).hypot(x[1] - p[1]) / self.radius)
+        // sqrt, not hypot: no overflow risk at terrain scales, and this is the hot path.
+        let d = ((x[0] - p[0]).powi(2) + (x[1] - p[1]).powi(2)).sqrt();
+        wendland(d / self.radius)
     }
 }
 

@@ -57,6 +57,8 @@ pub struct SolverConfig {
     pub taper_factor: Option<f64>,
     pub variance: VarianceMode,
     /// Local variances condition on points within `local_margin * R` of a block.
+    /// 0.5: max relative excess over the exact variance 1.6e-4 at a third of the cost of
+    /// 1.0 (`kerrain bench sparse --margin M`, docs/results/sparse-bench.md).
     pub local_margin: f64,
     /// Side of a local-variance block of queries, in units of R.
     pub local_block: f64,
@@ -90,7 +92,7 @@ impl Default for SolverConfig {
             kind: SolverChoice::Sparse,
             taper_factor: None,
             variance: VarianceMode::Auto,
-            local_margin: 1.0,
+            local_margin: 0.5,
             local_block: 0.25,
         }
     }

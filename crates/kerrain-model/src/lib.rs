@@ -24,7 +24,7 @@ use kerrain_gp::adapt::{adapt_kernels, factorize_field, AdaptationParams};
 use kerrain_gp::nonstationary::KernelAveraging;
 use kerrain_gp::posterior::CompactPredictor;
 use kerrain_gp::stationary::{fit_stationary, lml_from_factor, StationaryFitOptions};
-use kerrain_gp::{wendland, Covariance, GpError, NonStationaryCov, SeCov, SolverKind};
+use kerrain_gp::{Covariance, GpError, NonStationaryCov, SeCov, SolverKind, Tapered};
 use kerrain_interp::{Idw, Interpolator, Nearest, Tin};
 use thiserror::Error;
 
@@ -243,23 +243,19 @@ pub fn predict(
             (k, k.det().sqrt().sqrt())
         })
         .collect();
-    let taper_at = |q: usize, j: usize| {
-        taper.map_or(1.0, |r| {
-            wendland((local[q][0] - xy[j][0]).hypot(local[q][1] - xy[j][1]) / r)
-        })
-    };
+    let tapered = taper.map(|r| Tapered::new(&cov, xy, r));
     let cross = |q: usize, j: usize| {
-        let t = taper_at(q, j);
+        let t = tapered.as_ref().map_or(1.0, |tc| tc.taper_at(local[q], j));
         if t == 0.0 {
             0.0
         } else {
             t * cov.cross(local[q], &query_kernels[q].0, query_kernels[q].1, j)
         }
     };
-    let pred = match taper {
-        Some(radius) if cfg.solver.local_variance() => CompactPredictor {
+    let pred = match &tapered {
+        Some(tc) if cfg.solver.local_variance() => CompactPredictor {
             index,
-            radius,
+            radius: tc.radius(),
             margin: cfg.solver.local_margin,
             block: cfg.solver.local_block,
         }
@@ -268,14 +264,7 @@ pub fn predict(
             hyper.noise_var,
             &local,
             cross,
-            |i, j| {
-                let t = wendland((xy[i][0] - xy[j][0]).hypot(xy[i][1] - xy[j][1]) / radius);
-                if t == 0.0 {
-                    0.0
-                } else {
-                    t * cov.k(i, j)
-                }
-            },
+            |i, j| tc.k(i, j),
             |_| hyper.signal_var,
         ),
         _ => posterior.predict(
