@@ -299,3 +299,58 @@ fn every_shipped_config_parses() {
     }
     assert!(n >= 1);
 }
+
+#[test]
+fn eval_scores_methods_and_labels_test_points() {
+    let d = Dir::new("eval");
+    let train: String = (0..100)
+        .map(|i| {
+            let (x, y) = ((i % 10) as f64, (i / 10) as f64);
+            format!("{x} {y} {}\n", 0.1 * x + 0.05 * y)
+        })
+        .collect();
+    let train = d.write("train.xyz", &train);
+    let test = d.write("test.xyz", "0.5 0.5 0.075\n3.5 3.5 0.525\n8.5 1.5 0.925\n");
+    d.write("test_occluded.xyz", "3.5 3.5 0.525\n");
+    d.write("test_random.xyz", "0.5 0.5 0.075\n8.5 1.5 0.925\n");
+    let prefix = d.path("scores");
+    let out = kerrain(&[
+        "eval",
+        "--train",
+        s(&train),
+        "--test",
+        s(&test),
+        "--methods",
+        "tin,standard",
+        "--out",
+        s(&prefix),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let md = String::from_utf8_lossy(&out.stdout);
+    assert!(md.contains("(1 occluded, 2 random)"), "{md}");
+    let json: String = std::fs::read_to_string(d.path("scores.json")).unwrap();
+    for key in [
+        "\"method\": \"tin\"",
+        "\"method\": \"standard\"",
+        "\"mse_occluded\"",
+        "\"nlpd\"",
+        "\"cover2\"",
+    ] {
+        assert!(json.contains(key), "{key} in {json}");
+    }
+    // TIN is exact on a plane.
+    let tin_mse: f64 = json
+        .split("\"method\": \"tin\"")
+        .nth(1)
+        .and_then(|r| r.split("\"mse\": ").nth(1))
+        .and_then(|v| v.split([',', '\n']).next())
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(tin_mse < 1e-20, "tin mse {tin_mse}");
+}

@@ -20,8 +20,33 @@ pub enum Command {
     Experiment(ExperimentArgs),
     /// Write a synthetic terrain with ground truth.
     Synth(SynthArgs),
+    /// Score methods on a train/test split (MSE, MAE, max error, coverage, NLPD, time).
+    Eval(EvalArgs),
     /// Print benchmark figures (`sparse`: the solver stages, sparse and dense).
     Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Training points (x y z).
+    #[arg(long)]
+    pub train: PathBuf,
+    /// Test points (x y z). `test_occluded.xyz` / `test_random.xyz` beside it, when
+    /// present, label each test point for the per-kind MSE.
+    #[arg(long)]
+    pub test: PathBuf,
+    /// Comma-separated methods (default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<Method>,
+    /// Model file (TOML).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Overrides the config's solver.kind.
+    #[arg(long)]
+    pub solver: Option<Solver>,
+    /// Write PREFIX.md and PREFIX.json.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

@@ -4,6 +4,7 @@
 mod bench;
 mod cli;
 mod config;
+mod eval;
 mod experiment;
 mod predict;
 mod synth;
@@ -19,6 +20,7 @@ fn main() -> ExitCode {
         cli::Command::Experiment(a) => experiment::run(&a),
         cli::Command::Synth(a) => synth::run(&a),
         cli::Command::Bench(a) => bench::run(&a),
+        cli::Command::Eval(a) => eval::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

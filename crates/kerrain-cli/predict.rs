@@ -3,20 +3,12 @@ use std::io::Write;
 use anyhow::{bail, Context, Result};
 use kerrain_io::write_atomic;
 use kerrain_io::xyz::{read_points, read_queries};
-use kerrain_model::{predict, SolverChoice, TrainingSet};
+use kerrain_model::{predict, TrainingSet};
 
 use crate::cli::PredictArgs;
 
 pub fn run(a: &PredictArgs) -> Result<()> {
-    let mut cfg = crate::config::load(a.config.as_deref())?;
-    if let Some(s) = a.solver {
-        cfg.solver.kind = match s {
-            crate::cli::Solver::Dense => SolverChoice::Dense,
-            crate::cli::Solver::Sparse => SolverChoice::Sparse,
-        };
-        cfg.validate()
-            .map_err(|e| anyhow::anyhow!("--solver: {e}"))?;
-    }
+    let cfg = crate::config::load_with_solver(a.config.as_deref(), a.solver)?;
     let points = read_points(&a.train)?;
     if points.len() < 3 {
         bail!(

@@ -7,5 +7,6 @@
 //! Returns strings; writing them is the caller's business.
 
 pub mod bench;
+pub mod eval;
 pub mod metrics;
 pub mod paper_fig3;
