@@ -151,7 +151,9 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
             Par::Seq,
         )?;
         let adaptation_iteration = t.elapsed();
-        let posterior = Posterior::new(Box::new(SparseFactor::new(&cov, Par::Seq)?), &y);
+        let ft = sparse.timings();
+        let nnz_per_row = sparse.nnz_lower() as f64 / n as f64;
+        let posterior = Posterior::new(Box::new(sparse), &y);
         let t = Instant::now();
         let local = CompactPredictor {
             index: &index,
@@ -168,11 +170,10 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
             |_| hyper.signal_var,
         );
         let per_cell = t.elapsed() / cells.len().max(1) as u32;
-        let ft = sparse.timings();
         let mut row = BenchResult {
             n,
             solver: "sparse",
-            nnz_per_row: sparse.nnz_lower() as f64 / n as f64,
+            nnz_per_row,
             assembly: ft.assembly,
             symbolic: ft.symbolic,
             numeric: ft.numeric,

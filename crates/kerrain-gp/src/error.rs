@@ -13,3 +13,14 @@ pub enum GpError {
     #[error("invalid parameter {name}: {reason}")]
     InvalidParameter { name: &'static str, reason: String },
 }
+
+impl GpError {
+    /// A failed Cholesky of an `n x n` covariance.
+    pub(crate) fn from_llt(e: faer::linalg::cholesky::llt::factor::LltError, n: usize) -> Self {
+        match e {
+            faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+                GpError::NotPositiveDefinite { pivot: index, n }
+            }
+        }
+    }
+}

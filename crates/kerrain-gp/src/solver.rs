@@ -111,11 +111,7 @@ impl DenseFactor {
             MemStack::new(&mut mem),
             Default::default(),
         )
-        .map_err(|e| match e {
-            faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
-                GpError::NotPositiveDefinite { pivot: index, n }
-            }
-        })?;
+        .map_err(|e| GpError::from_llt(e, n))?;
         let mut log_det = 0.0;
         for j in 0..n {
             log_det += 2.0 * l[(j, j)].ln();

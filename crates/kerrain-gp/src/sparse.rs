@@ -115,11 +115,7 @@ impl SparseFactor {
                 MemStack::new(&mut mem),
                 Default::default(),
             )
-            .map_err(|e| match e {
-                faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
-                    GpError::NotPositiveDefinite { pivot: index, n }
-                }
-            })?;
+            .map_err(|e| GpError::from_llt(e, n))?;
         let numeric = t1.elapsed();
         let fwd = match symbolic.perm() {
             Some(p) => p.arrays().0.to_vec(),

@@ -17,6 +17,41 @@ pub struct ModelConfig {
     pub prediction: PredictionConfig,
     #[serde(default)]
     pub solver: SolverConfig,
+    #[serde(default)]
+    pub two_scale: TwoScaleConfig,
+}
+
+/// The two-scale model (`--method adaptive`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TwoScaleConfig {
+    /// Side of the blocks whose medians are the trend's knots (spacings). 6: DESIGN-NOTES §4.
+    pub block: f64,
+    /// The method for the residual.
+    #[serde(with = "method_name")]
+    pub residual: crate::Method,
+}
+
+impl Default for TwoScaleConfig {
+    fn default() -> Self {
+        Self {
+            block: 6.0,
+            residual: crate::Method::BoundedLinear,
+        }
+    }
+}
+
+mod method_name {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(m: &crate::Method, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(m.name())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<crate::Method, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
+    }
 }
 
 /// How the covariance is factorised.
@@ -253,6 +288,22 @@ impl ModelConfig {
             return err(
                 "solver.variance",
                 "\"local\" needs a taper (set solver.taper_factor)".into(),
+            );
+        }
+        let t = &self.two_scale;
+        if !(t.block > 0.0 && t.block.is_finite()) {
+            return err(
+                "two_scale.block",
+                format!("must be positive, got {}", t.block),
+            );
+        }
+        if t.residual == crate::Method::Adaptive || !t.residual.is_gp() {
+            return err(
+                "two_scale.residual",
+                format!(
+                    "must be a GP method of the paper, got {}",
+                    t.residual.name()
+                ),
             );
         }
         if self.stationary.max_points < 3 {

@@ -10,6 +10,7 @@
 
 mod config;
 mod method;
+mod two_scale;
 
 pub use config::{
     AdaptationConfig, ConfigError, ModelConfig, PredictionConfig, SolverChoice, SolverConfig,
@@ -178,6 +179,8 @@ pub fn predict(
         Method::Tin => return Ok(baseline(Tin::new(index, z).predict(&local))),
         Method::Idw => return Ok(baseline(Idw::new(index, z).predict(&local))),
         Method::Nearest => return Ok(baseline(Nearest::new(index, z).predict(&local))),
+        // Learns its own fit on the residual; a `fit` of the raw heights does not apply.
+        Method::Adaptive => return two_scale::predict_two_scale(train, queries, cfg),
         _ => {}
     }
     let learned;

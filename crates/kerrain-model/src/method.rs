@@ -15,10 +15,12 @@ pub enum Method {
     Tin,
     Idw,
     Nearest,
+    /// Two-scale: block-median TIN trend + adaptive GP on the residual (experimental).
+    Adaptive,
 }
 
 impl Method {
-    pub const ALL: [Method; 7] = [
+    pub const ALL: [Method; 8] = [
         Method::Standard,
         Method::DirectInverse,
         Method::BoundedLinear,
@@ -26,6 +28,7 @@ impl Method {
         Method::Tin,
         Method::Idw,
         Method::Nearest,
+        Method::Adaptive,
     ];
 
     pub fn name(self) -> &'static str {
@@ -37,6 +40,7 @@ impl Method {
             Method::Tin => "tin",
             Method::Idw => "idw",
             Method::Nearest => "nearest",
+            Method::Adaptive => "adaptive",
         }
     }
 
@@ -52,7 +56,7 @@ impl Method {
 
     /// Whether the method is a GP (and so has a variance).
     pub fn is_gp(self) -> bool {
-        matches!(self, Method::Standard) || self.adaptation_rule().is_some()
+        matches!(self, Method::Standard | Method::Adaptive) || self.adaptation_rule().is_some()
     }
 }
 
