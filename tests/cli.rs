@@ -354,3 +354,26 @@ fn eval_scores_methods_and_labels_test_points() {
         .unwrap();
     assert!(tin_mse < 1e-20, "tin mse {tin_mse}");
 }
+
+#[test]
+fn figure_writes_a_png() {
+    let d = Dir::new("figure");
+    let out = d.path("k.png");
+    let run = kerrain(&[
+        "figure",
+        "paper-kernels",
+        "--config",
+        "configs/paper-synthetic.toml",
+        "--out",
+        s(&out),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    let bad = kerrain(&["figure", "nope", "--out", s(&d.path("x.png"))]);
+    assert!(!bad.status.success() && !d.path("x.png").exists());
+}

@@ -22,6 +22,8 @@ pub enum Command {
     Synth(SynthArgs),
     /// Score methods on a train/test split (MSE, MAE, max error, coverage, NLPD, time).
     Eval(EvalArgs),
+    /// Draw a picture: `paper-kernels` (kernels, mean, error, learning rates; PNG).
+    Figure(FigureArgs),
     /// Print benchmark figures (`sparse`: the solver stages, sparse and dense).
     Bench(BenchArgs),
 }
@@ -47,6 +49,22 @@ pub struct EvalArgs {
     /// Write PREFIX.md and PREFIX.json.
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct FigureArgs {
+    /// Which figure: `paper-kernels`.
+    pub name: String,
+    #[arg(long, default_value_t = 0.3)]
+    pub noise: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Model file (TOML).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// PNG file to write.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Args, Debug)]

@@ -6,6 +6,7 @@ mod cli;
 mod config;
 mod eval;
 mod experiment;
+mod figure;
 mod predict;
 mod synth;
 
@@ -21,6 +22,7 @@ fn main() -> ExitCode {
         cli::Command::Synth(a) => synth::run(&a),
         cli::Command::Bench(a) => bench::run(&a),
         cli::Command::Eval(a) => eval::run(&a),
+        cli::Command::Figure(a) => figure::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

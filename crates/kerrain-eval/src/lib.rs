@@ -8,5 +8,6 @@
 
 pub mod bench;
 pub mod eval;
+pub mod figures;
 pub mod metrics;
 pub mod paper_fig3;
