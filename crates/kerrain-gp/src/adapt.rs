@@ -280,7 +280,11 @@ pub fn adapt_kernels(
     let mut trace = AdaptationTrace::default();
     // The EST window follows each kernel (3 std); this caps it so Direct Inverse's
     // unbounded kernels (up to `max_std`) cannot make it span the whole data set.
-    let cutoff = 3.0 * params.max_std.min(10.0 * params.sigma_max).max(params.sigma_max);
+    let cutoff = 3.0
+        * params
+            .max_std
+            .min(10.0 * params.sigma_max)
+            .max(params.sigma_max);
     let factorize =
         |field: &KernelField| factorize_field(xy, field, hyper, y, solver, taper_radius, par);
     let mut posterior = factorize(&field)?;

@@ -50,7 +50,6 @@ pub fn minimize<F>(mut f: F, x0: &[f64], opts: &LbfgsOptions) -> Option<Minimum>
 where
     F: FnMut(&[f64]) -> Option<(f64, Vec<f64>)>,
 {
-    let n = x0.len();
     let mut x = x0.to_vec();
     let (mut fx, mut g) =
         f(&x).filter(|(v, g)| v.is_finite() && g.iter().all(|d| d.is_finite()))?;
@@ -139,7 +138,6 @@ where
             break;
         }
     }
-    let _ = n;
     Some(Minimum {
         x,
         value: fx,

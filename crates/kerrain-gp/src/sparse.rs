@@ -136,11 +136,10 @@ impl SparseFactor {
             inverse: OnceLock::new(),
         };
         let mut log_det = 0.0;
-        this.for_each_supernode(|_, start, ncols, _, l| {
+        this.for_each_supernode(|_, _, ncols, _, l| {
             for c in 0..ncols {
                 log_det += 2.0 * l[(c, c)].ln();
             }
-            let _ = start;
         });
         this.log_det = log_det;
         Ok(this)
@@ -204,7 +203,7 @@ impl SparseFactor {
             }
             let mut z = vec![0.0; self.values.len()];
             for s in (0..ns).rev() {
-                let (start, ncols) = (begin[s], end[s] - begin[s]);
+                let ncols = end[s] - begin[s];
                 let pattern = sym.supernode(s).pattern();
                 let np = pattern.len();
                 let nrows = ncols + np;
@@ -256,7 +255,6 @@ impl SparseFactor {
                         out[c * nrows + ncols + r] = zps[(r, c)];
                     }
                 }
-                let _ = start;
             }
             z
         })
