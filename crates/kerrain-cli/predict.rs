@@ -3,7 +3,7 @@ use std::io::Write;
 use anyhow::{bail, Context, Result};
 use kerrain_io::write_atomic;
 use kerrain_io::xyz::{read_points, read_queries};
-use kerrain_model::{predict, TrainingSet};
+use kerrain_model::{predict_reporting, Progress, TrainingSet};
 
 use crate::cli::PredictArgs;
 
@@ -22,8 +22,15 @@ pub fn run(a: &PredictArgs) -> Result<()> {
         bail!("{}: no query points", a.at.display());
     }
     let train = TrainingSet::new(&points).with_context(|| a.train.display().to_string())?;
-    let out = predict(&train, None, &queries, a.method, &cfg)
-        .with_context(|| format!("{}: {}", a.train.display(), a.method))?;
+    let out = predict_reporting(
+        &train,
+        None,
+        &queries,
+        a.method,
+        &cfg,
+        &StderrProgress::new(),
+    )
+    .with_context(|| format!("{}: {}", a.train.display(), a.method))?;
     let noise = if a.with_noise {
         out.noise_var.unwrap_or(0.0)
     } else {
@@ -77,4 +84,19 @@ pub fn run(a: &PredictArgs) -> Result<()> {
         Ok(())
     })?;
     Ok(())
+}
+
+/// Plain progress lines on stderr with the elapsed time (also readable in CI logs).
+pub struct StderrProgress(std::time::Instant);
+
+impl StderrProgress {
+    pub fn new() -> Self {
+        Self(std::time::Instant::now())
+    }
+}
+
+impl Progress for StderrProgress {
+    fn message(&self, msg: &str) {
+        eprintln!("kerrain: [{:7.1} s] {msg}", self.0.elapsed().as_secs_f64());
+    }
 }

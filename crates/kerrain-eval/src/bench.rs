@@ -149,6 +149,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
             SolverKind::Sparse,
             Some(radius),
             Par::Seq,
+            &|_| {},
         )?;
         let adaptation_iteration = t.elapsed();
         let ft = sparse.timings();
@@ -211,6 +212,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
                 SolverKind::Dense,
                 Some(radius),
                 Par::Seq,
+                &|_| {},
             )?;
             let adaptation_iteration = t.elapsed();
             let dposterior = Posterior::new(Box::new(dense), &y);

@@ -260,7 +260,9 @@ pub fn apply_rule(est: &Sym2, params: &AdaptationParams) -> Sym2 {
 
 /// Runs Algorithm 1 from the stationary kernel `hyper`; `y` centred. `index` holds the
 /// training locations (its point order is the order of `y`). With `taper_radius` the
-/// covariance is tapered (required by the sparse solver).
+/// covariance is tapered (required by the sparse solver). `report` sees each finished
+/// iteration (for progress output).
+#[allow(clippy::too_many_arguments)]
 pub fn adapt_kernels(
     index: &GridIndex,
     y: &[f64],
@@ -269,6 +271,7 @@ pub fn adapt_kernels(
     solver: SolverKind,
     taper_radius: Option<f64>,
     par: Par,
+    report: &dyn Fn(&IterationStats),
 ) -> Result<Adapted, GpError> {
     params.validate()?;
     let xy: &[Xy] = index.points();
@@ -306,11 +309,13 @@ pub fn adapt_kernels(
             etas.push(eta);
             next.push(new);
         }
-        trace.iterations.push(IterationStats {
+        let stats = IterationStats {
             mean_eta: etas.iter().sum::<f64>() / n as f64,
             max_relative_change: max_change,
             lml,
-        });
+        };
+        report(&stats);
+        trace.iterations.push(stats);
         trace.etas.push(etas);
         field.sigmas = next;
         posterior = factorize(&field)?;

@@ -158,6 +158,18 @@ pub fn learn_stationary(
     Ok(fit_stationary(xy, &y, train.spacing, &opts, Par::Seq)?)
 }
 
+/// Where long model work says what it is doing; the binary decides how to show it.
+pub trait Progress: Sync {
+    fn message(&self, msg: &str);
+}
+
+/// Reports nothing.
+pub struct Silent;
+
+impl Progress for Silent {
+    fn message(&self, _: &str) {}
+}
+
 /// Predicts at absolute `queries` with `method`. GP methods use `fit` when given (it
 /// must come from [`learn_stationary`] on the same set and config), else learn it.
 pub fn predict(
@@ -166,6 +178,18 @@ pub fn predict(
     queries: &[Xy],
     method: Method,
     cfg: &ModelConfig,
+) -> Result<ModelOutput, ModelError> {
+    predict_reporting(train, fit, queries, method, cfg, &Silent)
+}
+
+/// [`predict`], telling `progress` about each stage.
+pub fn predict_reporting(
+    train: &TrainingSet,
+    fit: Option<&StationaryFit>,
+    queries: &[Xy],
+    method: Method,
+    cfg: &ModelConfig,
+    progress: &dyn Progress,
 ) -> Result<ModelOutput, ModelError> {
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
     let baseline = |m: Vec<f64>| ModelOutput {
@@ -180,13 +204,18 @@ pub fn predict(
         Method::Idw => return Ok(baseline(Idw::new(index, z).predict(&local))),
         Method::Nearest => return Ok(baseline(Nearest::new(index, z).predict(&local))),
         // Learns its own fit on the residual; a `fit` of the raw heights does not apply.
-        Method::Adaptive => return two_scale::predict_two_scale(train, queries, cfg),
+        Method::Adaptive => return two_scale::predict_two_scale(train, queries, cfg, progress),
         _ => {}
     }
     let learned;
     let fit = match fit {
         Some(f) => f,
         None => {
+            progress.message(&format!(
+                "learning hyperparameters on {} of {} points",
+                train.len().min(cfg.stationary.max_points),
+                train.len()
+            ));
             learned = learn_stationary(train, cfg)?;
             &learned
         }
@@ -226,10 +255,26 @@ pub fn predict(
                 min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
                 max_std: train.extent.max(s),
             };
-            let adapted = adapt_kernels(index, &y, &hyper, &params, solver, taper, Par::Seq)?;
+            let adapted = adapt_kernels(
+                index,
+                &y,
+                &hyper,
+                &params,
+                solver,
+                taper,
+                Par::Seq,
+                &|it| {
+                    progress.message(&format!(
+                    "{method}: adaptation iteration done, mean learning rate {:.3}, largest kernel change {:.1} %",
+                    it.mean_eta,
+                    100.0 * it.max_relative_change
+                ))
+                },
+            )?;
             (adapted.field, adapted.posterior, Some(adapted.trace))
         }
     };
+    progress.message(&format!("{method}: predicting {} points", queries.len()));
     let lml = lml_from_factor(posterior.factor(), &y).0;
     let nnz_per_row = posterior.factor().nnz_lower() as f64 / xy.len() as f64;
     let averaging = KernelAveraging::new(

@@ -13,12 +13,16 @@ use std::collections::BTreeMap;
 use kerrain_geom::{GridIndex, Xy};
 use kerrain_interp::{Interpolator, Tin};
 
-use crate::{learn_stationary, predict, ModelConfig, ModelError, ModelOutput, TrainingSet};
+use crate::{
+    learn_stationary, predict_reporting, ModelConfig, ModelError, ModelOutput, Progress,
+    TrainingSet,
+};
 
 pub(crate) fn predict_two_scale(
     train: &TrainingSet,
     queries: &[Xy],
     cfg: &ModelConfig,
+    progress: &dyn Progress,
 ) -> Result<ModelOutput, ModelError> {
     let xy = train.index.points();
     let block = cfg.two_scale.block * train.spacing;
@@ -61,8 +65,19 @@ pub(crate) fn predict_two_scale(
         .map(|((p, z), t)| [p[0] + train.origin[0], p[1] + train.origin[1], z - t])
         .collect();
     let rtrain = TrainingSet::new(&residual)?;
+    progress.message(&format!(
+        "adaptive: trend over {} knots; learning the residual",
+        knots_xy.len()
+    ));
     let rfit = learn_stationary(&rtrain, cfg)?;
-    let mut out = predict(&rtrain, Some(&rfit), queries, cfg.two_scale.residual, cfg)?;
+    let mut out = predict_reporting(
+        &rtrain,
+        Some(&rfit),
+        queries,
+        cfg.two_scale.residual,
+        cfg,
+        progress,
+    )?;
     for (m, t) in out.mean.iter_mut().zip(&trend_query) {
         *m += t;
     }
