@@ -1,6 +1,6 @@
 //! `kerrain predict`: output format and bad input.
 
-use crate::util::{kerrain, read_prediction, s, Dir};
+use crate::util::{kerrain, predict_cmd, read_prediction, s, Dir};
 
 const TRAIN: &str = "# a tilted plane with a bump\n\
 0 0 1.0\n1 0 1.5\n2 0 2.0\n0 1 1.2\n1 1 2.9\n2 1 2.2\n0 2 1.4\n1 2 1.9\n2 2 2.4\n";
@@ -36,17 +36,7 @@ fn predict_writes_one_row_per_query_in_query_order() {
         "nearest",
     ] {
         let out_path = d.path(&format!("{method}.txt"));
-        let out = kerrain(&[
-            "predict",
-            "--train",
-            s(&train),
-            "--at",
-            s(&at),
-            "--out",
-            s(&out_path),
-            "--method",
-            method,
-        ]);
+        let out = predict_cmd(&train, &at, &out_path, &["--method", method]);
         assert!(
             out.status.success(),
             "{method}: {}",
@@ -183,37 +173,13 @@ fn bad_training_input_is_a_one_line_error_naming_file_and_line() {
     ];
     for (name, text, needles) in cases {
         let train = d.write(name, text);
-        let out = kerrain(&[
-            "predict",
-            "--train",
-            s(&train),
-            "--at",
-            s(&at),
-            "--out",
-            s(&out_path),
-        ]);
+        let out = predict_cmd(&train, &at, &out_path, &[]);
         assert_fails_cleanly(&out, needles, &out_path);
     }
     let missing = d.path("missing.xyz");
-    let out = kerrain(&[
-        "predict",
-        "--train",
-        s(&missing),
-        "--at",
-        s(&at),
-        "--out",
-        s(&out_path),
-    ]);
+    let out = predict_cmd(&missing, &at, &out_path, &[]);
     assert_fails_cleanly(&out, &["missing.xyz", "No such file"], &out_path);
-    let out = kerrain(&[
-        "predict",
-        "--train",
-        s(&d.0),
-        "--at",
-        s(&at),
-        "--out",
-        s(&out_path),
-    ]);
+    let out = predict_cmd(&d.0, &at, &out_path, &[]);
     assert_fails_cleanly(&out, &["is a directory"], &out_path);
 }
 
@@ -223,59 +189,23 @@ fn bad_query_and_config_input_is_a_one_line_error() {
     let train = d.write("train.xyz", TRAIN);
     let out_path = d.path("out.txt");
     let empty = d.write("empty.xy", "# nothing here\n\n");
-    let out = kerrain(&[
-        "predict",
-        "--train",
-        s(&train),
-        "--at",
-        s(&empty),
-        "--out",
-        s(&out_path),
-    ]);
+    let out = predict_cmd(&train, &empty, &out_path, &[]);
     assert_fails_cleanly(&out, &["empty.xy", "no query points"], &out_path);
     let bad = d.write("bad.xy", "0 0\n0 zero\n");
-    let out = kerrain(&[
-        "predict",
-        "--train",
-        s(&train),
-        "--at",
-        s(&bad),
-        "--out",
-        s(&out_path),
-    ]);
+    let out = predict_cmd(&train, &bad, &out_path, &[]);
     assert_fails_cleanly(&out, &["bad.xy:2"], &out_path);
     let at = d.write("q.xy", "0 0\n");
     let unknown = d.write(
         "unknown.toml",
         "[adaptation]\nsigma_min = 0.1\nsigma_mx = 2.0\n",
     );
-    let out = kerrain(&[
-        "predict",
-        "--train",
-        s(&train),
-        "--at",
-        s(&at),
-        "--out",
-        s(&out_path),
-        "--config",
-        s(&unknown),
-    ]);
+    let out = predict_cmd(&train, &at, &out_path, &["--config", s(&unknown)]);
     assert_fails_cleanly(&out, &["unknown.toml", "line 3", "sigma_mx"], &out_path);
     let swapped = d.write(
         "swapped.toml",
         "[adaptation]\nsigma_min = 3.0\nsigma_max = 2.0\n",
     );
-    let out = kerrain(&[
-        "predict",
-        "--train",
-        s(&train),
-        "--at",
-        s(&at),
-        "--out",
-        s(&out_path),
-        "--config",
-        s(&swapped),
-    ]);
+    let out = predict_cmd(&train, &at, &out_path, &["--config", s(&swapped)]);
     assert_fails_cleanly(
         &out,
         &["swapped.toml", "adaptation.sigma_min", "larger than"],

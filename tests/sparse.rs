@@ -1,6 +1,6 @@
 //! The sparse path against the dense reference, and robustness on awkward inputs.
 
-use crate::util::{kerrain, read_prediction, s, Dir};
+use crate::util::{kerrain, predict_cmd, read_prediction, s, Dir};
 
 fn header_value(path: &std::path::Path, key: &str) -> f64 {
     std::fs::read_to_string(path)
@@ -15,20 +15,10 @@ fn header_value(path: &std::path::Path, key: &str) -> f64 {
 
 fn predict(d: &Dir, train: &str, at: &str, out: &str, extra: &[&str]) -> Vec<[f64; 4]> {
     let out_path = d.path(out);
-    let mut args = vec![
-        "predict",
-        "--train",
-        train,
-        "--at",
-        at,
-        "--out",
-        s(&out_path),
-    ];
-    args.extend_from_slice(extra);
-    let run = kerrain(&args);
+    let run = predict_cmd(train.as_ref(), at.as_ref(), &out_path, extra);
     assert!(
         run.status.success(),
-        "{args:?}: {}",
+        "{out} {extra:?}: {}",
         String::from_utf8_lossy(&run.stderr)
     );
     read_prediction(&out_path)

@@ -37,6 +37,21 @@ pub fn kerrain(args: &[&str]) -> Output {
         .expect("run kerrain")
 }
 
+/// `kerrain predict --train TRAIN --at AT --out OUT EXTRA...`.
+pub fn predict_cmd(train: &Path, at: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "predict",
+        "--train",
+        s(train),
+        "--at",
+        s(at),
+        "--out",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    kerrain(&args)
+}
+
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
