@@ -23,10 +23,7 @@ out=docs/results/lone-star-sparse.md
 for m in bounded-linear standard tin; do
   /usr/bin/time -f "%e %M" -o "$tmp/time" target/release/kerrain predict --train "$split/train.xyz" --at "$split/test.xyz" --out "$tmp/$m.txt" --method "$m"
   read -r wall rss < "$tmp/time"
-  mse=$(python3 -c "
-import numpy as np
-p = np.loadtxt('$tmp/$m.txt', comments='#'); t = np.loadtxt('$split/test.xyz', comments='#')
-print('%.4f' % np.mean((p[:, 2] - t[:, 2]) ** 2))")
+  mse=$(python3 scripts/points.py mse "$tmp/$m.txt" "$split/test.xyz" | xargs printf "%.4f")
   taper=$(grep -o 'taper radius [0-9.]*' "$tmp/$m.txt" | awk '{printf "%.3f", $3}' || true)
   nnz=$(grep -o 'nnz/row [0-9.]*' "$tmp/$m.txt" | awk '{print $2}' || true)
   echo "| $m | $wall | $((rss / 1024)) | $mse | ${taper:-—} | ${nnz:-—} |" >> "$out"

@@ -8,16 +8,7 @@ cargo build --release --quiet
 split=../shared/data/gh/lone_star_tls/split
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-python3 - "$split" "$tmp" <<'PY'
-import sys, numpy as np
-split, tmp = sys.argv[1], sys.argv[2]
-x0, y0, w = 515378.6, 4918348.4, 10.0
-for name in ("train", "test"):
-    a = np.loadtxt(f"{split}/{name}.xyz", comments="#")
-    m = (a[:, 0] >= x0) & (a[:, 0] < x0 + w) & (a[:, 1] >= y0) & (a[:, 1] < y0 + w)
-    np.savetxt(f"{tmp}/{name}.xyz", a[m], fmt="%.3f")
-print(sum(1 for _ in open(f"{tmp}/train.xyz")), "training points", file=sys.stderr)
-PY
+python3 scripts/points.py crop "$split" 515378.6 4918348.4 10 "$tmp/"
 n=$(grep -vc '^#' "$tmp/train.xyz")
 out=docs/results/subsample.md
 {
@@ -35,10 +26,7 @@ for k in 250 500 1000 2000 $n; do
   printf '[stationary]\nmax_points = %s\n' "$k" > "$tmp/c.toml"
   /usr/bin/time -f "%e" -o "$tmp/t" target/release/kerrain predict --train "$tmp/train.xyz" --at "$tmp/test.xyz" --out "$tmp/o" --method standard --config "$tmp/c.toml"
   h=$(grep '^# hyperparameters' "$tmp/o" | awk '{printf "%.4g | %.4g | %.4g | %.4g", $4, $6, $7, $9}')
-  mse=$(python3 -c "
-import numpy as np
-p = np.loadtxt('$tmp/o', comments='#'); t = np.loadtxt('$tmp/test.xyz', comments='#')
-print('%.6f' % np.mean((p[:, 2] - t[:, 2]) ** 2))")
+  mse=$(python3 scripts/points.py mse "$tmp/o" "$tmp/test.xyz")
   echo "| $k | $(cat "$tmp/t") | $h | $mse |" >> "$out"
 done
 cat "$out"

@@ -10,19 +10,8 @@ k=target/release/kerrain
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 split=../shared/data/gh/lone_star_tls/split
-python3 - "$split" "$tmp" <<'PY'
-import sys, numpy as np
-split, tmp = sys.argv[1], sys.argv[2]
-x0, y0, w = 515378.6, 4918348.4, 6.0
-for name in ("train", "test"):
-    a = np.loadtxt(f"{split}/{name}.xyz", comments="#")
-    m = (a[:, 0] >= x0) & (a[:, 0] < x0 + w) & (a[:, 1] >= y0) & (a[:, 1] < y0 + w)
-    np.savetxt(f"{tmp}/crop_{name}.xyz", a[m], fmt="%.3f")
-PY
-mse() { python3 -c "
-import numpy as np, sys
-p = np.loadtxt('$1', comments='#'); t = np.loadtxt('$2', comments='#')
-print('%.6f' % np.mean((p[:, 2] - t[:, 2]) ** 2))"; }
+python3 scripts/points.py crop "$split" 515378.6 4918348.4 6 "$tmp/crop_"
+mse() { python3 scripts/points.py mse "$1" "$2"; }
 for s in 1 2 3 4 5; do $k synth paper --noise 0.3 --removed 0.15 --seed $s --out "$tmp/paper$s" >/dev/null; done
 {
   echo "# Accuracy cost of tapering"

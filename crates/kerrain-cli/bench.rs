@@ -19,10 +19,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         margin: a.margin,
         ..Default::default()
     };
-    let command = std::iter::once("kerrain".to_string())
-        .chain(std::env::args().skip(1))
-        .collect::<Vec<_>>()
-        .join(" ");
+    let command = crate::command_line();
     let rows = bench::run(&opts, &|msg| eprintln!("bench: {msg}"))?;
     let md = bench::markdown(&rows, &opts, &command);
     print!("{md}");

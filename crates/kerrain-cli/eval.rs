@@ -29,10 +29,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     };
     let rows = evaluate(&train, &test, &labels, &methods, &cfg)
         .with_context(|| a.train.display().to_string())?;
-    let command = std::iter::once("kerrain".to_string())
-        .chain(std::env::args().skip(1))
-        .collect::<Vec<_>>()
-        .join(" ");
+    let command = crate::command_line();
     let title = format!(
         "Made by `{command}`: {} training, {} test points ({} occluded, {} random).",
         train.len(),

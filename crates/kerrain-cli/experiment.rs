@@ -24,10 +24,7 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
     if !a.removed.is_empty() {
         opts.removed = a.removed.clone();
     }
-    let command = std::iter::once("kerrain".to_string())
-        .chain(std::env::args().skip(1))
-        .collect::<Vec<_>>()
-        .join(" ");
+    let command = crate::command_line();
     let rows = paper_fig3::run(&opts, &|done, total| {
         if done % 10 == 0 || done == total {
             eprintln!("paper-fig3: {done}/{total} data sets");

@@ -14,6 +14,15 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
+/// The command as typed (program name normalised to `kerrain`), recorded in results so
+/// every table names the command that made it.
+pub fn command_line() -> String {
+    std::iter::once("kerrain".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
     let result = match args.command {

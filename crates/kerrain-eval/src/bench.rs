@@ -135,23 +135,27 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
             }
         };
 
+        // One Bounded Linear iteration, both factorisations included.
+        let time_adaptation = |solver: SolverKind| -> Result<Duration, GpError> {
+            let t = Instant::now();
+            adapt_kernels(
+                &index,
+                &y,
+                &hyper,
+                &params,
+                solver,
+                Some(radius),
+                Par::Seq,
+                &|_| {},
+            )?;
+            Ok(t.elapsed())
+        };
         progress(&format!("n = {n}: sparse"));
         let sparse = SparseFactor::new(&cov, Par::Seq)?;
         let t = Instant::now();
         sparse.prepare_inverse();
         let inverse_diag = t.elapsed();
-        let t = Instant::now();
-        adapt_kernels(
-            &index,
-            &y,
-            &hyper,
-            &params,
-            SolverKind::Sparse,
-            Some(radius),
-            Par::Seq,
-            &|_| {},
-        )?;
-        let adaptation_iteration = t.elapsed();
+        let adaptation_iteration = time_adaptation(SolverKind::Sparse)?;
         let ft = sparse.timings();
         let nnz_per_row = sparse.nnz_lower() as f64 / n as f64;
         let posterior = Posterior::new(Box::new(sparse), &y);
@@ -203,18 +207,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
             let t = Instant::now();
             let _ = dense.inverse_diag();
             let inverse_diag = t.elapsed();
-            let t = Instant::now();
-            adapt_kernels(
-                &index,
-                &y,
-                &hyper,
-                &params,
-                SolverKind::Dense,
-                Some(radius),
-                Par::Seq,
-                &|_| {},
-            )?;
-            let adaptation_iteration = t.elapsed();
+            let adaptation_iteration = time_adaptation(SolverKind::Dense)?;
             let dposterior = Posterior::new(Box::new(dense), &y);
             let step = (cells.len() / opts.dense_cells.max(1)).max(1);
             let sample: Vec<usize> = (0..cells.len()).step_by(step).collect();
