@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The bundled example: the paper's artificial terrain with noise 0.3 and 15 % of the
-# cells removed, predicted by the adaptive GP (Bounded Linear) and the stationary GP,
+# cells removed, predicted by the default model, Bounded Linear, the stationary GP and TIN,
 # scored against the noise-free truth. Output in out/example/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -8,7 +8,7 @@ cargo build --release --quiet
 k=target/release/kerrain
 dir=out/example
 $k synth paper --noise 0.3 --removed 0.15 --seed 1 --out "$dir"
-for m in standard bounded-linear tin; do
+for m in adaptive standard bounded-linear tin; do
   $k predict --train "$dir/train.xyz" --at "$dir/grid.xyz" --out "$dir/$m.txt" \
     --method "$m" --config configs/paper-synthetic.toml
   # grid.xyz holds the truth in column 3; the prediction's mean is column 3 too.

@@ -1,27 +1,46 @@
 #!/usr/bin/env bash
-# Every method on the shared real splits with `kerrain eval`; writes docs/results/real.md and
-# docs/results/real-{lone-star,autzen}.{md,json}. Needs ../shared/data.
+# Every method on the real splits with `kerrain eval`: the two shared splits and our own
+# seeded splits of four more shared data sets (scripts/make-split.py, into out/splits/).
+# Writes docs/results/real.md and docs/results/real-<name>.{md,json}. Needs ../shared/data.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
-target/release/kerrain eval --train ../shared/data/gh/lone_star_tls/split/train.xyz \
-  --test ../shared/data/gh/lone_star_tls/split/test.xyz --out docs/results/real-lone-star >/dev/null
-target/release/kerrain eval --train ../shared/data/gh/autzen_trim/split/train.xyz \
-  --test ../shared/data/gh/autzen_trim/split/test.xyz --out docs/results/real-autzen >/dev/null
+S=../shared/data
+python3 scripts/make-split.py $S/gh/lidr_topography/topography_ground.xyz out/splits/topography
+python3 scripts/make-split.py $S/gh/alirt_hexbin_crop/hexbin_crop_ground.xyz out/splits/hexbin
+python3 scripts/make-split.py $S/nebraska_patch/nebraska_patch.xyz out/splits/nebraska --class 2
+python3 scripts/make-split.py $S/jacksboro_fault_dem/jacksboro_dem_points.xyz out/splits/jacksboro \
+  --crop 740000,4046000,751000,4057000
+splits=(
+  "lone-star|$S/gh/lone_star_tls/split|terrestrial laser scan, 10 cm lowest-point reduction (shared split)"
+  "autzen|$S/gh/autzen_trim/split|airborne lidar, ground class (shared split)"
+  "topography|out/splits/topography|airborne lidar, lidR Topography.laz ground class (our split)"
+  "hexbin|out/splits/hexbin|airborne ladar, PDAL hexbin-crop ground class (our split)"
+  "nebraska|out/splits/nebraska|airborne lidar, laspy test tile ground class (our split)"
+  "jacksboro|out/splits/jacksboro|SRTM 3\" DEM cell centres, 11 x 11 km crop (our split)"
+)
+for entry in "${splits[@]}"; do
+  IFS='|' read -r name dir _ <<<"$entry"
+  target/release/kerrain eval --train "$dir/train.xyz" --test "$dir/test.xyz" \
+    --out "docs/results/real-$name" >/dev/null
+done
 {
-  echo "# Every method on the shared real splits"
+  echo "# Every method on the real splits"
   echo
   echo "Made by \`scripts/real-splits.sh\`: \`kerrain eval\` with default settings (sparse solver, taper"
-  echo "R = 3 sigma_max, sigma bounds from the point spacing); each table's first line is its command."
-  echo "Coverage and NLPD include the learned measurement noise; baselines have no variance. \`adaptive\`"
-  echo "is the experimental two-scale model (docs/MODEL.md); the issue-4 model is not built yet."
+  echo "R = 3 sigma_max, sigma bounds from the point spacing) on every split; each table's first line is"
+  echo "its command. Coverage and NLPD include the learned measurement noise; baselines have no variance."
+  echo "\`adaptive\` is the default model (docs/MODEL.md, \"The default model\")."
   echo
-  echo "## lone-star (terrestrial laser scan, 10 cm lowest-point reduction)"
+  echo "## Summary: the default model against the best baseline"
   echo
-  cat docs/results/real-lone-star.md
-  echo
-  echo "## autzen (airborne lidar, ground class)"
-  echo
-  cat docs/results/real-autzen.md
-} > docs/results/real.md
+  python3 scripts/real-summary.py docs/results "${splits[@]%%|*}"
+  for entry in "${splits[@]}"; do
+    IFS='|' read -r name _ what <<<"$entry"
+    echo
+    echo "## $name ($what)"
+    echo
+    cat "docs/results/real-$name.md"
+  done
+} >docs/results/real.md
 cat docs/results/real.md

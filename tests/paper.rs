@@ -14,10 +14,11 @@ fn paper_config() -> ModelConfig {
     toml::from_str(&text).unwrap()
 }
 
-/// Bounded Linear's all-cell MSE is at least 15 % below the stationary GP's for every
-/// noise sigma <= 0.4 with nothing removed (mean of 10 seeds), as in the paper's Fig. 3a.
+/// Bounded Linear's and the default model's all-cell MSE are at least 15 % below the
+/// stationary GP's for every noise sigma <= 0.4 with nothing removed (mean of 10 seeds),
+/// as in the paper's Fig. 3a.
 #[test]
-fn bounded_linear_beats_the_stationary_gp_by_15_percent() {
+fn bounded_linear_and_adaptive_beat_the_stationary_gp_by_15_percent() {
     use rayon::prelude::*;
     let cfg = paper_config();
     let noises = [0.05, 0.1, 0.2, 0.3, 0.4];
@@ -31,7 +32,7 @@ fn bounded_linear_beats_the_stationary_gp_by_15_percent() {
                 noises[ni],
                 0.0,
                 dataset_seed(ni, 0, seed),
-                &[Method::Standard, Method::BoundedLinear],
+                &[Method::Standard, Method::BoundedLinear, Method::Adaptive],
                 &cfg,
             )
             .unwrap()
@@ -45,13 +46,15 @@ fn bounded_linear_beats_the_stationary_gp_by_15_percent() {
                 .sum::<f64>()
                 / 10.0
         };
-        let (standard, bl) = (mean(0), mean(1));
-        let gain = 1.0 - bl / standard;
-        assert!(
-            gain >= 0.15,
-            "sigma {noise}: standard {standard:.4}, bounded-linear {bl:.4}, gain {:.1} %",
-            gain * 100.0
-        );
+        for (m, name) in [(1, "bounded-linear"), (2, "adaptive")] {
+            let (standard, model) = (mean(0), mean(m));
+            let gain = 1.0 - model / standard;
+            assert!(
+                gain >= 0.15,
+                "sigma {noise}: standard {standard:.4}, {name} {model:.4}, gain {:.1} %",
+                gain * 100.0
+            );
+        }
     }
 }
 

@@ -105,8 +105,9 @@ pub struct PredictArgs {
     /// Output: `x y mean variance`, one line per query, in query order.
     #[arg(long)]
     pub out: PathBuf,
-    /// standard, direct-inverse, bounded-linear, bounded-inverse, tin, idw or nearest.
-    #[arg(long, default_value = "bounded-linear")]
+    /// adaptive (the default two-scale model), the paper's standard, direct-inverse,
+    /// bounded-linear, bounded-inverse, or the baselines tin, idw, nearest.
+    #[arg(long, default_value = "adaptive")]
     pub method: Method,
     /// Model file (TOML), e.g. configs/paper-synthetic.toml.
     #[arg(long)]

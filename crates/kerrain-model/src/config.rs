@@ -25,18 +25,19 @@ pub struct ModelConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TwoScaleConfig {
-    /// Side of the blocks whose medians are the trend's knots (spacings). 6: DESIGN-NOTES §4.
+    /// Side of the blocks whose medians are the coarse trend's knots (spacings).
+    /// 6: DESIGN-NOTES §4.
     pub block: f64,
-    /// The method for the residual.
+    /// The paper's GP method that models the detail near the data (and denoises it).
     #[serde(with = "method_name")]
-    pub residual: crate::Method,
+    pub fine: crate::Method,
 }
 
 impl Default for TwoScaleConfig {
     fn default() -> Self {
         Self {
             block: 6.0,
-            residual: crate::Method::BoundedLinear,
+            fine: crate::Method::BoundedLinear,
         }
     }
 }
@@ -297,13 +298,10 @@ impl ModelConfig {
                 format!("must be positive, got {}", t.block),
             );
         }
-        if t.residual == crate::Method::Adaptive || !t.residual.is_gp() {
+        if t.fine == crate::Method::Adaptive || !t.fine.is_gp() {
             return err(
-                "two_scale.residual",
-                format!(
-                    "must be a GP method of the paper, got {}",
-                    t.residual.name()
-                ),
+                "two_scale.fine",
+                format!("must be a GP method of the paper, got {}", t.fine.name()),
             );
         }
         if self.stationary.max_points < 3 {

@@ -207,136 +207,201 @@ pub fn predict_reporting(
         Method::Adaptive => return two_scale::predict_two_scale(train, queries, cfg, progress),
         _ => {}
     }
-    let learned;
-    let fit = match fit {
-        Some(f) => f,
-        None => {
-            progress.message(&format!(
-                "learning hyperparameters on {} of {} points",
-                train.len().min(cfg.stationary.max_points),
-                train.len()
-            ));
-            learned = learn_stationary(train, cfg)?;
-            &learned
-        }
-    };
-    let hyper = fit.hyper;
-    let y = train.centred();
-    let xy = index.points();
-    let s = train.spacing;
-    let a = &cfg.adaptation;
-    let sigma_max = a
-        .sigma_max
-        .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * s);
-    let taper = cfg.solver.taper_radius(sigma_max);
-    let solver = match cfg.solver.kind {
-        SolverChoice::Dense => SolverKind::Dense,
-        SolverChoice::Sparse => SolverKind::Sparse,
-    };
-    // The stationary GP is the non-stationary one with every kernel equal to
-    // diag(l1², l2²) (identical to 1e-12, see kerrain-gp), so one path serves all.
-    let (field, posterior, trace) = match method.adaptation_rule() {
-        None => {
-            let field = KernelField::uniform(xy.len(), hyper.sigma());
-            let posterior = factorize_field(xy, &field, &hyper, &y, solver, taper, Par::Seq)?;
-            (field, posterior, None)
-        }
-        Some(rule) => {
-            let params = AdaptationParams {
-                rule,
-                sigma_min: a
-                    .sigma_min
-                    .unwrap_or(AdaptationConfig::SIGMA_MIN_SPACINGS * s),
-                sigma_max,
-                max_iterations: a.max_iterations,
-                tolerance: a.tolerance,
-                gradient_radius: a.gradient_window * s,
-                learning_rate: a.learning_rate,
-                min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
-                max_std: train.extent.max(s),
-            };
-            let adapted = adapt_kernels(
-                index,
-                &y,
-                &hyper,
-                &params,
-                solver,
-                taper,
-                Par::Seq,
-                &|it| {
-                    progress.message(&format!(
+    let fitted = FittedGp::fit(train, fit, method, cfg, progress)?;
+    progress.message(&format!("{method}: predicting {} points", queries.len()));
+    Ok(fitted.predict(queries))
+}
+
+/// A GP method fitted to a training set: hyperparameters, kernels and factorisation,
+/// ready to predict anywhere.
+pub(crate) struct FittedGp<'t> {
+    train: &'t TrainingSet,
+    cfg: &'t ModelConfig,
+    method: Method,
+    hyper: SeHyper,
+    field: KernelField,
+    posterior: kerrain_gp::Posterior,
+    trace: Option<AdaptationTrace>,
+    taper: Option<f64>,
+}
+
+impl<'t> FittedGp<'t> {
+    /// Learns the hyperparameters unless `fit` is given, then adapts the kernels when
+    /// `method` has an adaptation rule and factorises the covariance.
+    pub(crate) fn fit(
+        train: &'t TrainingSet,
+        fit: Option<&StationaryFit>,
+        method: Method,
+        cfg: &'t ModelConfig,
+        progress: &dyn Progress,
+    ) -> Result<Self, ModelError> {
+        let learned;
+        let fit = match fit {
+            Some(f) => f,
+            None => {
+                progress.message(&format!(
+                    "learning hyperparameters on {} of {} points",
+                    train.len().min(cfg.stationary.max_points),
+                    train.len()
+                ));
+                learned = learn_stationary(train, cfg)?;
+                &learned
+            }
+        };
+        let hyper = fit.hyper;
+        let y = train.centred();
+        let index = &train.index;
+        let xy = index.points();
+        let s = train.spacing;
+        let a = &cfg.adaptation;
+        let sigma_max = a
+            .sigma_max
+            .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * s);
+        let taper = cfg.solver.taper_radius(sigma_max);
+        let solver = match cfg.solver.kind {
+            SolverChoice::Dense => SolverKind::Dense,
+            SolverChoice::Sparse => SolverKind::Sparse,
+        };
+        // The stationary GP is the non-stationary one with every kernel equal to
+        // diag(l1², l2²) (identical to 1e-12, see kerrain-gp), so one path serves all.
+        let (field, posterior, trace) = match method.adaptation_rule() {
+            None => {
+                let field = KernelField::uniform(xy.len(), hyper.sigma());
+                let posterior = factorize_field(xy, &field, &hyper, &y, solver, taper, Par::Seq)?;
+                (field, posterior, None)
+            }
+            Some(rule) => {
+                let params = AdaptationParams {
+                    rule,
+                    sigma_min: a
+                        .sigma_min
+                        .unwrap_or(AdaptationConfig::SIGMA_MIN_SPACINGS * s),
+                    sigma_max,
+                    max_iterations: a.max_iterations,
+                    tolerance: a.tolerance,
+                    gradient_radius: a.gradient_window * s,
+                    learning_rate: a.learning_rate,
+                    min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
+                    max_std: train.extent.max(s),
+                };
+                let adapted = adapt_kernels(
+                    index,
+                    &y,
+                    &hyper,
+                    &params,
+                    solver,
+                    taper,
+                    Par::Seq,
+                    &|it| {
+                        progress.message(&format!(
                     "{method}: adaptation iteration done, mean learning rate {:.3}, largest kernel change {:.1} %",
                     it.mean_eta,
                     100.0 * it.max_relative_change
                 ))
-                },
-            )?;
-            (adapted.field, adapted.posterior, Some(adapted.trace))
-        }
-    };
-    progress.message(&format!("{method}: predicting {} points", queries.len()));
-    let lml = lml_from_factor(posterior.factor(), &y).0;
-    let nnz_per_row = posterior.factor().nnz_lower() as f64 / xy.len() as f64;
-    let averaging = KernelAveraging::new(
-        index,
-        &field,
-        cfg.prediction.kernel_averaging_std * s,
-        PredictionConfig::COINCIDE_SPACINGS * s,
-    );
-    let cov = NonStationaryCov::new(xy, &field, hyper.signal_var, hyper.noise_var);
-    let query_kernels: Vec<(Sym2, f64)> = local
-        .iter()
-        .map(|&q| {
-            let k = averaging.kernel_at(q);
-            (k, k.det().sqrt().sqrt())
-        })
-        .collect();
-    let tapered = taper.map(|r| Tapered::new(&cov, xy, r));
-    let cross = |q: usize, j: usize| {
-        let t = tapered.as_ref().map_or(1.0, |tc| tc.taper_at(local[q], j));
-        if t == 0.0 {
-            0.0
-        } else {
-            t * cov.cross(local[q], &query_kernels[q].0, query_kernels[q].1, j)
-        }
-    };
-    let pred = match &tapered {
-        Some(tc) if cfg.solver.local_variance() => CompactPredictor {
-            index,
-            radius: tc.radius(),
-            margin: cfg.solver.local_margin,
-            block: cfg.solver.local_block,
-        }
-        .predict(
-            posterior.alpha(),
-            hyper.noise_var,
-            &local,
-            cross,
-            |i, j| tc.k(i, j),
-            |_| hyper.signal_var,
-        ),
-        _ => posterior.predict(
-            local.len(),
-            |q, out| {
-                for (j, o) in out.iter_mut().enumerate() {
-                    *o = cross(q, j);
-                }
-            },
-            |_| hyper.signal_var,
-        ),
-    };
-    let field = method.adaptation_rule().map(|_| field);
-    Ok(ModelOutput {
-        mean: pred.mean.iter().map(|m| m + train.mean).collect(),
-        var: Some(pred.var),
-        noise_var: Some(hyper.noise_var),
-        gp: Some(GpDiagnostics {
+                    },
+                )?;
+                (adapted.field, adapted.posterior, Some(adapted.trace))
+            }
+        };
+        Ok(Self {
+            train,
+            cfg,
+            method,
             hyper,
-            lml,
-            trace,
             field,
-            taper_radius: taper,
-            nnz_per_row,
-        }),
-    })
+            posterior,
+            trace,
+            taper,
+        })
+    }
+
+    /// The posterior mean at the training points themselves: `y - noise_var * alpha`
+    /// (exact, tapered or not, since `K alpha = y - noise_var * alpha`).
+    pub(crate) fn denoised(&self) -> Vec<f64> {
+        let nv = self.hyper.noise_var;
+        self.train
+            .z
+            .iter()
+            .zip(self.posterior.alpha())
+            .map(|(z, a)| z - nv * a)
+            .collect()
+    }
+
+    pub(crate) fn noise_var(&self) -> f64 {
+        self.hyper.noise_var
+    }
+
+    /// Means and latent variances at absolute `queries`.
+    pub(crate) fn predict(self, queries: &[Xy]) -> ModelOutput {
+        let (train, cfg, hyper, field) = (self.train, self.cfg, self.hyper, &self.field);
+        let index = &train.index;
+        let xy = index.points();
+        let s = train.spacing;
+        let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
+        let y = train.centred();
+        let lml = lml_from_factor(self.posterior.factor(), &y).0;
+        let nnz_per_row = self.posterior.factor().nnz_lower() as f64 / xy.len() as f64;
+        let averaging = KernelAveraging::new(
+            index,
+            field,
+            cfg.prediction.kernel_averaging_std * s,
+            PredictionConfig::COINCIDE_SPACINGS * s,
+        );
+        let cov = NonStationaryCov::new(xy, field, hyper.signal_var, hyper.noise_var);
+        let query_kernels: Vec<(Sym2, f64)> = local
+            .iter()
+            .map(|&q| {
+                let k = averaging.kernel_at(q);
+                (k, k.det().sqrt().sqrt())
+            })
+            .collect();
+        let tapered = self.taper.map(|r| Tapered::new(&cov, xy, r));
+        let cross = |q: usize, j: usize| {
+            let t = tapered.as_ref().map_or(1.0, |tc| tc.taper_at(local[q], j));
+            if t == 0.0 {
+                0.0
+            } else {
+                t * cov.cross(local[q], &query_kernels[q].0, query_kernels[q].1, j)
+            }
+        };
+        let pred = match &tapered {
+            Some(tc) if cfg.solver.local_variance() => CompactPredictor {
+                index,
+                radius: tc.radius(),
+                margin: cfg.solver.local_margin,
+                block: cfg.solver.local_block,
+            }
+            .predict(
+                self.posterior.alpha(),
+                hyper.noise_var,
+                &local,
+                cross,
+                |i, j| tc.k(i, j),
+                |_| hyper.signal_var,
+            ),
+            _ => self.posterior.predict(
+                local.len(),
+                |q, out| {
+                    for (j, o) in out.iter_mut().enumerate() {
+                        *o = cross(q, j);
+                    }
+                },
+                |_| hyper.signal_var,
+            ),
+        };
+        let field = self.method.adaptation_rule().map(|_| self.field.clone());
+        ModelOutput {
+            mean: pred.mean.iter().map(|m| m + train.mean).collect(),
+            var: Some(pred.var),
+            noise_var: Some(hyper.noise_var),
+            gp: Some(GpDiagnostics {
+                hyper,
+                lml,
+                trace: self.trace,
+                field,
+                taper_radius: self.taper,
+                nnz_per_row,
+            }),
+        }
+    }
 }

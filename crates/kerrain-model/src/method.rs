@@ -15,7 +15,8 @@ pub enum Method {
     Tin,
     Idw,
     Nearest,
-    /// Two-scale: block-median TIN trend + adaptive GP on the residual (experimental).
+    /// The default: coarse GP trend blended with TIN through the Bounded-Linear-denoised
+    /// points, weights and variances fitted on artificial gaps (`two_scale.rs`).
     Adaptive,
 }
 

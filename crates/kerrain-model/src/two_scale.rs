@@ -1,22 +1,47 @@
-//! The two-scale model (`--method adaptive`, experimental): a large-scale trend that
-//! carries the terrain across gaps and slopes, plus the adaptive GP on the residual.
+//! The two-scale model (`--method adaptive`): a coarse GP that carries the terrain
+//! across gaps and slopes, the adaptive GP on the residual detail, and a blend of the two
+//! whose weights and variances are fitted on artificial gaps cut into the training set.
 //!
-//! Trend: Delaunay linear interpolation over block-median knots — blocks of
-//! `two_scale.block` spacings, each knot at its block's mean x, y and median z (robust to
-//! a few outliers per block). Residual: `z - trend(x, y)`, modelled by
-//! `two_scale.residual` (Bounded Linear by default) with hyperparameters learned on the
-//! residual. DESIGN-NOTES §4 measured this family at 1.27-1.32x the best baseline on
-//! crops; it is a first step, not yet the issue-4 model.
+//! 1. Coarse trend: knots at the median height of blocks of `two_scale.block` spacings
+//!    (robust to a few outliers per block), a least-squares plane through them, and a
+//!    stationary GP on the knots' plane residuals (hyperparameters learned on the knots).
+//! 2. Residual: `z - coarse(x, y)` at the training points, modelled by
+//!    `two_scale.residual` (Bounded Linear by default); its posterior mean at the training
+//!    points is the denoised terrain `ŷ`.
+//! 3. Blend: `mean = (1 - w(d)) · TIN(ŷ) + w(d) · coarse`, where `d` is the distance to the
+//!    nearest training point. Near data the piecewise-linear surface through `ŷ` wins
+//!    (dense ground lidar is almost linear between points); deep in gaps a smooth curved
+//!    trend often beats a flat triangle, and sometimes does not (DESIGN-NOTES §4) — so
+//!    `w(d)` is fitted, not assumed.
+//! 4. Calibration: on the same artificial gaps, the 95th percentile of the blend's
+//!    absolute error at each distance gives the predictive variance there,
+//!    `var = max(v_residual, (q95 / 1.96)² - noise)`: variances grow into a gap as the
+//!    errors do.
+//!
+//! The artificial gaps: 24 discs with radii from 2 spacings to 6 % of the bounding-box
+//! diagonal (geometric steps) around seeded training points, plus 10 % of the points at
+//! random; the remaining points predict the removed ones with TIN and the coarse trend
+//! (re-conditioned, same hyperparameters). Everything is seeded: same input, same output.
 
 use std::collections::BTreeMap;
 
+use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
+use kerrain_gp::stationary::{fit_stationary, seeded_subset, StationaryFitOptions};
+use kerrain_gp::{Posterior, SeCov, SeHyper, SolverKind};
 use kerrain_interp::{Interpolator, Tin};
 
-use crate::{
-    learn_stationary, predict_reporting, ModelConfig, ModelError, ModelOutput, Progress,
-    TrainingSet,
-};
+use crate::{FittedGp, ModelConfig, ModelError, ModelOutput, Progress, TrainingSet};
+
+/// Distance bins (in spacings) of the gap blend.
+const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INFINITY];
+/// Fewest artificial-gap points a bin needs to be fitted.
+const MIN_BIN_POINTS: usize = 20;
+const GAP_DISCS: usize = 16;
+/// Independent rounds of artificial gaps (different seeds), pooled.
+const GAP_ROUNDS: usize = 4;
+const GAP_SEED: u64 = 0x6761_7073;
+const MAX_WEIGHT: f64 = 0.5;
 
 pub(crate) fn predict_two_scale(
     train: &TrainingSet,
@@ -26,6 +51,44 @@ pub(crate) fn predict_two_scale(
 ) -> Result<ModelOutput, ModelError> {
     let xy = train.index.points();
     let block = cfg.two_scale.block * train.spacing;
+    let (knots, knot_z) = block_knots(xy, &train.z, block);
+    progress.message(&format!(
+        "adaptive: coarse trend over {} knots",
+        knots.len()
+    ));
+    let hyper = CoarseTrend::learn(&knots, &knot_z, block)?;
+    let coarse = CoarseTrend::condition(&knots, &knot_z, hyper)?;
+    let fine = FittedGp::fit(train, None, cfg.two_scale.fine, cfg, progress)?;
+    let noise_var = fine.noise_var();
+    let denoised = fine.denoised();
+    let blend = GapBlend::calibrate(train, &denoised, block, &hyper)?;
+    progress.message(&format!(
+        "adaptive: coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m; {}",
+        hyper.signal_var.sqrt(),
+        hyper.length_scales[0],
+        hyper.length_scales[1],
+        hyper.noise_var.sqrt(),
+        blend.describe(train.spacing)
+    ));
+
+    progress.message(&format!("adaptive: predicting {} points", queries.len()));
+    let mut out = fine.predict(queries);
+
+    let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
+    let tin = Tin::new(&train.index, &denoised).predict(&local);
+    let coarse_q = coarse.at_all(&local);
+    let var = out.var.as_mut().expect("GP methods have variances");
+    for (i, &q) in local.iter().enumerate() {
+        let d = train.index.nearest(q).map_or(0.0, |(_, d)| d);
+        let (w, total_var) = blend.at(d, tin[i] - coarse_q[i], var[i] + noise_var);
+        out.mean[i] = (1.0 - w) * tin[i] + w * coarse_q[i];
+        var[i] = (total_var - noise_var).max(0.0);
+    }
+    Ok(out)
+}
+
+/// One knot per occupied block of side `block`: the block's mean x, y and median z.
+fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64>) {
     let mut cells: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
     for (i, p) in xy.iter().enumerate() {
         cells
@@ -33,53 +96,406 @@ pub(crate) fn predict_two_scale(
             .or_default()
             .push(i);
     }
-    let mut knots_xy = Vec::with_capacity(cells.len());
-    let mut knots_z = Vec::with_capacity(cells.len());
-    for members in cells.values() {
-        let n = members.len() as f64;
-        let cx = members.iter().map(|&i| xy[i][0]).sum::<f64>() / n;
-        let cy = members.iter().map(|&i| xy[i][1]).sum::<f64>() / n;
-        let mut zs: Vec<f64> = members.iter().map(|&i| train.z[i]).collect();
-        zs.sort_by(f64::total_cmp);
-        let m = zs.len();
-        let median = if m % 2 == 1 {
-            zs[m / 2]
+    cells
+        .values()
+        .map(|members| {
+            let n = members.len() as f64;
+            let cx = members.iter().map(|&i| xy[i][0]).sum::<f64>() / n;
+            let cy = members.iter().map(|&i| xy[i][1]).sum::<f64>() / n;
+            let mut zs: Vec<f64> = members.iter().map(|&i| z[i]).collect();
+            zs.sort_by(f64::total_cmp);
+            let m = zs.len();
+            let median = if m % 2 == 1 {
+                zs[m / 2]
+            } else {
+                0.5 * (zs[m / 2 - 1] + zs[m / 2])
+            };
+            ([cx, cy], median)
+        })
+        .unzip()
+}
+
+/// Least-squares plane `z = c0 + c1 x + c2 y`; a constant when the points are collinear.
+fn fit_plane(xy: &[Xy], z: &[f64]) -> [f64; 3] {
+    let n = xy.len() as f64;
+    let (mx, my) = (
+        xy.iter().map(|p| p[0]).sum::<f64>() / n,
+        xy.iter().map(|p| p[1]).sum::<f64>() / n,
+    );
+    let mz = z.iter().sum::<f64>() / n;
+    let (mut sxx, mut sxy, mut syy, mut sxz, mut syz) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (p, &v) in xy.iter().zip(z) {
+        let (dx, dy, dz) = (p[0] - mx, p[1] - my, v - mz);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+        sxz += dx * dz;
+        syz += dy * dz;
+    }
+    let det = sxx * syy - sxy * sxy;
+    if det <= 1e-12 * (sxx * syy).max(f64::MIN_POSITIVE) {
+        return [mz, 0.0, 0.0];
+    }
+    let a = (sxz * syy - syz * sxy) / det;
+    let b = (syz * sxx - sxz * sxy) / det;
+    [mz - a * mx - b * my, a, b]
+}
+
+/// A plane plus a stationary GP conditioned on the knots.
+struct CoarseTrend {
+    index: GridIndex,
+    plane: [f64; 3],
+    hyper: SeHyper,
+    alpha: Vec<f64>,
+    reach: f64,
+}
+
+impl CoarseTrend {
+    /// Hyperparameters of the GP on the knots' plane residuals.
+    fn learn(knots: &[Xy], z: &[f64], block: f64) -> Result<SeHyper, ModelError> {
+        if knots.len() < 3 {
+            return Ok(SeHyper {
+                signal_var: 1e-12,
+                length_scales: [block, block],
+                noise_var: 1e-12,
+            });
+        }
+        let plane = fit_plane(knots, z);
+        let r: Vec<f64> = knots
+            .iter()
+            .zip(z)
+            .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
+            .collect();
+        Ok(fit_stationary(knots, &r, block, &StationaryFitOptions::default(), Par::Seq)?.hyper)
+    }
+
+    fn condition(knots: &[Xy], z: &[f64], hyper: SeHyper) -> Result<Self, ModelError> {
+        let plane = if knots.len() >= 3 {
+            fit_plane(knots, z)
         } else {
-            0.5 * (zs[m / 2 - 1] + zs[m / 2])
+            [z.iter().sum::<f64>() / z.len().max(1) as f64, 0.0, 0.0]
         };
-        knots_xy.push([cx, cy]);
-        knots_z.push(median);
+        let r: Vec<f64> = knots
+            .iter()
+            .zip(z)
+            .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
+            .collect();
+        let factor = SolverKind::Dense.factorize(&SeCov { xy: knots, hyper }, Par::Seq)?;
+        let alpha = Posterior::new(factor, &r).alpha().to_vec();
+        // exp(-½ 6²) ≈ 1.5e-8 of the signal: beyond 6 length-scales a knot is ignored.
+        let reach = 6.0 * hyper.length_scales[0].max(hyper.length_scales[1]);
+        let cell = reach.max(1e-9);
+        Ok(Self {
+            index: GridIndex::new(knots, cell),
+            plane,
+            hyper,
+            alpha,
+            reach,
+        })
     }
-    let (trend_train, trend_query): (Vec<f64>, Vec<f64>) = if knots_xy.len() >= 3 {
-        let index = GridIndex::new(&knots_xy, block);
-        let tin = Tin::new(&index, &knots_z);
-        let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
-        (tin.predict(xy), tin.predict(&local))
-    } else {
-        (vec![train.mean; xy.len()], vec![train.mean; queries.len()])
-    };
-    let residual: Vec<[f64; 3]> = xy
-        .iter()
-        .zip(&train.z)
-        .zip(&trend_train)
-        .map(|((p, z), t)| [p[0] + train.origin[0], p[1] + train.origin[1], z - t])
-        .collect();
-    let rtrain = TrainingSet::new(&residual)?;
-    progress.message(&format!(
-        "adaptive: trend over {} knots; learning the residual",
-        knots_xy.len()
-    ));
-    let rfit = learn_stationary(&rtrain, cfg)?;
-    let mut out = predict_reporting(
-        &rtrain,
-        Some(&rfit),
-        queries,
-        cfg.two_scale.residual,
-        cfg,
-        progress,
-    )?;
-    for (m, t) in out.mean.iter_mut().zip(&trend_query) {
-        *m += t;
+
+    fn at(&self, q: Xy) -> f64 {
+        let pts = self.index.points();
+        let mut gp = 0.0;
+        self.index.for_each_within(q, self.reach, |j, _| {
+            gp += self.hyper.k([q[0] - pts[j][0], q[1] - pts[j][1]]) * self.alpha[j];
+        });
+        self.plane[0] + self.plane[1] * q[0] + self.plane[2] * q[1] + gp
     }
-    Ok(out)
+
+    fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
+        qs.iter().map(|&q| self.at(q)).collect()
+    }
+}
+
+/// Blend weight and predictive variance as functions of the distance to the data,
+/// piecewise linear between the fitted bins and constant beyond them.
+struct GapBlend {
+    /// Median distance of each fitted bin's points (m), increasing.
+    distance: Vec<f64>,
+    weight: Vec<f64>,
+    /// Variance of a new measurement at that distance (non-decreasing).
+    var: Vec<f64>,
+    /// Variance per squared disagreement of TIN and coarse trend.
+    disagreement: Vec<f64>,
+}
+
+impl GapBlend {
+    fn calibrate(
+        train: &TrainingSet,
+        denoised: &[f64],
+        block: f64,
+        hyper: &SeHyper,
+    ) -> Result<Self, ModelError> {
+        let xy = train.index.points();
+        let n = xy.len();
+        let s = train.spacing;
+        let (r0, r1) = (2.0 * s, (0.06 * train.extent).max(2.0 * s));
+        let mut bins: Vec<Vec<(f64, f64, f64)>> = vec![Vec::new(); BIN_EDGES.len() - 1];
+        for round in 0..GAP_ROUNDS {
+            let seed = GAP_SEED + 2 * round as u64;
+            let mut removed = vec![false; n];
+            for i in seeded_subset(n, n / 10, seed) {
+                removed[i] = true;
+            }
+            // `seeded_subset` is sorted (file order, often spatial order): the radii are
+            // permuted so that size and position are unrelated. Every other gap is a
+            // strip 4 r long and r wide at a scattered heading, the shape of a scan shadow.
+            for (k, &c) in seeded_subset(n, GAP_DISCS.min(n), seed + 1)
+                .iter()
+                .enumerate()
+            {
+                let step = (7 * k + round) % GAP_DISCS;
+                let radius = r0 * (r1 / r0).powf(step as f64 / (GAP_DISCS - 1) as f64);
+                let heading =
+                    std::f64::consts::PI * ((k as f64 * 0.618_034 + round as f64 * 0.37) % 1.0);
+                let (cos, sin) = (heading.cos(), heading.sin());
+                let strip = k % 2 == 1;
+                let reach = if strip { 2.1 * radius } else { radius };
+                let centre = xy[c];
+                train.index.for_each_within(centre, reach, |j, _| {
+                    let (dx, dy) = (xy[j][0] - centre[0], xy[j][1] - centre[1]);
+                    let inside = !strip
+                        || ((dx * cos + dy * sin).abs() <= 2.0 * radius
+                            && (dy * cos - dx * sin).abs() <= 0.5 * radius);
+                    if inside {
+                        removed[j] = true;
+                    }
+                });
+            }
+            let kept: Vec<usize> = (0..n).filter(|&i| !removed[i]).collect();
+            let gone: Vec<usize> = (0..n).filter(|&i| removed[i]).collect();
+            if kept.len() < 3 || gone.is_empty() {
+                continue;
+            }
+            let kxy: Vec<Xy> = kept.iter().map(|&i| xy[i]).collect();
+            let kz: Vec<f64> = kept.iter().map(|&i| train.z[i]).collect();
+            let kdenoised: Vec<f64> = kept.iter().map(|&i| denoised[i]).collect();
+            let kindex = GridIndex::new(&kxy, s);
+            let qxy: Vec<Xy> = gone.iter().map(|&i| xy[i]).collect();
+            let tin = Tin::new(&kindex, &kdenoised).predict(&qxy);
+            let (knots, knot_z) = block_knots(&kxy, &kz, block);
+            let coarse = CoarseTrend::condition(&knots, &knot_z, *hyper)?.at_all(&qxy);
+            for (k, &i) in gone.iter().enumerate() {
+                let d = kindex.nearest(xy[i]).map_or(0.0, |(_, d)| d);
+                let b = (BIN_EDGES.partition_point(|&e| e <= d / s) - 1).min(BIN_EDGES.len() - 2);
+                bins[b].push((d, tin[k] - train.z[i], coarse[k] - train.z[i]));
+            }
+        }
+        let mut out = Self::empty();
+        for bin in bins.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
+            let (mut num, mut den) = (0.0, 0.0);
+            for &(_, et, ec) in bin {
+                num += et * (et - ec);
+                den += (et - ec) * (et - ec);
+            }
+            let w = if den > 0.0 {
+                (num / den).clamp(0.0, MAX_WEIGHT)
+            } else {
+                0.0
+            };
+            // e² ≈ a + b δ² by least squares, δ = TIN - coarse: where the two disagree,
+            // the blend is less sure.
+            let m = bin.len() as f64;
+            let pairs: Vec<(f64, f64)> = bin
+                .iter()
+                .map(|&(_, et, ec)| (((1.0 - w) * et + w * ec).powi(2), (et - ec).powi(2)))
+                .collect();
+            let (me, md) = (
+                pairs.iter().map(|p| p.0).sum::<f64>() / m,
+                pairs.iter().map(|p| p.1).sum::<f64>() / m,
+            );
+            let cov = pairs.iter().map(|p| (p.0 - me) * (p.1 - md)).sum::<f64>() / m;
+            let vd = pairs.iter().map(|p| (p.1 - md).powi(2)).sum::<f64>() / m;
+            let mut b = if vd > 0.0 { (cov / vd).max(0.0) } else { 0.0 };
+            let mut a = me - b * md;
+            if a < 0.0 {
+                a = 0.0;
+                let d4 = pairs.iter().map(|p| p.1 * p.1).sum::<f64>();
+                b = if d4 > 0.0 {
+                    pairs.iter().map(|p| p.0 * p.1).sum::<f64>() / d4
+                } else {
+                    0.0
+                };
+            }
+            let mut ds: Vec<f64> = bin.iter().map(|b| b.0).collect();
+            ds.sort_by(f64::total_cmp);
+            out.distance.push(ds[ds.len() / 2]);
+            out.weight.push(w);
+            out.var.push(a);
+            out.disagreement.push(b);
+        }
+        Ok(out)
+    }
+
+    /// Only the anchor at the data: a training point is predicted by its denoised
+    /// height (weight 0) with the residual GP's variance (gap variance 0).
+    fn empty() -> Self {
+        Self {
+            distance: vec![0.0],
+            weight: vec![0.0],
+            var: vec![0.0],
+            disagreement: vec![0.0],
+        }
+    }
+
+    /// Blend weight and variance of a new measurement at distance `d` from the data,
+    /// where TIN and the coarse trend differ by `delta`. `at_data` is the variance at a
+    /// training point (the fine GP's, with noise): the GP's variance (capped by the
+    /// errors measured nearest the data) is used at the data and the measured gap errors
+    /// from the first fitted distance on, linearly in between; beyond the largest
+    /// artificial gap the last segment's growth continues.
+    fn at(&self, d: f64, delta: f64, at_data: f64) -> (f64, f64) {
+        let n = self.distance.len();
+        if n <= 1 {
+            return (0.0, at_data);
+        }
+        let fitted = |k: usize| self.var[k] + self.disagreement[k] * delta * delta;
+        // The paper's kernels overstate the variance on smooth slopes (they shrink there,
+        // DESIGN-NOTES §4.3); the errors measured nearest the data cap it.
+        let var = |k: usize| {
+            if k == 0 {
+                at_data.min(fitted(1))
+            } else {
+                fitted(k)
+            }
+        };
+        let k = self.distance.partition_point(|&x| x <= d);
+        if k == n {
+            let slope =
+                (self.var[n - 1] - self.var[n - 2]) / (self.distance[n - 1] - self.distance[n - 2]);
+            let extra = if n > 2 { slope.max(0.0) } else { 0.0 } * (d - self.distance[n - 1]);
+            return (self.weight[n - 1], var(n - 1) + extra);
+        }
+        let t = (d - self.distance[k - 1]) / (self.distance[k] - self.distance[k - 1]);
+        (
+            self.weight[k - 1] + t * (self.weight[k] - self.weight[k - 1]),
+            var(k - 1) + t * (var(k) - var(k - 1)),
+        )
+    }
+
+    fn describe(&self, spacing: f64) -> String {
+        let parts: Vec<String> = (1..self.distance.len())
+            .map(|i| {
+                format!(
+                    "d {:.1} s: w {:.2}, var {:.3} + {:.2} delta²",
+                    self.distance[i] / spacing,
+                    self.weight[i],
+                    self.var[i],
+                    self.disagreement[i]
+                )
+            })
+            .collect();
+        format!("gap blend [{}]", parts.join("; "))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{predict, Method};
+
+    /// A smooth curved surface sampled on a jittered 1 m grid, minus a disc of radius 7 m.
+    fn curved_with_gap() -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+        let height = |x: f64, y: f64| 3.0 * (x / 9.0).sin() * (y / 11.0).cos() + 0.05 * x;
+        let (mut train, mut gap) = (Vec::new(), Vec::new());
+        for i in 0..40 {
+            for j in 0..40 {
+                let k = (i * 40 + j) as f64;
+                let x = i as f64 + 0.3 * (k * 1.7).sin();
+                let y = j as f64 + 0.3 * (k * 2.3).cos();
+                let p = [x + 500_000.0, y + 4_000_000.0, height(x, y)];
+                if (x - 20.0).hypot(y - 18.0) < 7.0 {
+                    gap.push(p);
+                } else {
+                    train.push(p);
+                }
+            }
+        }
+        (train, gap)
+    }
+
+    #[test]
+    fn beats_linear_interpolation_inside_a_gap_with_honest_variances() {
+        let (train, gap) = curved_with_gap();
+        let set = TrainingSet::new(&train).unwrap();
+        let queries: Vec<Xy> = gap.iter().map(|p| [p[0], p[1]]).collect();
+        let cfg = ModelConfig::default();
+        let mse = |mean: &[f64]| {
+            mean.iter()
+                .zip(&gap)
+                .map(|(m, p)| (m - p[2]).powi(2))
+                .sum::<f64>()
+                / gap.len() as f64
+        };
+        let tin = predict(&set, None, &queries, Method::Tin, &cfg).unwrap();
+        let ours = predict(&set, None, &queries, Method::Adaptive, &cfg).unwrap();
+        let (mse_tin, mse_ours) = (mse(&tin.mean), mse(&ours.mean));
+        assert!(
+            mse_ours < 0.8 * mse_tin,
+            "adaptive {mse_ours:.4} vs TIN {mse_tin:.4} in the gap"
+        );
+        // Noise-free truth: the latent variance alone must cover most of the errors and
+        // must grow towards the middle of the gap.
+        let var = ours.var.unwrap();
+        let covered = gap
+            .iter()
+            .zip(&ours.mean)
+            .zip(&var)
+            .filter(|((p, m), v)| (*m - p[2]).abs() <= 2.0 * v.sqrt())
+            .count() as f64
+            / gap.len() as f64;
+        assert!(covered >= 0.8, "2-sigma coverage in the gap {covered:.3}");
+        let (centre, edge): (Vec<f64>, Vec<f64>) = (
+            gap.iter()
+                .zip(&var)
+                .filter(|(p, _)| (p[0] - 500_020.0).hypot(p[1] - 4_000_018.0) < 2.0)
+                .map(|(_, v)| *v)
+                .collect(),
+            gap.iter()
+                .zip(&var)
+                .filter(|(p, _)| (p[0] - 500_020.0).hypot(p[1] - 4_000_018.0) > 6.0)
+                .map(|(_, v)| *v)
+                .collect(),
+        );
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        assert!(mean(&centre) > 2.0 * mean(&edge), "{centre:?} vs {edge:?}");
+    }
+
+    #[test]
+    fn gap_blend_starts_at_the_data_and_keeps_growing_past_the_last_bin() {
+        let blend = GapBlend {
+            distance: vec![0.0, 1.0, 3.0],
+            weight: vec![0.0, 0.2, 0.5],
+            var: vec![0.0, 0.1, 0.3],
+            disagreement: vec![0.0, 0.0, 1.0],
+        };
+        assert_eq!(blend.at(0.0, 0.0, 0.05), (0.0, 0.05));
+        assert_eq!(blend.at(0.0, 0.0, 0.5), (0.0, 0.1));
+        let (w, v) = blend.at(0.5, 0.0, 0.05);
+        assert!((w - 0.1).abs() < 1e-12 && (v - 0.075).abs() < 1e-12);
+        let (w, v) = blend.at(2.0, 0.5, 0.05);
+        assert!((w - 0.35).abs() < 1e-12 && (v - (0.2 + 0.125)).abs() < 1e-12);
+        let (w, v) = blend.at(5.0, 0.0, 0.05);
+        assert!((w - 0.5).abs() < 1e-12 && (v - 0.5).abs() < 1e-12);
+        assert_eq!(GapBlend::empty().at(3.0, 1.0, 0.2), (0.0, 0.2));
+    }
+
+    #[test]
+    fn knots_are_block_medians() {
+        let xy = [[0.1, 0.1], [0.2, 0.3], [0.3, 0.2], [1.5, 0.5]];
+        let z = [1.0, 5.0, 2.0, 7.0];
+        let (k, kz) = block_knots(&xy, &z, 1.0);
+        assert_eq!(kz, vec![2.0, 7.0]);
+        assert!((k[0][0] - 0.2).abs() < 1e-12 && (k[1][0] - 1.5).abs() < 1e-12);
+        let plane = fit_plane(
+            &[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]],
+            &[1.0, 3.0, 0.0, 2.0],
+        );
+        assert!(
+            (plane[0] - 1.0).abs() < 1e-12
+                && (plane[1] - 2.0).abs() < 1e-12
+                && (plane[2] + 1.0).abs() < 1e-12
+        );
+    }
 }
