@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The test command: installs what the tests need, then runs every test.
-#   1. Python packages of the independent checks (scikit-learn, numpy).
+#   1. Python packages of the independent checks (scikit-learn, numpy, laspy + lazrs).
 #   2. cargo test over the whole workspace (unit tests, tests/tests.rs end-to-end).
-#   3. The scikit-learn comparison (tests/python/check_sklearn.py) on the release binary.
+#   3. The independent checks on the release binary: scikit-learn (check_sklearn.py) and
+#      LAS/LAZ files written by laspy (check_las.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 cargo test --workspace
 cargo build --release --quiet
 python3 tests/python/check_sklearn.py target/release/kerrain
+python3 tests/python/check_las.py target/release/kerrain
 echo "all tests passed"

@@ -26,6 +26,44 @@ pub enum Command {
     Figure(FigureArgs),
     /// Print benchmark figures (`sparse`: the solver stages, sparse and dense).
     Bench(BenchArgs),
+    /// Describe a point file: format, point count, bounds, CRS, classes.
+    Info(InfoArgs),
+    /// Reduce a point file to the lowest level of a multi-level surface map (x y z text).
+    Reduce(ReduceArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    /// A point file: .xyz/.txt/.csv, .las, .laz.
+    pub file: PathBuf,
+    /// Print one JSON object (`points`, `bounds` = [xmin, ymin, zmin, xmax, ymax, zmax], ...).
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ReduceArgs {
+    /// A point file: .xyz/.txt/.csv, .las, .laz.
+    pub file: PathBuf,
+    /// Output `x y z` text file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Cell side (m).
+    #[arg(long, default_value_t = 0.1)]
+    pub cell: f64,
+    /// Split a cell's points into levels where the vertical gap exceeds this (m); without
+    /// it, the lowest point of each cell is kept.
+    #[arg(long)]
+    pub level_gap: Option<f64>,
+    /// Keep only these ASPRS classes (comma-separated), e.g. `2` for ground.
+    #[arg(long, value_delimiter = ',')]
+    pub classes: Vec<u8>,
+    /// Drop these ASPRS classes (default: 7 and 18, low and high noise).
+    #[arg(long, value_delimiter = ',', default_value = "7,18")]
+    pub drop_classes: Vec<u8>,
+    /// Points per chunk read (memory is bounded by this and the reduced grid).
+    #[arg(long, default_value_t = 1 << 20)]
+    pub chunk: usize,
 }
 
 #[derive(Args, Debug)]

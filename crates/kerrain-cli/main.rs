@@ -7,6 +7,7 @@ mod config;
 mod eval;
 mod experiment;
 mod figure;
+mod ingest;
 mod predict;
 mod synth;
 
@@ -32,6 +33,8 @@ fn main() -> ExitCode {
         cli::Command::Bench(a) => bench::run(&a),
         cli::Command::Eval(a) => eval::run(&a),
         cli::Command::Figure(a) => figure::run(&a),
+        cli::Command::Info(a) => ingest::info(&a),
+        cli::Command::Reduce(a) => ingest::reduce(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

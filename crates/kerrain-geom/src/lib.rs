@@ -19,9 +19,11 @@
 //! ```
 
 mod index;
+mod mls;
 mod sym2;
 
 pub use index::{median_spacing, GridIndex};
+pub use mls::MlsReducer;
 pub use sym2::{Eigen2, Sym2};
 
 /// A point in the plane, in metres relative to a local origin.

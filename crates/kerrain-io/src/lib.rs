@@ -5,6 +5,8 @@
 //! * [`write_atomic`]: every output is written to a temporary name beside the target and
 //!   renamed into place, so an interrupted run never leaves a file that looks complete.
 
+pub mod las;
+pub mod points;
 pub mod xyz;
 
 use std::fmt;

@@ -1,9 +1,111 @@
-//! Plain-text point files: one point per line, fields separated by whitespace, lines
-//! starting with `#` and blank lines skipped, columns beyond the ones needed ignored.
+//! Plain-text point files (XYZ, CSV): one point per line, fields separated by spaces,
+//! tabs, commas or semicolons, lines starting with `#` and blank lines skipped, columns
+//! beyond the ones needed ignored. A first line with no number in it is a header; when it
+//! names `x`, `y` and `z` columns, those are read.
 
-use std::path::Path;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
 
+use crate::points::{PointChunk, PointReader};
 use crate::IoError;
+
+fn split_fields(line: &str) -> impl Iterator<Item = &str> {
+    line.split(|c: char| c.is_whitespace() || c == ',' || c == ';')
+        .filter(|f| !f.is_empty())
+}
+
+/// Streams `x y z` points from a text file.
+pub struct TextReader {
+    path: PathBuf,
+    lines: std::io::Lines<std::io::BufReader<std::fs::File>>,
+    line_no: usize,
+    columns: Option<[usize; 3]>,
+}
+
+impl TextReader {
+    pub fn open(path: &Path) -> Result<Self, IoError> {
+        let file = std::fs::File::open(path).map_err(|e| IoError::os(path, e))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            lines: std::io::BufReader::new(file).lines(),
+            line_no: 0,
+            columns: None,
+        })
+    }
+
+    fn parse(&mut self, line: &str) -> Result<Option<[f64; 3]>, IoError> {
+        let (path, n) = (&self.path, self.line_no);
+        if self.columns.is_none() {
+            let names: Vec<String> = split_fields(line).map(|f| f.to_ascii_lowercase()).collect();
+            if names.iter().all(|f| f.parse::<f64>().is_err()) {
+                let find = |c: &str| names.iter().position(|f| f == c);
+                self.columns = Some(match (find("x"), find("y"), find("z")) {
+                    (Some(x), Some(y), Some(z)) => [x, y, z],
+                    _ => [0, 1, 2],
+                });
+                return Ok(None);
+            }
+            self.columns = Some([0, 1, 2]);
+        }
+        let cols = self.columns.expect("set above");
+        let fields: Vec<&str> = split_fields(line).collect();
+        let mut row = [0.0; 3];
+        for (k, slot) in row.iter_mut().enumerate() {
+            let field = fields.get(cols[k]).ok_or_else(|| {
+                IoError::new(
+                    path,
+                    Some(n),
+                    format!(
+                        "expected 3 numbers, found {}: '{line}'",
+                        fields.len().min(k)
+                    ),
+                )
+            })?;
+            let v: f64 = field
+                .parse()
+                .map_err(|_| IoError::new(path, Some(n), format!("'{field}' is not a number")))?;
+            if !v.is_finite() {
+                return Err(IoError::new(
+                    path,
+                    Some(n),
+                    format!("'{field}' is not a finite number"),
+                ));
+            }
+            *slot = v;
+        }
+        Ok(Some(row))
+    }
+}
+
+impl PointReader for TextReader {
+    fn format(&self) -> &'static str {
+        "xyz"
+    }
+
+    fn next_chunk(&mut self, max: usize) -> Result<Option<PointChunk>, IoError> {
+        let mut xyz = Vec::new();
+        while xyz.len() < max {
+            let Some(line) = self.lines.next() else { break };
+            self.line_no += 1;
+            let line = line.map_err(|e| {
+                let msg = if e.kind() == std::io::ErrorKind::InvalidData {
+                    "not UTF-8 text".to_string()
+                } else {
+                    e.to_string()
+                };
+                IoError::new(&self.path, Some(self.line_no), msg)
+            })?;
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            if let Some(p) = self.parse(line)? {
+                xyz.push(p);
+            }
+        }
+        Ok((!xyz.is_empty()).then_some(PointChunk { xyz, class: None }))
+    }
+}
 
 fn parse_rows<const N: usize>(path: &Path) -> Result<Vec<[f64; N]>, IoError> {
     if path.is_dir() {
@@ -55,9 +157,9 @@ fn parse_rows<const N: usize>(path: &Path) -> Result<Vec<[f64; N]>, IoError> {
     Ok(out)
 }
 
-/// Reads `x y z` points.
+/// Reads `x y z` points from any format [`crate::points::open`] knows.
 pub fn read_points(path: &Path) -> Result<Vec<[f64; 3]>, IoError> {
-    parse_rows::<3>(path)
+    crate::points::read_all(path)
 }
 
 /// Reads `x y` query locations.
@@ -88,6 +190,15 @@ mod tests {
     }
 
     #[test]
+    fn reads_csv_with_a_header_naming_the_columns() {
+        let p = file("pts.csv", "id,z,x,y\n7,3.5,1,2\n8;4.5;5;6\n");
+        assert_eq!(
+            read_points(&p).unwrap(),
+            vec![[1.0, 2.0, 3.5], [5.0, 6.0, 4.5]]
+        );
+    }
+
+    #[test]
     fn errors_name_file_and_line() {
         let e = read_points(&file("bad.xyz", "1 2 3\n1 x 3\n")).unwrap_err();
         assert_eq!(e.line, Some(2));
@@ -101,10 +212,10 @@ mod tests {
                 .ends_with("nan.xyz:3: 'NaN' is not a finite number"),
             "{e}"
         );
-        let e = read_points(&file("short.xyz", "1 2\n")).unwrap_err();
+        let e = read_points(&file("short.xyz", "1 2 3\n1 2\n")).unwrap_err();
         assert!(
             e.to_string()
-                .contains("short.xyz:1: expected 3 numbers, found 2"),
+                .contains("short.xyz:2: expected 3 numbers, found 2"),
             "{e}"
         );
     }

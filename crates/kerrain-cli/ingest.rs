@@ -1,0 +1,105 @@
+//! `kerrain info` and `kerrain reduce`: the readers and the multi-level surface filter.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use kerrain_geom::MlsReducer;
+use kerrain_io::points::{self, PointChunk};
+
+use crate::cli::{InfoArgs, ReduceArgs};
+
+pub fn info(a: &InfoArgs) -> Result<()> {
+    let info = points::info(&a.file)?;
+    if a.json {
+        let classes = info.classes.as_ref().map(|c| {
+            c.iter()
+                .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+                .collect::<serde_json::Map<_, _>>()
+        });
+        let obj = serde_json::json!({
+            "file": info.path.display().to_string(),
+            "format": info.format,
+            "points": info.points,
+            "bounds": info.bounds,
+            "crs": info.crs,
+            "classes": classes,
+        });
+        println!("{obj}");
+        return Ok(());
+    }
+    println!("file:    {}", info.path.display());
+    println!("format:  {}", info.format);
+    println!("points:  {}", info.points);
+    if let Some(b) = info.bounds {
+        println!("x:       {:.3} .. {:.3}", b[0], b[3]);
+        println!("y:       {:.3} .. {:.3}", b[1], b[4]);
+        println!("z:       {:.3} .. {:.3}", b[2], b[5]);
+    }
+    println!("crs:     {}", info.crs.as_deref().unwrap_or("(none)"));
+    if let Some(c) = &info.classes {
+        let list: Vec<String> = c.iter().map(|(k, v)| format!("{k}:{v}")).collect();
+        println!("classes: {}", list.join(" "));
+    }
+    Ok(())
+}
+
+/// Keeps the points whose class passes; text formats have no classes and pass whole.
+fn select(chunk: PointChunk, keep: &[u8], drop: &[u8]) -> Vec<[f64; 3]> {
+    match chunk.class {
+        None => chunk.xyz,
+        Some(class) => chunk
+            .xyz
+            .into_iter()
+            .zip(class)
+            .filter(|(_, c)| (keep.is_empty() || keep.contains(c)) && !drop.contains(c))
+            .map(|(p, _)| p)
+            .collect(),
+    }
+}
+
+pub fn reduce(a: &ReduceArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.cell > 0.0 && a.cell.is_finite(),
+        "--cell must be positive, got {}",
+        a.cell
+    );
+    let start = Instant::now();
+    let mut reader = points::open(&a.file)?;
+    // Cells align to multiples of the cell size: at the header's minimum snapped down to
+    // the grid where the file declares bounds (as the shared data's scripts do), else at
+    // (0, 0). The 1e-6 keeps a minimum on a grid line (515368.6 / 0.1 = 5153685.99999...)
+    // on that line.
+    let snap = |v: f64| (v / a.cell + 1e-6).floor() * a.cell;
+    let origin = reader
+        .declared_bounds()
+        .map_or([0.0, 0.0], |b| [snap(b[0]), snap(b[1])]);
+    let mut mls = MlsReducer::new(a.cell, origin, a.level_gap);
+    let (mut read, mut kept) = (0u64, 0u64);
+    while let Some(chunk) = reader.next_chunk(a.chunk.max(1))? {
+        read += chunk.len() as u64;
+        let pts = select(chunk, &a.classes, &a.drop_classes);
+        kept += pts.len() as u64;
+        mls.push(&pts);
+    }
+    let cells = mls.cells();
+    let out = mls.finish();
+    kerrain_io::write_atomic(&a.out, |w| {
+        writeln!(
+            w,
+            "# {}: {read} points read, {kept} after class selection, {cells} cells of {} m",
+            crate::command_line(),
+            a.cell
+        )?;
+        for p in &out {
+            writeln!(w, "{:.3} {:.3} {:.3}", p[0], p[1], p[2])?;
+        }
+        Ok(())
+    })?;
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "kerrain: reduce: {read} points read, {kept} kept, {cells} cells, {:.2} s ({:.0} points/s)",
+        secs,
+        read as f64 / secs.max(1e-9)
+    );
+    Ok(())
+}
