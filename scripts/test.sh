@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The test command: installs what the tests need, then runs every test.
-#   1. Python packages of the independent checks (scikit-learn, numpy, laspy + lazrs).
+#   1. Python packages of the independent checks (scikit-learn, numpy, laspy + lazrs, mcap + mcap-ros2-support).
 #   2. cargo test over the whole workspace (unit tests, tests/tests.rs end-to-end).
 #   3. The independent checks on the release binary: scikit-learn (check_sklearn.py) and
-#      LAS/LAZ files written by laspy (check_las.py).
+#      LAS/LAZ files written by laspy (check_las.py), PointCloud2 MCAP files written by
+#      mcap-ros2-support (check_mcap.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
@@ -11,4 +12,5 @@ cargo test --workspace
 cargo build --release --quiet
 python3 tests/python/check_sklearn.py target/release/kerrain
 python3 tests/python/check_las.py target/release/kerrain
+python3 tests/python/check_mcap.py target/release/kerrain
 echo "all tests passed"

@@ -34,7 +34,7 @@ pub enum Command {
 
 #[derive(Args, Debug)]
 pub struct InfoArgs {
-    /// A point file: .xyz/.txt/.csv, .las, .laz.
+    /// A point file: .xyz/.txt/.csv, .las, .laz, .mcap.
     pub file: PathBuf,
     /// Print one JSON object (`points`, `bounds` = [xmin, ymin, zmin, xmax, ymax, zmax], ...).
     #[arg(long)]
@@ -43,7 +43,7 @@ pub struct InfoArgs {
 
 #[derive(Args, Debug)]
 pub struct ReduceArgs {
-    /// A point file: .xyz/.txt/.csv, .las, .laz.
+    /// A point file: .xyz/.txt/.csv, .las, .laz, .mcap.
     pub file: PathBuf,
     /// Output `x y z` text file.
     #[arg(long)]
@@ -61,6 +61,12 @@ pub struct ReduceArgs {
     /// Drop these ASPRS classes (default: 7 and 18, low and high noise).
     #[arg(long, value_delimiter = ',', default_value = "7,18")]
     pub drop_classes: Vec<u8>,
+    /// MCAP: read these PointCloud2 topics (comma-separated; default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// MCAP: bring every cloud into this frame with the file's /tf and /tf_static.
+    #[arg(long)]
+    pub frame: Option<String>,
     /// Points per chunk read (memory is bounded by this and the reduced grid).
     #[arg(long, default_value_t = 1 << 20)]
     pub chunk: usize,

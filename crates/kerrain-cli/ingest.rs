@@ -4,6 +4,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use kerrain_geom::MlsReducer;
+use kerrain_io::mcap::McapOptions;
 use kerrain_io::points::{self, PointChunk};
 
 use crate::cli::{InfoArgs, ReduceArgs};
@@ -23,6 +24,9 @@ pub fn info(a: &InfoArgs) -> Result<()> {
             "bounds": info.bounds,
             "crs": info.crs,
             "classes": classes,
+            "topics": info.topics.as_ref().map(|t| t.iter().map(|(k, (schema, n))| {
+                (k.clone(), serde_json::json!({"schema": schema, "messages": n}))
+            }).collect::<serde_json::Map<_, _>>()),
         });
         println!("{obj}");
         return Ok(());
@@ -39,6 +43,11 @@ pub fn info(a: &InfoArgs) -> Result<()> {
     if let Some(c) = &info.classes {
         let list: Vec<String> = c.iter().map(|(k, v)| format!("{k}:{v}")).collect();
         println!("classes: {}", list.join(" "));
+    }
+    if let Some(t) = &info.topics {
+        for (topic, (schema, n)) in t {
+            println!("topic:   {topic} ({schema}, {n} messages)");
+        }
     }
     Ok(())
 }
@@ -64,7 +73,12 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
         a.cell
     );
     let start = Instant::now();
-    let mut reader = points::open(&a.file)?;
+    let mcap = McapOptions {
+        topics: a.topics.clone(),
+        target_frame: a.frame.clone(),
+        fixed: None,
+    };
+    let mut reader = points::open_with(&a.file, &mcap)?;
     // Cells align to multiples of the cell size: at the header's minimum snapped down to
     // the grid where the file declares bounds (as the shared data's scripts do), else at
     // (0, 0). The 1e-6 keeps a minimum on a grid line (515368.6 / 0.1 = 5153685.99999...)

@@ -6,6 +6,7 @@
 //!   renamed into place, so an interrupted run never leaves a file that looks complete.
 
 pub mod las;
+pub mod mcap;
 pub mod points;
 pub mod xyz;
 

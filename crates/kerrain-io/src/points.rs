@@ -1,11 +1,12 @@
 //! One interface over every point format: a [`PointReader`] yields [`PointChunk`]s of at
 //! most a requested size, so a caller's memory is bounded by the chunk, not the file.
-//! [`open`] picks the reader by extension: `.xyz`/`.txt`/`.csv` text, `.las`/`.laz`.
+//! [`open`] picks the reader by extension: `.las`/`.laz`, `.mcap` (every PointCloud2
+//! topic, in the clouds' own frames), anything else as text (XYZ/CSV).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::{las, xyz, IoError};
+use crate::{las, mcap, xyz, IoError};
 
 /// Points in file order: absolute `x, y, z` (scale and offset applied) and, where the
 /// format has one, the ASPRS classification.
@@ -39,14 +40,27 @@ pub trait PointReader {
     fn declared_bounds(&self) -> Option<[f64; 6]> {
         None
     }
+    /// Topics with their schema and message count (MCAP), after reading.
+    fn topics(&self) -> Option<BTreeMap<String, (String, u64)>> {
+        None
+    }
     /// The file's coordinate reference system, as `EPSG:n` or WKT, when it names one.
     fn crs(&self) -> Option<String> {
         None
     }
 }
 
-/// Opens `path` with the reader its extension names.
+/// Opens `path` with the reader its extension names (MCAP: every PointCloud2 topic, in
+/// the clouds' own frames).
 pub fn open(path: &Path) -> Result<Box<dyn PointReader>, IoError> {
+    open_with(path, &mcap::McapOptions::default())
+}
+
+/// [`open`] with the MCAP topic and frame choices.
+pub fn open_with(
+    path: &Path,
+    mcap_options: &mcap::McapOptions,
+) -> Result<Box<dyn PointReader>, IoError> {
     if path.is_dir() {
         return Err(IoError::new(
             path,
@@ -61,6 +75,10 @@ pub fn open(path: &Path) -> Result<Box<dyn PointReader>, IoError> {
         .unwrap_or_default();
     match ext.as_str() {
         "las" | "laz" => Ok(Box::new(las::LasReader::open(path)?)),
+        "mcap" => Ok(Box::new(mcap::McapReader::open(
+            path,
+            mcap_options.clone(),
+        )?)),
         _ => Ok(Box::new(xyz::TextReader::open(path)?)),
     }
 }
@@ -86,6 +104,8 @@ pub struct Info {
     pub crs: Option<String>,
     /// Point count per ASPRS class, when the format has classes.
     pub classes: Option<BTreeMap<u8, u64>>,
+    /// Topic -> (schema, messages), for MCAP.
+    pub topics: Option<BTreeMap<String, (String, u64)>>,
 }
 
 /// Reads `path` once and summarises it.
@@ -126,5 +146,6 @@ pub fn info(path: &Path) -> Result<Info, IoError> {
         bounds: (points > 0).then(|| [lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]]),
         crs: reader.crs(),
         classes,
+        topics: reader.topics(),
     })
 }

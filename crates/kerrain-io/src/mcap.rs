@@ -1,0 +1,629 @@
+//! ROS 2 `sensor_msgs/msg/PointCloud2` in MCAP files (the `mcap` crate's sans-io linear
+//! reader: the file is streamed, memory is one record plus the points of one cloud).
+//!
+//! Supported, exactly:
+//! * message encoding `cdr`; encapsulation CDR (XCDR1) and PLAIN_CDR2 (XCDR2, final types),
+//!   little or big endian. Delimited or parameter-list encodings (D_CDR2, PL_CDR) are
+//!   rejected with an error naming the message.
+//! * fields `x`, `y`, `z` of datatype FLOAT32 (7) or FLOAT64 (8) at any offsets; any
+//!   `point_step` / `row_step` (padding and extra fields such as `intensity` are skipped);
+//!   `is_bigendian`; points with a non-finite coordinate are skipped (unorganised clouds
+//!   mark missing returns that way).
+//! * topics chosen by name (default: every PointCloud2 topic); the others are ignored.
+//! * frames: a fixed transform from the caller, and/or `tf2_msgs/msg/TFMessage` on `/tf`
+//!   and `/tf_static`: each cloud is brought from its `header.frame_id` into the target
+//!   frame at its `header.stamp`, through the chain of parents, using for every link the
+//!   latest transform stamped at or before the cloud (the earliest if none is; static
+//!   links at any time). No interpolation between transforms.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+
+use crate::points::{PointChunk, PointReader};
+use crate::IoError;
+
+const POINT_CLOUD2: &str = "sensor_msgs/msg/PointCloud2";
+const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
+
+/// A rigid transform `p -> r p + t`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rigid {
+    pub r: [[f64; 3]; 3],
+    pub t: [f64; 3],
+}
+
+impl Rigid {
+    pub const IDENTITY: Rigid = Rigid {
+        r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        t: [0.0; 3],
+    };
+
+    /// From a translation and a unit quaternion `(x, y, z, w)` (normalised here).
+    pub fn from_quaternion(t: [f64; 3], q: [f64; 4]) -> Self {
+        let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        let (x, y, z, w) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
+        Rigid {
+            r: [
+                [
+                    1.0 - 2.0 * (y * y + z * z),
+                    2.0 * (x * y - z * w),
+                    2.0 * (x * z + y * w),
+                ],
+                [
+                    2.0 * (x * y + z * w),
+                    1.0 - 2.0 * (x * x + z * z),
+                    2.0 * (y * z - x * w),
+                ],
+                [
+                    2.0 * (x * z - y * w),
+                    2.0 * (y * z + x * w),
+                    1.0 - 2.0 * (x * x + y * y),
+                ],
+            ],
+            t,
+        }
+    }
+
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = &self.r;
+        [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.t[0],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.t[1],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.t[2],
+        ]
+    }
+
+    /// `self ∘ inner`: first `inner`, then `self`.
+    pub fn then_after(&self, inner: &Rigid) -> Rigid {
+        let mut r = [[0.0; 3]; 3];
+        for (i, row) in r.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (0..3).map(|k| self.r[i][k] * inner.r[k][j]).sum();
+            }
+        }
+        Rigid {
+            r,
+            t: self.apply(inner.t),
+        }
+    }
+}
+
+/// Which clouds to read and where to put them.
+#[derive(Clone, Debug, Default)]
+pub struct McapOptions {
+    /// Topics to read; empty = every PointCloud2 topic.
+    pub topics: Vec<String>,
+    /// Bring clouds into this frame with the file's TF messages.
+    pub target_frame: Option<String>,
+    /// Applied last (after TF), e.g. the map pose of a log without TF.
+    pub fixed: Option<Rigid>,
+}
+
+/// A little CDR cursor; alignment is relative to the end of the 4-byte encapsulation.
+struct Cdr<'a> {
+    data: &'a [u8],
+    pos: usize,
+    little: bool,
+    max_align: usize,
+}
+
+impl<'a> Cdr<'a> {
+    fn new(data: &'a [u8]) -> Result<Self, String> {
+        if data.len() < 4 {
+            return Err("shorter than the CDR encapsulation header".into());
+        }
+        let (little, max_align) = match (data[0], data[1]) {
+            (0, 0) => (false, 8),
+            (0, 1) => (true, 8),
+            (0, 6) => (false, 4),
+            (0, 7) => (true, 4),
+            (a, b) => {
+                return Err(format!(
+                "encapsulation 0x{a:02x}{b:02x} is not CDR or PLAIN_CDR2 (delimited and parameter-list encodings are not supported)"
+            ))
+            }
+        };
+        Ok(Self {
+            data,
+            pos: 4,
+            little,
+            max_align,
+        })
+    }
+
+    fn take(&mut self, n: usize, align: usize) -> Result<&'a [u8], String> {
+        let a = align.min(self.max_align);
+        let rel = self.pos - 4;
+        self.pos += (a - rel % a) % a;
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
+        let end = end.ok_or_else(|| format!("ends at byte {} inside a field", self.data.len()))?;
+        let s = &self.data[self.pos..end];
+        self.pos = end;
+        Ok(s)
+    }
+
+    fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1, 1)?[0])
+    }
+
+    fn u32(&mut self) -> Result<u32, String> {
+        let b: [u8; 4] = self.take(4, 4)?.try_into().expect("4 bytes");
+        Ok(if self.little {
+            u32::from_le_bytes(b)
+        } else {
+            u32::from_be_bytes(b)
+        })
+    }
+
+    fn f64(&mut self) -> Result<f64, String> {
+        let b: [u8; 8] = self.take(8, 8)?.try_into().expect("8 bytes");
+        Ok(if self.little {
+            f64::from_le_bytes(b)
+        } else {
+            f64::from_be_bytes(b)
+        })
+    }
+
+    fn string(&mut self) -> Result<String, String> {
+        let n = self.u32()? as usize;
+        let b = self.take(n, 1)?;
+        Ok(String::from_utf8_lossy(b.strip_suffix(&[0]).unwrap_or(b)).into_owned())
+    }
+
+    /// `builtin_interfaces/Time` as nanoseconds, then `frame_id`.
+    fn header(&mut self) -> Result<(i64, String), String> {
+        let sec = self.u32()? as i32 as i64;
+        let nsec = self.u32()? as i64;
+        Ok((sec * 1_000_000_000 + nsec, self.string()?))
+    }
+}
+
+/// A decoded cloud: its stamp, frame and the finite points in its own frame.
+struct Cloud {
+    stamp: i64,
+    frame: String,
+    points: Vec<[f64; 3]>,
+}
+
+fn decode_cloud(data: &[u8]) -> Result<Cloud, String> {
+    let mut c = Cdr::new(data)?;
+    let (stamp, frame) = c.header()?;
+    let height = c.u32()? as usize;
+    let width = c.u32()? as usize;
+    let nfields = c.u32()? as usize;
+    let mut fields = HashMap::new();
+    for _ in 0..nfields {
+        let name = c.string()?;
+        let offset = c.u32()? as usize;
+        let datatype = c.u8()?;
+        let _count = c.u32()?;
+        fields.insert(name, (offset, datatype));
+    }
+    let big = c.u8()? != 0;
+    let point_step = c.u32()? as usize;
+    let row_step = c.u32()? as usize;
+    let len = c.u32()? as usize;
+    let bytes = c.take(len, 1)?;
+    let mut xyz = [(0usize, 0u8); 3];
+    for (k, name) in ["x", "y", "z"].iter().enumerate() {
+        let &(off, dt) = fields
+            .get(*name)
+            .ok_or_else(|| format!("has no field '{name}'"))?;
+        if dt != 7 && dt != 8 {
+            return Err(format!(
+                "field '{name}' has datatype {dt}; only FLOAT32 (7) and FLOAT64 (8) are supported"
+            ));
+        }
+        xyz[k] = (off, dt);
+    }
+    let need = |off: usize, dt: u8| off + if dt == 7 { 4 } else { 8 };
+    let last = xyz.iter().map(|&(o, d)| need(o, d)).max().unwrap_or(0);
+    if height > 0 && width > 0 {
+        let end = (height - 1) * row_step + (width - 1) * point_step + last;
+        if end > bytes.len() || last > point_step {
+            return Err(format!(
+                "{height} x {width} points of step {point_step} / row {row_step} do not fit {} data bytes",
+                bytes.len()
+            ));
+        }
+    }
+    let read = |at: usize, dt: u8| -> f64 {
+        if dt == 7 {
+            let b: [u8; 4] = bytes[at..at + 4].try_into().expect("checked");
+            (if big {
+                f32::from_be_bytes(b)
+            } else {
+                f32::from_le_bytes(b)
+            }) as f64
+        } else {
+            let b: [u8; 8] = bytes[at..at + 8].try_into().expect("checked");
+            if big {
+                f64::from_be_bytes(b)
+            } else {
+                f64::from_le_bytes(b)
+            }
+        }
+    };
+    let mut points = Vec::with_capacity(height * width);
+    for row in 0..height {
+        for col in 0..width {
+            let base = row * row_step + col * point_step;
+            let p = [
+                read(base + xyz[0].0, xyz[0].1),
+                read(base + xyz[1].0, xyz[1].1),
+                read(base + xyz[2].0, xyz[2].1),
+            ];
+            if p.iter().all(|v| v.is_finite()) {
+                points.push(p);
+            }
+        }
+    }
+    Ok(Cloud {
+        stamp,
+        frame,
+        points,
+    })
+}
+
+/// `(parent, child, stamp, parent <- child)` for every transform of a TFMessage.
+fn decode_tf(data: &[u8]) -> Result<Vec<(String, String, i64, Rigid)>, String> {
+    let mut c = Cdr::new(data)?;
+    let n = c.u32()? as usize;
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        let (stamp, parent) = c.header()?;
+        let child = c.string()?;
+        let t = [c.f64()?, c.f64()?, c.f64()?];
+        let q = [c.f64()?, c.f64()?, c.f64()?, c.f64()?];
+        out.push((parent, child, stamp, Rigid::from_quaternion(t, q)));
+    }
+    Ok(out)
+}
+
+/// Every link `child -> (parent, [(stamp, transform)] sorted)`, static links at stamp MIN.
+#[derive(Default)]
+struct TfTree {
+    links: HashMap<String, (String, Vec<(i64, Rigid)>)>,
+}
+
+impl TfTree {
+    fn add(&mut self, parent: String, child: String, stamp: i64, t: Rigid) {
+        let entry = self
+            .links
+            .entry(child)
+            .or_insert_with(|| (parent.clone(), Vec::new()));
+        entry.0 = parent;
+        entry.1.push((stamp, t));
+    }
+
+    fn sort(&mut self) {
+        for (_, list) in self.links.values_mut() {
+            list.sort_by_key(|e| e.0);
+        }
+    }
+
+    /// `target <- frame` at `stamp`.
+    fn lookup(&self, frame: &str, target: &str, stamp: i64) -> Result<Rigid, String> {
+        let mut total = Rigid::IDENTITY;
+        let mut at = frame.to_string();
+        for _ in 0..64 {
+            if at == target {
+                return Ok(total);
+            }
+            let (parent, list) = self
+                .links
+                .get(&at)
+                .ok_or_else(|| format!("no transform from frame '{at}' towards '{target}'"))?;
+            let k = list.partition_point(|e| e.0 <= stamp);
+            let t = list[k.saturating_sub(1)].1;
+            total = t.then_after(&total);
+            at = parent.clone();
+        }
+        Err(format!("the TF chain from '{frame}' loops"))
+    }
+}
+
+/// Streams the records of an MCAP file.
+struct Records {
+    path: PathBuf,
+    file: std::fs::File,
+    reader: LinearReader,
+}
+
+impl Records {
+    fn open(path: &Path) -> Result<Self, IoError> {
+        let file = std::fs::File::open(path).map_err(|e| IoError::os(path, e))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+            reader: LinearReader::new(),
+        })
+    }
+
+    /// Calls `f` with each record until the end or until `f` returns `Ok(false)`.
+    fn each(
+        &mut self,
+        mut f: impl FnMut(Record<'_>) -> Result<bool, IoError>,
+    ) -> Result<bool, IoError> {
+        while let Some(event) = self.reader.next_event() {
+            let event = event.map_err(|e| mcap_err(&self.path, e))?;
+            match event {
+                LinearReadEvent::ReadRequest(n) => {
+                    let buf = self.reader.insert(n);
+                    let got = self
+                        .file
+                        .read(buf)
+                        .map_err(|e| IoError::os(&self.path, e))?;
+                    self.reader.notify_read(got);
+                }
+                LinearReadEvent::Record { data, opcode } => {
+                    let rec =
+                        mcap::parse_record(opcode, data).map_err(|e| mcap_err(&self.path, e))?;
+                    if !f(rec)? {
+                        return Ok(true);
+                    }
+                }
+            }
+        }
+        Ok(false)
+    }
+}
+
+fn mcap_err(path: &Path, e: mcap::McapError) -> IoError {
+    let msg = match e {
+        mcap::McapError::UnexpectedEof => "truncated: the MCAP file ends inside a record".into(),
+        mcap::McapError::BadMagic => "not an MCAP file (bad magic)".into(),
+        e => format!("not a readable MCAP file: {e}"),
+    };
+    IoError::new(path, None, msg)
+}
+
+#[derive(Clone)]
+struct ChannelInfo {
+    topic: String,
+    schema: String,
+    encoding: String,
+}
+
+pub struct McapReader {
+    path: PathBuf,
+    options: McapOptions,
+    records: Records,
+    schemas: HashMap<u16, String>,
+    channels: HashMap<u16, ChannelInfo>,
+    tf: TfTree,
+    pending: Vec<[f64; 3]>,
+    messages: u64,
+    /// Topic -> (schema, messages seen).
+    topics: BTreeMap<String, (String, u64)>,
+}
+
+impl McapReader {
+    pub fn open(path: &Path, options: McapOptions) -> Result<Self, IoError> {
+        let mut tf = TfTree::default();
+        if options.target_frame.is_some() {
+            // First pass: every transform (they are small), so that a cloud early in
+            // the file can use a static transform published later.
+            let mut records = Records::open(path)?;
+            let mut schemas = HashMap::new();
+            let mut channels: HashMap<u16, String> = HashMap::new();
+            records.each(|rec| {
+                match rec {
+                    Record::Schema { header, .. } => {
+                        schemas.insert(header.id, header.name);
+                    }
+                    Record::Channel(c)
+                        if schemas.get(&c.schema_id).map(String::as_str) == Some(TF_MESSAGE) =>
+                    {
+                        channels.insert(c.id, c.topic);
+                    }
+                    Record::Message { header, data } => {
+                        if let Some(topic) = channels.get(&header.channel_id) {
+                            let list = decode_tf(&data).map_err(|m| {
+                                IoError::new(
+                                    path,
+                                    None,
+                                    format!("TF message {} on {topic}: {m}", header.sequence),
+                                )
+                            })?;
+                            for (parent, child, stamp, t) in list {
+                                let stamp = if topic == "/tf_static" {
+                                    i64::MIN
+                                } else {
+                                    stamp
+                                };
+                                tf.add(parent, child, stamp, t);
+                            }
+                        }
+                    }
+                    _ => {}
+                }
+                Ok(true)
+            })?;
+            tf.sort();
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            options,
+            records: Records::open(path)?,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            tf,
+            pending: Vec::new(),
+            messages: 0,
+            topics: BTreeMap::new(),
+        })
+    }
+}
+
+impl PointReader for McapReader {
+    fn format(&self) -> &'static str {
+        "mcap"
+    }
+
+    fn topics(&self) -> Option<BTreeMap<String, (String, u64)>> {
+        Some(self.topics.clone())
+    }
+
+    fn next_chunk(&mut self, max: usize) -> Result<Option<PointChunk>, IoError> {
+        while self.pending.len() < max {
+            let path = self.path.clone();
+            let mut cloud: Option<(Cloud, String)> = None;
+            let (schemas, channels, topics) =
+                (&mut self.schemas, &mut self.channels, &mut self.topics);
+            let opts = &self.options;
+            let more = self.records.each(|rec| {
+                match rec {
+                    Record::Schema { header, .. } => {
+                        schemas.insert(header.id, header.name);
+                    }
+                    Record::Channel(c) => {
+                        let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                        channels.insert(
+                            c.id,
+                            ChannelInfo {
+                                topic: c.topic,
+                                schema,
+                                encoding: c.message_encoding,
+                            },
+                        );
+                    }
+                    Record::Message { header, data } => {
+                        let Some(ch) = channels.get(&header.channel_id) else {
+                            return Ok(true);
+                        };
+                        topics
+                            .entry(ch.topic.clone())
+                            .or_insert_with(|| (ch.schema.clone(), 0))
+                            .1 += 1;
+                        let wanted = if opts.topics.is_empty() {
+                            ch.schema == POINT_CLOUD2
+                        } else {
+                            opts.topics.contains(&ch.topic)
+                        };
+                        if !wanted {
+                            return Ok(true);
+                        }
+                        let fail = |m: String| {
+                            IoError::new(
+                                &path,
+                                None,
+                                format!("message {} on {}: {m}", header.sequence, ch.topic),
+                            )
+                        };
+                        if ch.schema != POINT_CLOUD2 {
+                            return Err(fail(format!(
+                                "schema is '{}', expected {POINT_CLOUD2}",
+                                ch.schema
+                            )));
+                        }
+                        if ch.encoding != "cdr" {
+                            return Err(fail(format!(
+                                "message encoding is '{}', expected cdr",
+                                ch.encoding
+                            )));
+                        }
+                        cloud = Some((decode_cloud(&data).map_err(fail)?, ch.topic.clone()));
+                        return Ok(false);
+                    }
+                    _ => {}
+                }
+                Ok(true)
+            })?;
+            let Some((cloud, topic)) = cloud else {
+                debug_assert!(!more);
+                break;
+            };
+            self.messages += 1;
+            let mut t = Rigid::IDENTITY;
+            if let Some(target) = &self.options.target_frame {
+                t = self
+                    .tf
+                    .lookup(&cloud.frame, target, cloud.stamp)
+                    .map_err(|m| {
+                        IoError::new(&self.path, None, format!("cloud on {topic}: {m}"))
+                    })?;
+            }
+            if let Some(f) = &self.options.fixed {
+                t = f.then_after(&t);
+            }
+            self.pending
+                .extend(cloud.points.iter().map(|&p| t.apply(p)));
+        }
+        if self.pending.is_empty() {
+            return Ok(None);
+        }
+        let take = self.pending.len().min(max);
+        let xyz: Vec<[f64; 3]> = self.pending.drain(..take).collect();
+        Ok(Some(PointChunk { xyz, class: None }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_rotation_and_composition() {
+        // 90 degrees about z.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let r = Rigid::from_quaternion([1.0, 0.0, 0.0], [0.0, 0.0, h, h]);
+        let p = r.apply([1.0, 0.0, 0.0]);
+        assert!((p[0] - 1.0).abs() < 1e-12 && (p[1] - 1.0).abs() < 1e-12);
+        let rr = r.then_after(&r);
+        let q = rr.apply([1.0, 0.0, 0.0]);
+        // r(r(p)) = rot(1, 1, 0) + t = (-1, 1, 0) + (1, 0, 0).
+        assert!(q[0].abs() < 1e-12 && (q[1] - 1.0).abs() < 1e-12, "{q:?}");
+    }
+
+    #[test]
+    fn decodes_a_hand_made_little_endian_cloud() {
+        let mut b: Vec<u8> = vec![0, 1, 0, 0];
+        let pad = |b: &mut Vec<u8>, a: usize| {
+            while !(b.len() - 4).is_multiple_of(a) {
+                b.push(0)
+            }
+        };
+        let u32 = |b: &mut Vec<u8>, v: u32| {
+            pad(b, 4);
+            b.extend(v.to_le_bytes())
+        };
+        let s = |b: &mut Vec<u8>, t: &str| {
+            u32(b, t.len() as u32 + 1);
+            b.extend(t.as_bytes());
+            b.push(0)
+        };
+        u32(&mut b, 5);
+        u32(&mut b, 7);
+        s(&mut b, "lidar");
+        u32(&mut b, 1);
+        u32(&mut b, 2);
+        u32(&mut b, 3);
+        for (name, off) in [("x", 0), ("y", 4), ("z", 8)] {
+            s(&mut b, name);
+            u32(&mut b, off);
+            b.push(7);
+            u32(&mut b, 1);
+        }
+        b.push(0);
+        u32(&mut b, 16);
+        u32(&mut b, 32);
+        let mut data = Vec::new();
+        for p in [[1.0f32, 2.0, 3.0], [f32::NAN, 0.0, 0.0]] {
+            for v in p {
+                data.extend(v.to_le_bytes());
+            }
+            data.extend([0u8; 4]);
+        }
+        u32(&mut b, data.len() as u32);
+        b.extend(&data);
+        b.push(1);
+        let c = decode_cloud(&b).unwrap();
+        assert_eq!((c.stamp, c.frame.as_str()), (5_000_000_007, "lidar"));
+        assert_eq!(c.points, vec![[1.0, 2.0, 3.0]]);
+    }
+}
