@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Streaming read + multi-level surface reduction of a generated 20 M-point LAZ (laspy writes
-# it: a 400 x 500 m tilted plane with 5 % "canopy" points 2-15 m up). Prints wall time,
+# it: a 100 x 100 m tilted plane (1 M cells of 0.1 m, 20 points each) with 5 % "canopy" points 2-15 m up). Prints wall time,
 # points/s and peak RSS of `kerrain reduce` at two chunk sizes: memory follows the chunk and
 # the reduced grid, not the input. Usage: scripts/bench-ingest.sh [POINTS]
 set -euo pipefail
@@ -21,8 +21,8 @@ h = laspy.LasHeader(point_format=1, version="1.2")
 h.scales = [0.001] * 3
 h.offsets = [500000.0, 4000000.0, 0.0]
 las = laspy.LasData(h)
-x = rng.uniform(0, 400, n)
-y = rng.uniform(0, 500, n)
+x = rng.uniform(0, 100, n)
+y = rng.uniform(0, 100, n)
 z = 0.02 * x + 0.01 * y + rng.normal(0, 0.02, n)
 canopy = rng.random(n) < 0.05
 z[canopy] += rng.uniform(2, 15, canopy.sum())

@@ -2,6 +2,7 @@
 # Every method on the real splits with `kerrain eval`: the two shared splits and our own
 # seeded splits of four more shared data sets (scripts/make-split.py, into out/splits/).
 # Writes docs/results/real.md and docs/results/real-<name>.{md,json}. Needs ../shared/data.
+# `--reuse`: keep the evaluations already written, only rebuild the tables.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
@@ -19,10 +20,15 @@ splits=(
   "nebraska|out/splits/nebraska|airborne lidar, laspy test tile ground class (our split)"
   "jacksboro|out/splits/jacksboro|SRTM 3\" DEM cell centres, 11 x 11 km crop (our split)"
 )
+reuse=${1:-}
 for entry in "${splits[@]}"; do
   IFS='|' read -r name dir _ <<<"$entry"
+  [ "$reuse" = --reuse ] && [ -f "out/splits/uncalibrated-$name.json" ] && continue
   target/release/kerrain eval --train "$dir/train.xyz" --test "$dir/test.xyz" \
     --out "docs/results/real-$name" >/dev/null
+  # Calibration before/after: the same model with the fine GP's own variances.
+  target/release/kerrain eval --train "$dir/train.xyz" --test "$dir/test.xyz" --methods adaptive \
+    --config configs/uncalibrated.toml --out "out/splits/uncalibrated-$name" >/dev/null
 done
 {
   echo "# Every method on the real splits"
@@ -35,6 +41,14 @@ done
   echo "## Summary: the default model against the best baseline"
   echo
   python3 scripts/real-summary.py docs/results "${splits[@]%%|*}"
+  echo
+  echo "## Calibration: 2-sigma coverage (with noise) before and after"
+  echo
+  echo "Before: the same means with the fine GP's (Bounded Linear's) own variances"
+  echo "(\`--config configs/uncalibrated.toml\`); after: the default, variances from the errors measured on"
+  echo "artificial gaps (docs/MODEL.md). Target 0.90-0.98 per split, 0.93-0.97 mean."
+  echo
+  python3 scripts/real-summary.py --calibration docs/results out/splits "${splits[@]%%|*}"
   for entry in "${splits[@]}"; do
     IFS='|' read -r name _ what <<<"$entry"
     echo

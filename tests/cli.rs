@@ -307,3 +307,50 @@ fn figure_writes_a_png() {
     let bad = kerrain(&["figure", "nope", "--out", s(&d.path("x.png"))]);
     assert!(!bad.status.success() && !d.path("x.png").exists());
 }
+
+#[test]
+fn info_and_reduce_read_text_points_and_reject_bad_files() {
+    let d = Dir::new("ingest");
+    let csv = d.write(
+        "pts.csv",
+        "# a survey\nid,z,x,y\n1,3.0,0.01,0.02\n2,1.0,0.03,0.04\n3,9.0,0.5,0.5\n",
+    );
+    let out = kerrain(&["info", "--json", &s(&csv)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["points"], 3);
+    assert_eq!(
+        v["bounds"],
+        serde_json::json!([0.01, 0.02, 1.0, 0.5, 0.5, 9.0])
+    );
+    let reduced = d.path("reduced.xyz");
+    let out = kerrain(&["reduce", &s(&csv), "--cell", "0.1", "--out", &s(&reduced)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&reduced).unwrap();
+    let rows: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
+    assert_eq!(rows, ["0.030 0.040 1.000", "0.500 0.500 9.000"]);
+
+    let target = d.path("never.xyz");
+    let empty = d.write("empty.xyz", "# only a comment\n");
+    let nan = d.write("nan.xyz", "1 2 3\n4 NaN 6\n");
+    let not_las = d.write("text.las", "1 2 3\n");
+    for (file, needles) in [
+        (&empty, &["empty.xyz", "holds no points"][..]),
+        (&nan, &["nan.xyz:2", "not a finite number"][..]),
+        (&not_las, &["text.las", "LAS"][..]),
+        (&d.0, &["is a directory"][..]),
+    ] {
+        let out = kerrain(&["info", &s(file)]);
+        assert_fails_cleanly(&out, needles, &target);
+        let out = kerrain(&["reduce", &s(file), "--out", &s(&target)]);
+        assert_fails_cleanly(&out, needles, &target);
+    }
+}

@@ -95,6 +95,7 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
         kept += pts.len() as u64;
         mls.push(&pts);
     }
+    anyhow::ensure!(read > 0, "{}: holds no points", a.file.display());
     let cells = mls.cells();
     let out = mls.finish();
     kerrain_io::write_atomic(&a.out, |w| {

@@ -90,6 +90,9 @@ pub fn read_all(path: &Path) -> Result<Vec<[f64; 3]>, IoError> {
     while let Some(chunk) = reader.next_chunk(1 << 16)? {
         out.extend(chunk.xyz);
     }
+    if out.is_empty() {
+        return Err(IoError::new(path, None, "holds no points"));
+    }
     Ok(out)
 }
 
@@ -108,7 +111,8 @@ pub struct Info {
     pub topics: Option<BTreeMap<String, (String, u64)>>,
 }
 
-/// Reads `path` once and summarises it.
+/// Reads `path` once and summarises it. A text or MCAP file without a point is an error
+/// (a LAS header that declares 0 points is not).
 pub fn info(path: &Path) -> Result<Info, IoError> {
     let mut reader = open(path)?;
     let mut points = 0u64;
@@ -129,6 +133,9 @@ pub fn info(path: &Path) -> Result<Info, IoError> {
                 *counts.entry(v).or_default() += 1;
             }
         }
+    }
+    if points == 0 && reader.declared_points().is_none() {
+        return Err(IoError::new(path, None, "holds no points"));
     }
     if let Some(declared) = reader.declared_points() {
         if declared != points {

@@ -31,6 +31,9 @@ pub struct TwoScaleConfig {
     /// The paper's GP method that models the detail near the data (and denoises it).
     #[serde(with = "method_name")]
     pub fine: crate::Method,
+    /// Variances from the errors measured on artificial gaps (true), or the fine GP's own
+    /// (false: only to measure what the calibration changes).
+    pub gap_variance: bool,
 }
 
 impl Default for TwoScaleConfig {
@@ -38,6 +41,7 @@ impl Default for TwoScaleConfig {
         Self {
             block: 6.0,
             fine: crate::Method::BoundedLinear,
+            gap_variance: true,
         }
     }
 }

@@ -82,7 +82,9 @@ pub(crate) fn predict_two_scale(
         let d = train.index.nearest(q).map_or(0.0, |(_, d)| d);
         let (w, total_var) = blend.at(d, tin[i] - coarse_q[i], var[i] + noise_var);
         out.mean[i] = (1.0 - w) * tin[i] + w * coarse_q[i];
-        var[i] = (total_var - noise_var).max(0.0);
+        if cfg.two_scale.gap_variance {
+            var[i] = (total_var - noise_var).max(0.0);
+        }
     }
     Ok(out)
 }
