@@ -315,7 +315,7 @@ fn info_and_reduce_read_text_points_and_reject_bad_files() {
         "pts.csv",
         "# a survey\nid,z,x,y\n1,3.0,0.01,0.02\n2,1.0,0.03,0.04\n3,9.0,0.5,0.5\n",
     );
-    let out = kerrain(&["info", "--json", &s(&csv)]);
+    let out = kerrain(&["info", "--json", s(&csv)]);
     assert!(
         out.status.success(),
         "{}",
@@ -328,7 +328,7 @@ fn info_and_reduce_read_text_points_and_reject_bad_files() {
         serde_json::json!([0.01, 0.02, 1.0, 0.5, 0.5, 9.0])
     );
     let reduced = d.path("reduced.xyz");
-    let out = kerrain(&["reduce", &s(&csv), "--cell", "0.1", "--out", &s(&reduced)]);
+    let out = kerrain(&["reduce", s(&csv), "--cell", "0.1", "--out", s(&reduced)]);
     assert!(
         out.status.success(),
         "{}",
@@ -348,9 +348,9 @@ fn info_and_reduce_read_text_points_and_reject_bad_files() {
         (&not_las, &["text.las", "LAS"][..]),
         (&d.0, &["is a directory"][..]),
     ] {
-        let out = kerrain(&["info", &s(file)]);
+        let out = kerrain(&["info", s(file)]);
         assert_fails_cleanly(&out, needles, &target);
-        let out = kerrain(&["reduce", &s(file), "--out", &s(&target)]);
+        let out = kerrain(&["reduce", s(file), "--out", s(&target)]);
         assert_fails_cleanly(&out, needles, &target);
     }
 }
