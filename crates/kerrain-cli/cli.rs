@@ -61,6 +61,13 @@ pub struct ReduceArgs {
     /// Drop these ASPRS classes (default: 7 and 18, low and high noise).
     #[arg(long, value_delimiter = ',', default_value = "7,18")]
     pub drop_classes: Vec<u8>,
+    /// Keep only points inside `xmin,ymin,xmax,ymax` (after any transform).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub crop: Option<Vec<f64>>,
+    /// MCAP: a fixed transform `tx,ty,tz,qx,qy,qz,qw` applied to every cloud after TF
+    /// (e.g. the map pose of a log recorded without /tf).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub fixed_transform: Option<Vec<f64>>,
     /// MCAP: read these PointCloud2 topics (comma-separated; default: all).
     #[arg(long, value_delimiter = ',')]
     pub topics: Vec<String>,

@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use kerrain_geom::MlsReducer;
-use kerrain_io::mcap::McapOptions;
+use kerrain_io::mcap::{McapOptions, Rigid};
 use kerrain_io::points::{self, PointChunk};
 
 use crate::cli::{InfoArgs, ReduceArgs};
@@ -73,10 +73,31 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
         a.cell
     );
     let start = Instant::now();
+    if let Some(v) = &a.fixed_transform {
+        anyhow::ensure!(
+            v.len() == 7,
+            "--fixed-transform: need tx,ty,tz,qx,qy,qz,qw (7 numbers), got {}",
+            v.len()
+        );
+    }
     let mcap = McapOptions {
         topics: a.topics.clone(),
         target_frame: a.frame.clone(),
-        fixed: None,
+        fixed: a
+            .fixed_transform
+            .as_ref()
+            .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
+    };
+    if let Some(c) = &a.crop {
+        anyhow::ensure!(
+            c.len() == 4 && c[0] < c[2] && c[1] < c[3],
+            "--crop: need xmin,ymin,xmax,ymax with xmin < xmax and ymin < ymax, got {c:?}"
+        );
+    }
+    let inside = |p: &[f64; 3]| {
+        a.crop
+            .as_ref()
+            .is_none_or(|c| p[0] >= c[0] && p[0] <= c[2] && p[1] >= c[1] && p[1] <= c[3])
     };
     let mut reader = points::open_with(&a.file, &mcap)?;
     // Cells align to multiples of the cell size: at the header's minimum snapped down to
@@ -91,7 +112,8 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
     let (mut read, mut kept) = (0u64, 0u64);
     while let Some(chunk) = reader.next_chunk(a.chunk.max(1))? {
         read += chunk.len() as u64;
-        let pts = select(chunk, &a.classes, &a.drop_classes);
+        let mut pts = select(chunk, &a.classes, &a.drop_classes);
+        pts.retain(inside);
         kept += pts.len() as u64;
         mls.push(&pts);
     }
@@ -101,7 +123,7 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
     kerrain_io::write_atomic(&a.out, |w| {
         writeln!(
             w,
-            "# {}: {read} points read, {kept} after class selection, {cells} cells of {} m",
+            "# {}: {read} points read, {kept} after class selection and crop, {cells} cells of {} m",
             crate::command_line(),
             a.cell
         )?;

@@ -64,9 +64,11 @@ impl PointReader for LasReader {
     fn crs(&self) -> Option<String> {
         let header = self.reader.header();
         if let Ok(Some(geotiff)) = header.get_geotiff_crs() {
+            // 32767 is GeoTIFF's "user-defined": the WKT (if any) says more.
             if let Some(code) = geotiff
                 .get_projected_crs_geo_key_value()
                 .or_else(|| geotiff.get_geodetic_crs_geo_key_value())
+                .filter(|&c| c != 32767)
             {
                 return Some(format!("EPSG:{code}"));
             }

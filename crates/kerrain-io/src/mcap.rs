@@ -580,50 +580,122 @@ mod tests {
         assert!(q[0].abs() < 1e-12 && (q[1] - 1.0).abs() < 1e-12, "{q:?}");
     }
 
+    /// A CDR writer for the tests: `encapsulation` is the 2nd header byte (1 = CDR LE,
+    /// 6 = PLAIN_CDR2 BE, ...).
+    struct Enc {
+        b: Vec<u8>,
+        little: bool,
+        max_align: usize,
+    }
+
+    impl Enc {
+        fn new(encapsulation: u8) -> Self {
+            Self {
+                b: vec![0, encapsulation, 0, 0],
+                little: encapsulation % 2 == 1,
+                max_align: if encapsulation >= 6 { 4 } else { 8 },
+            }
+        }
+        fn pad(&mut self, a: usize) {
+            while !(self.b.len() - 4).is_multiple_of(a.min(self.max_align)) {
+                self.b.push(0)
+            }
+        }
+        fn u8(&mut self, v: u8) {
+            self.b.push(v)
+        }
+        fn u32(&mut self, v: u32) {
+            self.pad(4);
+            let bytes = if self.little {
+                v.to_le_bytes()
+            } else {
+                v.to_be_bytes()
+            };
+            self.b.extend(bytes)
+        }
+        fn f64(&mut self, v: f64) {
+            self.pad(8);
+            let bytes = if self.little {
+                v.to_le_bytes()
+            } else {
+                v.to_be_bytes()
+            };
+            self.b.extend(bytes)
+        }
+        fn string(&mut self, t: &str) {
+            self.u32(t.len() as u32 + 1);
+            self.b.extend(t.as_bytes());
+            self.b.push(0)
+        }
+    }
+
     #[test]
-    fn decodes_a_hand_made_little_endian_cloud() {
-        let mut b: Vec<u8> = vec![0, 1, 0, 0];
-        let pad = |b: &mut Vec<u8>, a: usize| {
-            while !(b.len() - 4).is_multiple_of(a) {
-                b.push(0)
+    fn decodes_clouds_in_xcdr1_and_xcdr2_either_endianness() {
+        for encapsulation in [0u8, 1, 6, 7] {
+            let mut e = Enc::new(encapsulation);
+            e.u32(5);
+            e.u32(7);
+            e.string("lidar");
+            e.u32(1);
+            e.u32(2);
+            e.u32(3);
+            for (name, off) in [("x", 0), ("y", 4), ("z", 8)] {
+                e.string(name);
+                e.u32(off);
+                e.u8(7);
+                e.u32(1);
             }
-        };
-        let u32 = |b: &mut Vec<u8>, v: u32| {
-            pad(b, 4);
-            b.extend(v.to_le_bytes())
-        };
-        let s = |b: &mut Vec<u8>, t: &str| {
-            u32(b, t.len() as u32 + 1);
-            b.extend(t.as_bytes());
-            b.push(0)
-        };
-        u32(&mut b, 5);
-        u32(&mut b, 7);
-        s(&mut b, "lidar");
-        u32(&mut b, 1);
-        u32(&mut b, 2);
-        u32(&mut b, 3);
-        for (name, off) in [("x", 0), ("y", 4), ("z", 8)] {
-            s(&mut b, name);
-            u32(&mut b, off);
-            b.push(7);
-            u32(&mut b, 1);
-        }
-        b.push(0);
-        u32(&mut b, 16);
-        u32(&mut b, 32);
-        let mut data = Vec::new();
-        for p in [[1.0f32, 2.0, 3.0], [f32::NAN, 0.0, 0.0]] {
-            for v in p {
-                data.extend(v.to_le_bytes());
+            let big = !e.little;
+            e.u8(big as u8);
+            e.u32(16);
+            e.u32(32);
+            let mut data = Vec::new();
+            for p in [[1.0f32, 2.0, 3.0], [f32::NAN, 0.0, 0.0]] {
+                for v in p {
+                    data.extend(if big {
+                        v.to_be_bytes()
+                    } else {
+                        v.to_le_bytes()
+                    });
+                }
+                data.extend([0u8; 4]);
             }
-            data.extend([0u8; 4]);
+            e.u32(data.len() as u32);
+            e.b.extend(&data);
+            e.u8(1);
+            let c = decode_cloud(&e.b).unwrap();
+            assert_eq!((c.stamp, c.frame.as_str()), (5_000_000_007, "lidar"));
+            assert_eq!(
+                c.points,
+                vec![[1.0, 2.0, 3.0]],
+                "encapsulation {encapsulation}"
+            );
         }
-        u32(&mut b, data.len() as u32);
-        b.extend(&data);
-        b.push(1);
-        let c = decode_cloud(&b).unwrap();
-        assert_eq!((c.stamp, c.frame.as_str()), (5_000_000_007, "lidar"));
-        assert_eq!(c.points, vec![[1.0, 2.0, 3.0]]);
+        let err = decode_cloud(&[0, 9, 0, 0, 0, 0, 0, 0]).err().unwrap();
+        assert!(err.contains("0x0009"), "{err}");
+    }
+
+    #[test]
+    fn decodes_tf_with_the_alignment_of_each_encoding() {
+        // "ab" makes the f64s land at offsets that XCDR1 (8) and XCDR2 (4) align differently.
+        for encapsulation in [1u8, 7] {
+            let mut e = Enc::new(encapsulation);
+            e.u32(1);
+            e.u32(2);
+            e.u32(0);
+            e.string("map");
+            e.string("ab");
+            for v in [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0] {
+                e.f64(v);
+            }
+            let tf = decode_tf(&e.b).unwrap();
+            assert_eq!(tf.len(), 1);
+            let (parent, child, stamp, t) = &tf[0];
+            assert_eq!(
+                (parent.as_str(), child.as_str(), *stamp),
+                ("map", "ab", 2_000_000_000)
+            );
+            assert_eq!(t.t, [1.0, 2.0, 3.0], "encapsulation {encapsulation}");
+        }
     }
 }
