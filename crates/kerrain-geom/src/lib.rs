@@ -20,10 +20,12 @@
 
 mod index;
 mod mls;
+mod raster;
 mod sym2;
 
 pub use index::{median_spacing, GridIndex};
 pub use mls::MlsReducer;
+pub use raster::RasterGrid;
 pub use sym2::{Eigen2, Sym2};
 
 /// A point in the plane, in metres relative to a local origin.
