@@ -17,4 +17,11 @@ with open('tests/data/lone_star_crop.xyz', 'w') as f:
     f.write("# n_points: %d\n# columns: x y z\n" % len(c))
     for p in c:
         f.write("%.3f %.3f %.3f\n" % tuple(p))
+t = np.loadtxt('../shared/data/gh/lone_star_tls/split/test.xyz', comments='#')
+m = (t[:, 0] >= x0) & (t[:, 0] < x0 + 4) & (t[:, 1] >= y0) & (t[:, 1] < y0 + 4)
+with open('tests/data/lone_star_crop_test.xyz', 'w') as f:
+    f.write("# lone_star_crop_test: the held-out points of the same crop, from ../shared/data/gh/lone_star_tls/split/test.xyz\n")
+    f.write("# n_points: %d\n# columns: x y z\n" % m.sum())
+    for p in t[m]:
+        f.write("%.3f %.3f %.3f\n" % tuple(p))
 PY

@@ -4,13 +4,18 @@
 #   2. cargo test over the whole workspace (unit tests, tests/tests.rs end-to-end).
 #   3. The independent checks on the release binary: scikit-learn (check_sklearn.py) and
 #      LAS/LAZ files written by laspy (check_las.py), PointCloud2 MCAP files written by
-#      mcap-ros2-support (check_mcap.py).
+#      mcap-ros2-support (check_mcap.py), and GDAL reading the rasters of `kerrain run
+#      pipelines/ci.toml` (check_geotiff.py; needs gdal-bin, installed here when missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+if ! command -v gdalinfo >/dev/null; then
+  (apt-get update -qq && apt-get install -y -qq gdal-bin) >/dev/null || sudo apt-get install -y -qq gdal-bin
+fi
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 cargo test --workspace
 cargo build --release --quiet
 python3 tests/python/check_sklearn.py target/release/kerrain
 python3 tests/python/check_las.py target/release/kerrain
 python3 tests/python/check_mcap.py target/release/kerrain
+python3 tests/python/check_geotiff.py target/release/kerrain pipelines/ci.toml
 echo "all tests passed"

@@ -3,5 +3,6 @@
 
 mod cli;
 mod paper;
+mod run;
 mod sparse;
 mod util;

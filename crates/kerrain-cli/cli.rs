@@ -26,10 +26,33 @@ pub enum Command {
     Figure(FigureArgs),
     /// Print benchmark figures (`sparse`: the solver stages, sparse and dense).
     Bench(BenchArgs),
+    /// Run a job file: ingest, tile, predict, stitch; elevation.tif, variance.tif, report.json.
+    Run(RunArgs),
+    /// Report which tiles of a job are done and which are pending.
+    Status(StatusArgs),
     /// Describe a point file: format, point count, bounds, CRS, classes.
     Info(InfoArgs),
     /// Reduce a point file to the lowest level of a multi-level surface map (x y z text).
     Reduce(ReduceArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// The job file (TOML), e.g. pipelines/ci.toml.
+    pub job: PathBuf,
+    /// Output directory (overrides `output.dir`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Threads across tiles (overrides `tiling.threads`; 0 = all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    pub job: PathBuf,
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

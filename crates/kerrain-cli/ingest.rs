@@ -1,5 +1,6 @@
 //! `kerrain info` and `kerrain reduce`: the readers and the multi-level surface filter.
 
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -66,12 +67,62 @@ fn select(chunk: PointChunk, keep: &[u8], drop: &[u8]) -> Vec<[f64; 3]> {
     }
 }
 
-pub fn reduce(a: &ReduceArgs) -> Result<()> {
+/// What the ingest stage (reader, class filter, crop, multi-level surface reduction) is
+/// asked to do; shared by `kerrain reduce` and jobs.
+#[derive(Clone, Debug, Default)]
+pub struct IngestOptions {
+    pub classes: Vec<u8>,
+    pub drop_classes: Vec<u8>,
+    pub crop: Option<[f64; 4]>,
+    pub mcap: McapOptions,
+    pub cell: f64,
+    pub level_gap: Option<f64>,
+    pub chunk: usize,
+}
+
+/// Counts of the ingest stage.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct IngestCounts {
+    pub read: u64,
+    pub kept: u64,
+    pub cells: usize,
+}
+
+/// Reads `file` chunk by chunk and reduces it: the lowest point of each cell's lowest level.
+pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCounts)> {
     anyhow::ensure!(
-        a.cell > 0.0 && a.cell.is_finite(),
-        "--cell must be positive, got {}",
-        a.cell
+        o.cell > 0.0 && o.cell.is_finite(),
+        "cell size must be positive, got {}",
+        o.cell
     );
+    let inside = |p: &[f64; 3]| {
+        o.crop
+            .is_none_or(|c| p[0] >= c[0] && p[0] <= c[2] && p[1] >= c[1] && p[1] <= c[3])
+    };
+    let mut reader = points::open_with(file, &o.mcap)?;
+    // Cells align to multiples of the cell size: at the header's minimum snapped down to
+    // the grid where the file declares bounds (as the shared data's scripts do), else at
+    // (0, 0). The 1e-6 keeps a minimum on a grid line (515368.6 / 0.1 = 5153685.99999...)
+    // on that line.
+    let snap = |v: f64| (v / o.cell + 1e-6).floor() * o.cell;
+    let origin = reader
+        .declared_bounds()
+        .map_or([0.0, 0.0], |b| [snap(b[0]), snap(b[1])]);
+    let mut mls = MlsReducer::new(o.cell, origin, o.level_gap);
+    let mut counts = IngestCounts::default();
+    while let Some(chunk) = reader.next_chunk(o.chunk.max(1))? {
+        counts.read += chunk.len() as u64;
+        let mut pts = select(chunk, &o.classes, &o.drop_classes);
+        pts.retain(inside);
+        counts.kept += pts.len() as u64;
+        mls.push(&pts);
+    }
+    anyhow::ensure!(counts.read > 0, "{}: holds no points", file.display());
+    counts.cells = mls.cells();
+    Ok((mls.finish(), counts))
+}
+
+pub fn reduce(a: &ReduceArgs) -> Result<()> {
     let start = Instant::now();
     if let Some(v) = &a.fixed_transform {
         anyhow::ensure!(
@@ -80,46 +131,33 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
             v.len()
         );
     }
-    let mcap = McapOptions {
-        topics: a.topics.clone(),
-        target_frame: a.frame.clone(),
-        fixed: a
-            .fixed_transform
-            .as_ref()
-            .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
+    let crop = match &a.crop {
+        None => None,
+        Some(c) => {
+            anyhow::ensure!(
+                c.len() == 4 && c[0] < c[2] && c[1] < c[3],
+                "--crop: need xmin,ymin,xmax,ymax with xmin < xmax and ymin < ymax, got {c:?}"
+            );
+            Some([c[0], c[1], c[2], c[3]])
+        }
     };
-    if let Some(c) = &a.crop {
-        anyhow::ensure!(
-            c.len() == 4 && c[0] < c[2] && c[1] < c[3],
-            "--crop: need xmin,ymin,xmax,ymax with xmin < xmax and ymin < ymax, got {c:?}"
-        );
-    }
-    let inside = |p: &[f64; 3]| {
-        a.crop
-            .as_ref()
-            .is_none_or(|c| p[0] >= c[0] && p[0] <= c[2] && p[1] >= c[1] && p[1] <= c[3])
+    let options = IngestOptions {
+        classes: a.classes.clone(),
+        drop_classes: a.drop_classes.clone(),
+        crop,
+        mcap: McapOptions {
+            topics: a.topics.clone(),
+            target_frame: a.frame.clone(),
+            fixed: a
+                .fixed_transform
+                .as_ref()
+                .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
+        },
+        cell: a.cell,
+        level_gap: a.level_gap,
+        chunk: a.chunk,
     };
-    let mut reader = points::open_with(&a.file, &mcap)?;
-    // Cells align to multiples of the cell size: at the header's minimum snapped down to
-    // the grid where the file declares bounds (as the shared data's scripts do), else at
-    // (0, 0). The 1e-6 keeps a minimum on a grid line (515368.6 / 0.1 = 5153685.99999...)
-    // on that line.
-    let snap = |v: f64| (v / a.cell + 1e-6).floor() * a.cell;
-    let origin = reader
-        .declared_bounds()
-        .map_or([0.0, 0.0], |b| [snap(b[0]), snap(b[1])]);
-    let mut mls = MlsReducer::new(a.cell, origin, a.level_gap);
-    let (mut read, mut kept) = (0u64, 0u64);
-    while let Some(chunk) = reader.next_chunk(a.chunk.max(1))? {
-        read += chunk.len() as u64;
-        let mut pts = select(chunk, &a.classes, &a.drop_classes);
-        pts.retain(inside);
-        kept += pts.len() as u64;
-        mls.push(&pts);
-    }
-    anyhow::ensure!(read > 0, "{}: holds no points", a.file.display());
-    let cells = mls.cells();
-    let out = mls.finish();
+    let (out, IngestCounts { read, kept, cells }) = ingest(&a.file, &options)?;
     kerrain_io::write_atomic(&a.out, |w| {
         writeln!(
             w,

@@ -9,6 +9,7 @@ mod experiment;
 mod figure;
 mod ingest;
 mod predict;
+mod run;
 mod synth;
 
 use std::process::ExitCode;
@@ -33,6 +34,8 @@ fn main() -> ExitCode {
         cli::Command::Bench(a) => bench::run(&a),
         cli::Command::Eval(a) => eval::run(&a),
         cli::Command::Figure(a) => figure::run(&a),
+        cli::Command::Run(a) => run::run(&a),
+        cli::Command::Status(a) => run::status(&a),
         cli::Command::Info(a) => ingest::info(&a),
         cli::Command::Reduce(a) => ingest::reduce(&a),
     };

@@ -17,8 +17,12 @@ impl RasterGrid {
     /// The grid covering `[xmin, xmax] x [ymin, ymax]` exactly when the sides are multiples
     /// of `resolution`, else extended right and down to the next whole cell.
     pub fn covering(extent: [f64; 4], resolution: f64) -> Self {
-        let cols = (((extent[2] - extent[0]) / resolution) - 1e-9).ceil().max(1.0) as usize;
-        let rows = (((extent[3] - extent[1]) / resolution) - 1e-9).ceil().max(1.0) as usize;
+        let cols = (((extent[2] - extent[0]) / resolution) - 1e-9)
+            .ceil()
+            .max(1.0) as usize;
+        let rows = (((extent[3] - extent[1]) / resolution) - 1e-9)
+            .ceil()
+            .max(1.0) as usize;
         Self {
             left: extent[0],
             top: extent[3],
@@ -87,7 +91,10 @@ mod tests {
         assert_eq!(g.centre(0, 0), [10.25, 20.75]);
         assert_eq!(g.centre(1, 3), [11.75, 20.25]);
         assert_eq!(g.extent(), [10.0, 20.0, 12.0, 21.0]);
-        assert_eq!(RasterGrid::snapped([10.1, 20.2, 11.9, 20.9], 0.5), [10.0, 20.0, 12.0, 21.0]);
+        assert_eq!(
+            RasterGrid::snapped([10.1, 20.2, 11.9, 20.9], 0.5),
+            [10.0, 20.0, 12.0, 21.0]
+        );
         let w = g.window(1, 2, 2, 4);
         assert_eq!(w.centre(0, 0), g.centre(1, 2));
     }

@@ -44,11 +44,16 @@ pub fn encode(grid: &RasterGrid, data: &[f32], crs: Epsg, nodata: f32) -> Result
         .new_image::<Gray32Float>(grid.cols as u32, grid.rows as u32)
         .map_err(|e| e.to_string())?;
     let rows_per_strip = (65536 / (4 * grid.cols).max(1)).clamp(1, grid.rows.max(1)) as u32;
-    image.rows_per_strip(rows_per_strip).map_err(|e| e.to_string())?;
+    image
+        .rows_per_strip(rows_per_strip)
+        .map_err(|e| e.to_string())?;
     let dir = image.encoder();
     let tag = |e: tiff::TiffError| e.to_string();
-    dir.write_tag(Tag::Unknown(33550), &[grid.resolution, grid.resolution, 0.0][..])
-        .map_err(tag)?;
+    dir.write_tag(
+        Tag::Unknown(33550),
+        &[grid.resolution, grid.resolution, 0.0][..],
+    )
+    .map_err(tag)?;
     dir.write_tag(
         Tag::Unknown(33922),
         &[0.0, 0.0, 0.0, grid.left, grid.top, 0.0][..],

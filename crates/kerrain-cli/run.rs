@@ -1,0 +1,622 @@
+//! `kerrain run JOB` and `kerrain status JOB`: a job file names the input, the raster and
+//! the model; the run ingests, partitions, predicts tile by tile (rayon across tiles, each
+//! tile checkpointed), stitches and writes `elevation.tif`, `variance.tif` and `report.json`.
+//!
+//! Resumable: a tile whose checkpoint carries this job's fingerprint (input bytes, job and
+//! model settings, kerrain version) is loaded, not recomputed; a truncated, foreign or stale
+//! checkpoint is recomputed. Deterministic: tiles are independent and stitched in id order,
+//! so the thread count does not change a byte.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use kerrain_geom::{median_spacing, GridIndex, RasterGrid};
+use kerrain_io::geotiff::{self, Epsg};
+use kerrain_io::mcap::McapOptions;
+use kerrain_model::{predict, AdaptationConfig, Method, ModelConfig, TrainingSet};
+use kerrain_tiles::{Stitcher, Tile, Tiling};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::cli::{RunArgs, StatusArgs};
+use crate::ingest::{ingest, IngestCounts, IngestOptions};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Job {
+    pub input: InputSection,
+    #[serde(default)]
+    pub mls: MlsSection,
+    pub output: OutputSection,
+    #[serde(default)]
+    pub model: ModelSection,
+    #[serde(default)]
+    pub tiling: TilingSection,
+    #[serde(default)]
+    pub check: CheckSection,
+}
+
+/// Held-out points to score the written raster against (report.json `test`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CheckSection {
+    /// `x y z` points, relative to the job file; each is scored at the cell holding it.
+    pub test: Option<PathBuf>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputSection {
+    /// `.xyz`/`.txt`/`.csv`, `.las`/`.laz`, `.mcap`; relative to the job file.
+    pub path: PathBuf,
+    #[serde(default)]
+    pub classes: Vec<u8>,
+    #[serde(default = "default_drop_classes")]
+    pub drop_classes: Vec<u8>,
+    #[serde(default)]
+    pub topics: Vec<String>,
+    pub frame: Option<String>,
+}
+
+fn default_drop_classes() -> Vec<u8> {
+    vec![7, 18]
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MlsSection {
+    pub cell: f64,
+    pub level_gap: Option<f64>,
+}
+
+impl Default for MlsSection {
+    fn default() -> Self {
+        Self {
+            cell: 0.1,
+            level_gap: None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSection {
+    /// Relative to the job file; `--out` overrides it.
+    pub dir: PathBuf,
+    pub resolution: f64,
+    /// `EPSG:n`.
+    pub crs: String,
+    /// `[xmin, ymin, xmax, ymax]`; default: the points' bounds snapped to the grid.
+    pub extent: Option<[f64; 4]>,
+    #[serde(default = "default_nodata")]
+    pub nodata: f32,
+}
+
+fn default_nodata() -> f32 {
+    -9999.0
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSection {
+    /// A model file (e.g. `configs/paper-synthetic.toml`), relative to the job file.
+    pub preset: Option<PathBuf>,
+    /// Default `adaptive`.
+    pub method: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TilingSection {
+    /// Core side (m).
+    pub core: f64,
+    /// Metres of points beyond each tile window; default and minimum: the support radius.
+    pub buffer: Option<f64>,
+    /// Threads across tiles; 0 = all cores.
+    pub threads: usize,
+}
+
+impl Default for TilingSection {
+    fn default() -> Self {
+        Self {
+            core: 25.6,
+            buffer: None,
+            threads: 0,
+        }
+    }
+}
+
+/// The 1-based line of `key` in `[section]` of the job text, for error messages.
+fn line_of(text: &str, section: &str, key: &str) -> usize {
+    let mut in_section = false;
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if t.starts_with('[') {
+            in_section = t.trim_matches(|c| c == '[' || c == ']').trim() == section;
+        } else if in_section && t.split('=').next().map(str::trim) == Some(key) {
+            return i + 1;
+        }
+    }
+    0
+}
+
+/// A job with everything resolved: paths, model, grid inputs.
+struct Loaded {
+    job: Job,
+    text: String,
+    path: PathBuf,
+    input: PathBuf,
+    out_dir: PathBuf,
+    model: ModelConfig,
+    model_text: String,
+    method: Method,
+    crs: Epsg,
+}
+
+fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read job file", path.display()))?;
+    let job: Job = toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {}",
+            path.display(),
+            e.to_string().replace('\n', " ").trim()
+        )
+    })?;
+    let here = path.parent().unwrap_or(Path::new("."));
+    let err = |section: &str, key: &str, msg: String| {
+        anyhow::anyhow!(
+            "{}:{}: {section}.{key}: {msg}",
+            path.display(),
+            line_of(&text, section, key)
+        )
+    };
+    let o = &job.output;
+    if !(o.resolution > 0.0 && o.resolution.is_finite()) {
+        return Err(err(
+            "output",
+            "resolution",
+            format!("must be positive, got {}", o.resolution),
+        ));
+    }
+    if let Some(e) = o.extent {
+        if !(e[0] < e[2] && e[1] < e[3]) {
+            return Err(err(
+                "output",
+                "extent",
+                format!("needs xmin < xmax and ymin < ymax, got {e:?}"),
+            ));
+        }
+    }
+    let crs = Epsg::parse(&o.crs).ok_or_else(|| {
+        err(
+            "output",
+            "crs",
+            format!("'{}' is not EPSG:n (WKT is not supported yet)", o.crs),
+        )
+    })?;
+    if !(job.mls.cell > 0.0 && job.mls.cell.is_finite()) {
+        return Err(err(
+            "mls",
+            "cell",
+            format!("must be positive, got {}", job.mls.cell),
+        ));
+    }
+    if !(job.tiling.core > 0.0 && job.tiling.core.is_finite()) {
+        return Err(err(
+            "tiling",
+            "core",
+            format!("must be positive, got {}", job.tiling.core),
+        ));
+    }
+    let (model, model_text) = match &job.model.preset {
+        Some(p) => {
+            let p = here.join(p);
+            let m =
+                crate::config::load(Some(&p)).map_err(|e| err("model", "preset", e.to_string()))?;
+            (m, std::fs::read_to_string(&p).unwrap_or_default())
+        }
+        None => (ModelConfig::default(), String::new()),
+    };
+    let method: Method = match &job.model.method {
+        Some(m) => m.parse().map_err(|e: String| err("model", "method", e))?,
+        None => Method::Adaptive,
+    };
+    let input = here.join(&job.input.path);
+    if !input.is_file() {
+        return Err(err(
+            "input",
+            "path",
+            format!("{} is not a readable file", input.display()),
+        ));
+    }
+    let out_dir = out.map_or_else(|| here.join(&o.dir), Path::to_path_buf);
+    Ok(Loaded {
+        job,
+        text,
+        path: path.to_path_buf(),
+        input,
+        out_dir,
+        model,
+        model_text,
+        method,
+        crs,
+    })
+}
+
+/// FNV-1a over everything that decides a tile's result.
+fn fingerprint(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for part in parts {
+        for &b in part.iter().chain(&(part.len() as u64).to_le_bytes()) {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    h
+}
+
+const MAGIC: &[u8; 8] = b"KRNTILE\0";
+const FORMAT_VERSION: u32 = 1;
+
+/// One finished tile: the window's mean and latent variance (NaN = no value).
+#[derive(Serialize, Deserialize)]
+struct TileResult {
+    id: u32,
+    fingerprint: u64,
+    points: u32,
+    mean: Vec<f32>,
+    var: Vec<f32>,
+}
+
+fn encode_checkpoint(t: &TileResult) -> Vec<u8> {
+    let mut out = MAGIC.to_vec();
+    out.extend(FORMAT_VERSION.to_le_bytes());
+    out.extend(
+        bincode::serde::encode_to_vec(t, bincode::config::standard())
+            .expect("a tile result serialises"),
+    );
+    out
+}
+
+/// The checkpoint at `path` if it is complete and belongs to this job and tile.
+fn load_checkpoint(path: &Path, id: usize, fp: u64, cells: usize) -> Option<TileResult> {
+    let bytes = std::fs::read(path).ok()?;
+    let body = bytes.strip_prefix(MAGIC.as_slice())?;
+    let (version, body) = body.split_at_checked(4)?;
+    if version != FORMAT_VERSION.to_le_bytes() {
+        return None;
+    }
+    let (t, used): (TileResult, usize) =
+        bincode::serde::decode_from_slice(body, bincode::config::standard()).ok()?;
+    (used == body.len()
+        && t.id as usize == id
+        && t.fingerprint == fp
+        && t.mean.len() == cells
+        && t.var.len() == cells)
+        .then_some(t)
+}
+
+struct Plan {
+    loaded: Loaded,
+    points: Vec<[f64; 3]>,
+    counts: IngestCounts,
+    grid: RasterGrid,
+    tiling: Tiling,
+    members: Vec<Vec<usize>>,
+    support: f64,
+    fingerprint: u64,
+    ingest_s: f64,
+}
+
+fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
+    let loaded = load(path, out)?;
+    let start = Instant::now();
+    let j = &loaded.job;
+    let options = IngestOptions {
+        classes: j.input.classes.clone(),
+        drop_classes: j.input.drop_classes.clone(),
+        crop: None,
+        mcap: McapOptions {
+            topics: j.input.topics.clone(),
+            target_frame: j.input.frame.clone(),
+            fixed: None,
+        },
+        cell: j.mls.cell,
+        level_gap: j.mls.level_gap,
+        chunk: 1 << 20,
+    };
+    let (points, counts) = ingest(&loaded.input, &options)?;
+    if points.len() < 3 {
+        bail!(
+            "{}: {} points after reduction, need 3",
+            loaded.input.display(),
+            points.len()
+        );
+    }
+    let ingest_s = start.elapsed().as_secs_f64();
+    let res = j.output.resolution;
+    let extent = j.output.extent.unwrap_or_else(|| {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in &points {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
+    });
+    let grid = RasterGrid::covering(extent, res);
+    // The support radius: the taper radius of the kernels the model may use.
+    let xy: Vec<[f64; 2]> = points.iter().map(|p| [p[0], p[1]]).collect();
+    let spacing = median_spacing(&xy).unwrap_or(res);
+    let sigma_max = loaded
+        .model
+        .adaptation
+        .sigma_max
+        .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * spacing);
+    let support = loaded
+        .model
+        .solver
+        .taper_radius(sigma_max)
+        .unwrap_or(kerrain_model::SolverConfig::TAPER_FACTOR * sigma_max);
+    let buffer = match j.tiling.buffer {
+        Some(b) if b < support => bail!(
+            "{}:{}: tiling.buffer: {b} m is below the support radius {support:.3} m (3 x sigma_max)",
+            path.display(),
+            line_of(&loaded.text, "tiling", "buffer")
+        ),
+        Some(b) => b,
+        None => support,
+    };
+    let core = ((j.tiling.core / res).round() as usize).max(1);
+    let overlap = ((0.25 * support / res).ceil() as usize).max(1);
+    let tiling = Tiling::new(grid, core, overlap, buffer);
+    let members = tiling.assign(&points);
+    let point_bytes: Vec<u8> = points
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let settings = format!(
+        "{}|{:?}|{}|{}",
+        toml::to_string(&loaded.job).unwrap_or_default(),
+        loaded.method,
+        loaded.model_text,
+        env!("CARGO_PKG_VERSION")
+    );
+    let fingerprint = fingerprint(&[&point_bytes, settings.as_bytes()]);
+    Ok(Plan {
+        loaded,
+        points,
+        counts,
+        grid,
+        tiling,
+        members,
+        support,
+        fingerprint,
+        ingest_s,
+    })
+}
+
+fn checkpoint_path(dir: &Path, id: usize) -> PathBuf {
+    dir.join("tiles").join(format!("tile-{id:05}.bin"))
+}
+
+fn compute_tile(p: &Plan, tile: &Tile) -> Result<TileResult> {
+    let window = tile.window_grid(&p.grid);
+    let cells = window.len();
+    let member = &p.members[tile.id];
+    let nan = || TileResult {
+        id: tile.id as u32,
+        fingerprint: p.fingerprint,
+        points: member.len() as u32,
+        mean: vec![f32::NAN; cells],
+        var: vec![f32::NAN; cells],
+    };
+    let pts: Vec<[f64; 3]> = member.iter().map(|&i| p.points[i]).collect();
+    let Ok(train) = TrainingSet::new(&pts) else {
+        return Ok(nan());
+    };
+    let centres: Vec<[f64; 2]> = (0..window.rows)
+        .flat_map(|r| (0..window.cols).map(move |c| (r, c)))
+        .map(|(r, c)| window.centre(r, c))
+        .collect();
+    // Cells farther than the support radius from every point: nothing can be said.
+    let xy: Vec<[f64; 2]> = pts.iter().map(|q| [q[0], q[1]]).collect();
+    let index = GridIndex::new(&xy, p.support.max(p.grid.resolution));
+    let supported: Vec<bool> = centres
+        .iter()
+        .map(|&c| index.nearest(c).is_some_and(|(_, d)| d <= p.support))
+        .collect();
+    let queries: Vec<[f64; 2]> = centres
+        .iter()
+        .zip(&supported)
+        .filter(|(_, s)| **s)
+        .map(|(c, _)| *c)
+        .collect();
+    if queries.is_empty() {
+        return Ok(nan());
+    }
+    let out = predict(&train, None, &queries, p.loaded.method, &p.loaded.model)
+        .with_context(|| format!("tile {}", tile.id))?;
+    let mut result = nan();
+    let var = out.var.unwrap_or_else(|| vec![f64::NAN; queries.len()]);
+    let mut k = 0;
+    for (cell, s) in supported.iter().enumerate() {
+        if *s {
+            result.mean[cell] = out.mean[k] as f32;
+            result.var[cell] = var[k] as f32;
+            k += 1;
+        }
+    }
+    Ok(result)
+}
+
+pub fn run(a: &RunArgs) -> Result<()> {
+    let total = Instant::now();
+    let p = plan(&a.job, a.out.as_deref())?;
+    let out_dir = &p.loaded.out_dir;
+    std::fs::create_dir_all(out_dir.join("tiles"))
+        .with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
+    let threads = a.threads.unwrap_or(p.loaded.job.tiling.threads);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("thread pool")?;
+    let n = p.tiling.tiles.len();
+    let done = AtomicUsize::new(0);
+    let reused = AtomicUsize::new(0);
+    eprintln!(
+        "kerrain: run: {} points ({} read), grid {} x {} at {} m, {} tiles, buffer {:.2} m",
+        p.points.len(),
+        p.counts.read,
+        p.grid.cols,
+        p.grid.rows,
+        p.grid.resolution,
+        n,
+        p.tiling.buffer
+    );
+    let predict_start = Instant::now();
+    let results: Vec<TileResult> = pool.install(|| {
+        p.tiling
+            .tiles
+            .par_iter()
+            .map(|tile| -> Result<TileResult> {
+                let path = checkpoint_path(out_dir, tile.id);
+                let cells = tile.window_grid(&p.grid).len();
+                let result = match load_checkpoint(&path, tile.id, p.fingerprint, cells) {
+                    Some(t) => {
+                        reused.fetch_add(1, Ordering::Relaxed);
+                        t
+                    }
+                    None => {
+                        let t = compute_tile(&p, tile)?;
+                        kerrain_io::write_atomic(&path, |w| w.write_all(&encode_checkpoint(&t)))?;
+                        t
+                    }
+                };
+                let k = done.fetch_add(1, Ordering::Relaxed) + 1;
+                eprintln!(
+                    "kerrain: tile {}/{} done (id {}, {} points)",
+                    k, n, tile.id, result.points
+                );
+                Ok(result)
+            })
+            .collect::<Result<Vec<_>>>()
+    })?;
+    let predict_s = predict_start.elapsed().as_secs_f64();
+    let stitch_start = Instant::now();
+    let mut stitcher = Stitcher::new(p.grid, p.tiling.overlap);
+    for (tile, r) in p.tiling.tiles.iter().zip(&results) {
+        stitcher.add(tile, &r.mean, &r.var);
+    }
+    let disagreement = stitcher.disagreement();
+    let nodata = p.loaded.job.output.nodata;
+    let cells = stitcher.finish();
+    let (mut elevation, mut variance) = (
+        Vec::with_capacity(cells.len()),
+        Vec::with_capacity(cells.len()),
+    );
+    for c in &cells {
+        let (m, v) = c.map_or((nodata, nodata), |(m, v)| (m as f32, v as f32));
+        elevation.push(m);
+        variance.push(v);
+    }
+    let stitch_s = stitch_start.elapsed().as_secs_f64();
+    let write_start = Instant::now();
+    geotiff::write(
+        &out_dir.join("elevation.tif"),
+        &p.grid,
+        &elevation,
+        p.loaded.crs,
+        nodata,
+    )?;
+    geotiff::write(
+        &out_dir.join("variance.tif"),
+        &p.grid,
+        &variance,
+        p.loaded.crs,
+        nodata,
+    )?;
+    let write_s = write_start.elapsed().as_secs_f64();
+    let valid = cells.iter().filter(|c| c.is_some()).count();
+    let test = match &p.loaded.job.check.test {
+        None => serde_json::Value::Null,
+        Some(t) => {
+            let path = p.loaded.path.parent().unwrap_or(Path::new(".")).join(t);
+            let pts = kerrain_io::xyz::read_points(&path)?;
+            let g = &p.grid;
+            let (mut n, mut sum) = (0usize, 0.0);
+            for q in &pts {
+                let col = ((q[0] - g.left) / g.resolution).floor();
+                let row = ((g.top - q[1]) / g.resolution).floor();
+                if col < 0.0 || row < 0.0 || col >= g.cols as f64 || row >= g.rows as f64 {
+                    continue;
+                }
+                if let Some((m, _)) = cells[row as usize * g.cols + col as usize] {
+                    // The raster stores f32: score what a reader of the file gets.
+                    sum += (m as f32 as f64 - q[2]).powi(2);
+                    n += 1;
+                }
+            }
+            serde_json::json!({"file": path.display().to_string(), "points": pts.len(),
+                               "scored": n, "mse": if n > 0 { sum / n as f64 } else { f64::NAN }})
+        }
+    };
+    let report = serde_json::json!({
+        "job": p.loaded.path.display().to_string(),
+        "input": p.loaded.input.display().to_string(),
+        "points_read": p.counts.read,
+        "points_kept": p.counts.kept,
+        "points_reduced": p.points.len(),
+        "grid": {"cols": p.grid.cols, "rows": p.grid.rows, "resolution": p.grid.resolution,
+                 "extent": p.grid.extent(), "crs": p.loaded.job.output.crs},
+        "cells_with_value": valid,
+        "cells_nodata": cells.len() - valid,
+        "tiles": n,
+        "tiles_reused": reused.load(Ordering::Relaxed),
+        "support_radius_m": p.support,
+        "buffer_m": p.tiling.buffer,
+        "overlap_cells": p.tiling.overlap,
+        "max_overlap_disagreement_m": disagreement,
+        "method": p.loaded.method.name(),
+        "test": test,
+        "seconds": {"ingest": p.ingest_s, "predict": predict_s, "stitch": stitch_s,
+                    "write": write_s, "total": total.elapsed().as_secs_f64()},
+    });
+    let text = serde_json::to_string_pretty(&report)? + "\n";
+    kerrain_io::write_atomic(&out_dir.join("report.json"), |w| {
+        w.write_all(text.as_bytes())
+    })?;
+    eprintln!(
+        "kerrain: run: wrote {} ({} of {} cells with a value; {} tiles reused; max overlap disagreement {:.4} m)",
+        out_dir.display(),
+        valid,
+        cells.len(),
+        reused.load(Ordering::Relaxed),
+        disagreement
+    );
+    Ok(())
+}
+
+pub fn status(a: &StatusArgs) -> Result<()> {
+    let p = plan(&a.job, a.out.as_deref())?;
+    let mut done = 0;
+    for tile in &p.tiling.tiles {
+        let cells = tile.window_grid(&p.grid).len();
+        let path = checkpoint_path(&p.loaded.out_dir, tile.id);
+        if load_checkpoint(&path, tile.id, p.fingerprint, cells).is_some() {
+            done += 1;
+        }
+    }
+    println!(
+        "{}: {done} of {} tiles done, {} pending",
+        a.job.display(),
+        p.tiling.tiles.len(),
+        p.tiling.tiles.len() - done
+    );
+    Ok(())
+}

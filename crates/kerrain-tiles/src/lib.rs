@@ -1,0 +1,274 @@
+//! Tiles of a raster grid and the stitcher that blends them back.
+//!
+//! * [`Tiling`]: tiles aligned to the grid; each has a *core* (cells it owns), a *window*
+//!   (core plus `overlap` cells on each side, clipped to the grid: the cells it predicts)
+//!   and a *buffered extent* (window plus `buffer` metres: the points it learns from).
+//!   Tiles are addressed by id (row-major), independent of each other.
+//! * [`Stitcher`]: blends tile windows with weights that ramp linearly from the window edge
+//!   over `overlap` cells, normalised per cell — a partition of unity across every overlap.
+//!   Mean: the weighted mean. Variance: the variance of the weighted mixture,
+//!   `Σ w (var + (mean - blended)²)`, so disagreement between tiles raises the variance.
+//!
+//! Pure: no I/O, no threads.
+
+use kerrain_geom::RasterGrid;
+use serde::{Deserialize, Serialize};
+
+/// One tile: core and window as `[row0, row1) x [col0, col1)` of the full grid.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Tile {
+    pub id: usize,
+    pub core: [usize; 4],
+    pub window: [usize; 4],
+    /// `[xmin, ymin, xmax, ymax]` of the points this tile uses.
+    pub buffered: [f64; 4],
+}
+
+impl Tile {
+    pub fn window_grid(&self, grid: &RasterGrid) -> RasterGrid {
+        let [r0, r1, c0, c1] = self.window;
+        grid.window(r0, r1, c0, c1)
+    }
+
+    pub fn holds(&self, p: [f64; 2]) -> bool {
+        let b = &self.buffered;
+        p[0] >= b[0] && p[0] <= b[2] && p[1] >= b[1] && p[1] <= b[3]
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Tiling {
+    pub grid: RasterGrid,
+    /// Core side in cells.
+    pub core: usize,
+    pub overlap: usize,
+    /// Metres of points beyond each window.
+    pub buffer: f64,
+    pub tiles: Vec<Tile>,
+}
+
+impl Tiling {
+    /// Cores of `core` x `core` cells (the last row and column take the remainder).
+    pub fn new(grid: RasterGrid, core: usize, overlap: usize, buffer: f64) -> Self {
+        let core = core.max(1);
+        let mut tiles = Vec::new();
+        let (nr, nc) = (grid.rows.div_ceil(core), grid.cols.div_ceil(core));
+        for tr in 0..nr {
+            for tc in 0..nc {
+                let (r0, c0) = (tr * core, tc * core);
+                let (r1, c1) = ((r0 + core).min(grid.rows), (c0 + core).min(grid.cols));
+                let window = [
+                    r0.saturating_sub(overlap),
+                    (r1 + overlap).min(grid.rows),
+                    c0.saturating_sub(overlap),
+                    (c1 + overlap).min(grid.cols),
+                ];
+                let e = grid
+                    .window(window[0], window[1], window[2], window[3])
+                    .extent();
+                tiles.push(Tile {
+                    id: tiles.len(),
+                    core: [r0, r1, c0, c1],
+                    window,
+                    buffered: [e[0] - buffer, e[1] - buffer, e[2] + buffer, e[3] + buffer],
+                });
+            }
+        }
+        Self {
+            grid,
+            core,
+            overlap,
+            buffer,
+            tiles,
+        }
+    }
+
+    /// Indices of `points` inside each tile's buffered extent (a point can be in several).
+    pub fn assign(&self, points: &[[f64; 3]]) -> Vec<Vec<usize>> {
+        let res = self.grid.resolution;
+        let span = self.core as f64 * res;
+        let (nr, nc) = (
+            self.grid.rows.div_ceil(self.core),
+            self.grid.cols.div_ceil(self.core),
+        );
+        // A point can reach the cores within `overlap` cells plus `buffer` metres.
+        let pad = self.overlap as f64 * res + self.buffer;
+        let range = |lo: f64, hi: f64, n: usize| {
+            let a = (lo / span).floor().max(0.0) as usize;
+            let b = (hi / span).floor();
+            (b >= 0.0).then(|| (a, (b as usize).min(n - 1)))
+        };
+        let mut out = vec![Vec::new(); self.tiles.len()];
+        for (i, p) in points.iter().enumerate() {
+            let x = p[0] - self.grid.left;
+            let y = self.grid.top - p[1];
+            let (Some((c0, c1)), Some((r0, r1))) =
+                (range(x - pad, x + pad, nc), range(y - pad, y + pad, nr))
+            else {
+                continue;
+            };
+            for tr in r0..=r1 {
+                for tc in c0..=c1 {
+                    let t = &self.tiles[tr * nc + tc];
+                    if t.holds([p[0], p[1]]) {
+                        out[t.id].push(i);
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Accumulates tile windows; [`Stitcher::finish`] gives mean and variance per cell, or
+/// `None` where no tile gave a value.
+pub struct Stitcher {
+    grid: RasterGrid,
+    overlap: usize,
+    weight: Vec<f64>,
+    mean: Vec<f64>,
+    second: Vec<f64>,
+    /// Largest |mean difference| between two tiles at one cell, before blending.
+    disagreement: f64,
+    first: Vec<f64>,
+}
+
+impl Stitcher {
+    pub fn new(grid: RasterGrid, overlap: usize) -> Self {
+        let n = grid.len();
+        Self {
+            grid,
+            overlap,
+            weight: vec![0.0; n],
+            mean: vec![0.0; n],
+            second: vec![0.0; n],
+            disagreement: 0.0,
+            first: vec![f64::NAN; n],
+        }
+    }
+
+    /// The blend weight of window cell `(r, c)` (window coordinates) of a window of
+    /// `rows x cols`: ramps from the window edge over `overlap` cells, except along the
+    /// grid's own border, where no neighbour takes over.
+    fn weight(&self, tile: &Tile, r: usize, c: usize) -> f64 {
+        let ramp = |i: usize, n: usize, at_low_border: bool, at_high_border: bool| {
+            if self.overlap == 0 {
+                return 1.0;
+            }
+            let from_low = if at_low_border { usize::MAX } else { i };
+            let from_high = if at_high_border {
+                usize::MAX
+            } else {
+                n - 1 - i
+            };
+            let d = from_low.min(from_high) as f64 + 0.5;
+            (d / (2 * self.overlap) as f64).min(1.0)
+        };
+        let [r0, r1, c0, c1] = tile.window;
+        ramp(r, r1 - r0, r0 == 0, r1 == self.grid.rows)
+            * ramp(c, c1 - c0, c0 == 0, c1 == self.grid.cols)
+    }
+
+    /// Adds a tile's window values (row-major over the window; `NaN` = no value).
+    pub fn add(&mut self, tile: &Tile, mean: &[f32], var: &[f32]) {
+        let [r0, r1, c0, c1] = tile.window;
+        let cols = c1 - c0;
+        for r in 0..(r1 - r0) {
+            for c in 0..cols {
+                let k = r * cols + c;
+                let (m, v) = (mean[k] as f64, var[k] as f64);
+                if !m.is_finite() || !v.is_finite() {
+                    continue;
+                }
+                let w = self.weight(tile, r, c);
+                let g = (r0 + r) * self.grid.cols + c0 + c;
+                if self.first[g].is_finite() {
+                    self.disagreement = self.disagreement.max((self.first[g] - m).abs());
+                } else {
+                    self.first[g] = m;
+                }
+                self.weight[g] += w;
+                self.mean[g] += w * m;
+                self.second[g] += w * (v + m * m);
+            }
+        }
+    }
+
+    /// Largest absolute difference of two tiles' means at one cell, before blending (m).
+    pub fn disagreement(&self) -> f64 {
+        self.disagreement
+    }
+
+    /// `(mean, variance)` per cell, row-major; `None` where no tile gave a value.
+    pub fn finish(self) -> Vec<Option<(f64, f64)>> {
+        (0..self.grid.len())
+            .map(|g| {
+                let w = self.weight[g];
+                (w > 0.0).then(|| {
+                    let m = self.mean[g] / w;
+                    (m, (self.second[g] / w - m * m).max(0.0))
+                })
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiles_cover_the_grid_and_points_reach_every_buffered_tile() {
+        let grid = RasterGrid::covering([0.0, 0.0, 10.0, 6.0], 1.0);
+        let t = Tiling::new(grid, 4, 1, 0.5);
+        assert_eq!(t.tiles.len(), 3 * 2);
+        let mut owned = vec![0; grid.len()];
+        for tile in &t.tiles {
+            let [r0, r1, c0, c1] = tile.core;
+            for r in r0..r1 {
+                for c in c0..c1 {
+                    owned[r * grid.cols + c] += 1;
+                }
+            }
+        }
+        assert!(owned.iter().all(|&n| n == 1));
+        let pts = [[3.9, 2.5, 0.0], [9.9, 0.1, 0.0], [20.0, 20.0, 0.0]];
+        let a = t.assign(&pts);
+        for (id, tile) in t.tiles.iter().enumerate() {
+            for (i, p) in pts.iter().enumerate() {
+                assert_eq!(
+                    a[id].contains(&i),
+                    tile.holds([p[0], p[1]]),
+                    "tile {id} point {i}"
+                );
+            }
+        }
+        assert!(a.iter().all(|v| !v.contains(&2)));
+    }
+
+    #[test]
+    fn stitching_a_constant_field_is_exact_and_weights_are_a_partition_of_unity() {
+        let grid = RasterGrid::covering([0.0, 0.0, 9.0, 9.0], 1.0);
+        let tiling = Tiling::new(grid, 3, 2, 0.0);
+        let mut s = Stitcher::new(grid, 2);
+        for t in &tiling.tiles {
+            let n = t.window_grid(&grid).len();
+            s.add(t, &vec![2.5; n], &vec![0.25; n]);
+        }
+        assert_eq!(s.disagreement(), 0.0);
+        for v in s.finish() {
+            let (m, var) = v.unwrap();
+            assert!((m - 2.5).abs() < 1e-12 && (var - 0.25).abs() < 1e-12);
+        }
+        // Two tiles disagreeing: the mixture variance grows.
+        let tiling = Tiling::new(RasterGrid::covering([0.0, 0.0, 4.0, 2.0], 1.0), 2, 1, 0.0);
+        let mut s = Stitcher::new(tiling.grid, 1);
+        for (k, t) in tiling.tiles.iter().enumerate() {
+            let n = t.window_grid(&tiling.grid).len();
+            s.add(t, &vec![k as f32; n], &vec![0.0; n]);
+        }
+        assert_eq!(s.disagreement(), 1.0);
+        let out = s.finish();
+        assert!(out.iter().any(|v| v.unwrap().1 > 0.0));
+    }
+}
