@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
-# The bundled example: the paper's artificial terrain with noise 0.3 and 15 % of the
+# The bundled example: the map job pipelines/example.toml (out/example-job/), then the paper's
+# artificial terrain with noise 0.3 and 15 % of the
 # cells removed, predicted by the default model, Bounded Linear, the stationary GP and TIN,
 # scored against the noise-free truth. Output in out/example/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
 k=target/release/kerrain
+# The map job: real lidar crop -> elevation.tif, variance.tif, report.json.
+$k run pipelines/example.toml
+python3 -c "import json; r = json.load(open('out/example-job/report.json')); print('job: %d cells, %d tiles, held-out MSE %.3g m^2 on %d points, %.1f s' % (r['cells_with_value'], r['tiles'], r['test']['mse'], r['test']['scored'], r['seconds']['total']))"
 dir=out/example
 $k synth paper --noise 0.3 --removed 0.15 --seed 1 --out "$dir"
 for m in adaptive standard bounded-linear tin; do

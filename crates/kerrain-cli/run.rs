@@ -541,6 +541,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         p.loaded.crs,
         nodata,
     )?;
+    write_previews(out_dir, &p.grid, &cells)?;
     let write_s = write_start.elapsed().as_secs_f64();
     let valid = cells.iter().filter(|c| c.is_some()).count();
     let test = match &p.loaded.job.check.test {
@@ -599,6 +600,26 @@ pub fn run(a: &RunArgs) -> Result<()> {
         reused.load(Ordering::Relaxed),
         disagreement
     );
+    Ok(())
+}
+
+/// `elevation.png` (hillshade) and `variance.png` (standard deviation, colour-mapped from 0
+/// to its 99th percentile); NoData light grey.
+fn write_previews(dir: &Path, grid: &RasterGrid, cells: &[Option<(f64, f64)>]) -> Result<()> {
+    let z: Vec<f64> = cells.iter().map(|c| c.map_or(f64::NAN, |v| v.0)).collect();
+    let shade = kerrain_plot::hillshade(&z, grid.cols, grid.rows, grid.resolution);
+    kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade.to_png()))?;
+    // grid_panel draws row 0 at the bottom; the raster's row 0 is north.
+    let sd: Vec<f64> = (0..grid.rows)
+        .rev()
+        .flat_map(|r| (0..grid.cols).map(move |c| (r, c)))
+        .map(|(r, c)| cells[r * grid.cols + c].map_or(f64::NAN, |v| v.1.sqrt()))
+        .collect();
+    let mut sorted: Vec<f64> = sd.iter().copied().filter(|v| v.is_finite()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let hi = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
+    let panel = kerrain_plot::grid_panel(&sd, grid.cols, grid.rows, 1, 0.0, hi);
+    kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel.to_png()))?;
     Ok(())
 }
 

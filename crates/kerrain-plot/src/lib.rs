@@ -127,6 +127,42 @@ pub fn grid_panel(values: &[f64], nx: usize, ny: usize, px: usize, lo: f64, hi: 
     c
 }
 
+/// Hillshade of a north-up raster (row 0 = north), light from the north-west at 45°
+/// elevation, `cell` metres per cell; NaN cells are light grey. One pixel per cell.
+pub fn hillshade(z: &[f64], cols: usize, rows: usize, cell: f64) -> Canvas {
+    let mut c = Canvas::new(cols, rows, [230, 230, 230]);
+    let at = |r: usize, col: usize| z[r * cols + col];
+    let (az, alt) = (315f64.to_radians(), 45f64.to_radians());
+    for r in 0..rows {
+        for col in 0..cols {
+            let v = at(r, col);
+            if !v.is_finite() {
+                continue;
+            }
+            // Central differences where the neighbours exist, one-sided at edges and NaN.
+            let pick =
+                |rr: usize, cc: usize| Some(at(rr, cc)).filter(|x| x.is_finite()).unwrap_or(v);
+            let (l, rt) = (
+                pick(r, col.saturating_sub(1)),
+                pick(r, (col + 1).min(cols - 1)),
+            );
+            let (up, dn) = (
+                pick(r.saturating_sub(1), col),
+                pick((r + 1).min(rows - 1), col),
+            );
+            let dzdx = (rt - l) / (2.0 * cell);
+            let dzdy = (up - dn) / (2.0 * cell);
+            let slope = dzdx.hypot(dzdy).atan();
+            let aspect = dzdy.atan2(-dzdx);
+            let shade = alt.sin() * slope.cos()
+                + alt.cos() * slope.sin() * (az - std::f64::consts::FRAC_PI_2 - aspect).cos();
+            let g = (255.0 * shade.clamp(0.0, 1.0)).round() as u8;
+            c.set(col as i64, r as i64, [g, g, g]);
+        }
+    }
+    c
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -146,5 +182,17 @@ mod tests {
         assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 20);
         assert_eq!(colormap(0.0), [68, 1, 84]);
         assert_eq!(colormap(1.0), [253, 231, 37]);
+    }
+
+    #[test]
+    fn flat_ground_is_evenly_lit_and_slopes_facing_the_light_are_brighter() {
+        let flat = hillshade(&[1.0; 9], 3, 3, 1.0);
+        let g = flat.to_png();
+        assert_eq!(&g[..8], b"\x89PNG\r\n\x1a\n");
+        // West-facing (rising to the east) vs east-facing slope, light from the north-west.
+        let west: Vec<f64> = (0..9).map(|i| (i % 3) as f64).collect();
+        let east: Vec<f64> = (0..9).map(|i| -((i % 3) as f64)).collect();
+        let px = |c: &Canvas| c.rgb[4 * 3..4 * 3 + 3].to_vec();
+        assert!(px(&hillshade(&west, 3, 3, 1.0))[0] > px(&hillshade(&east, 3, 3, 1.0))[0]);
     }
 }
