@@ -127,8 +127,15 @@ pub struct EvalArgs {
 
 #[derive(Args, Debug)]
 pub struct FigureArgs {
-    /// Which figure: `paper-kernels`.
+    /// Which figure: `paper-kernels` (the paper's terrain), `adaptive-parts` (the default
+    /// model's mean, coarse trend, detail, blend weight and standard deviation on --train).
     pub name: String,
+    /// `adaptive-parts`: the points to model.
+    #[arg(long)]
+    pub train: Option<PathBuf>,
+    /// `adaptive-parts`: raster cells across the longer side.
+    #[arg(long, default_value_t = 160)]
+    pub cells: usize,
     #[arg(long, default_value_t = 0.3)]
     pub noise: f64,
     #[arg(long, default_value_t = 1)]

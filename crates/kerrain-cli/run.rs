@@ -14,7 +14,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use kerrain_geom::{median_spacing, GridIndex, RasterGrid};
 use kerrain_io::geotiff::{self, Epsg};
-use kerrain_io::mcap::McapOptions;
+use kerrain_io::mcap::{McapOptions, Rigid};
 use kerrain_model::{predict, AdaptationConfig, Method, ModelConfig, TrainingSet};
 use kerrain_tiles::{Stitcher, Tile, Tiling};
 use rayon::prelude::*;
@@ -55,9 +55,13 @@ pub struct InputSection {
     pub classes: Vec<u8>,
     #[serde(default = "default_drop_classes")]
     pub drop_classes: Vec<u8>,
+    /// MCAP topics (default: every PointCloud2 topic).
     #[serde(default)]
     pub topics: Vec<String>,
+    /// MCAP: bring clouds into this frame with /tf and /tf_static.
     pub frame: Option<String>,
+    /// MCAP: a fixed transform `[tx, ty, tz, qx, qy, qz, qw]` applied after TF.
+    pub transform: Option<[f64; 7]>,
 }
 
 fn default_drop_classes() -> Vec<u8> {
@@ -322,7 +326,10 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         mcap: McapOptions {
             topics: j.input.topics.clone(),
             target_frame: j.input.frame.clone(),
-            fixed: None,
+            fixed: j
+                .input
+                .transform
+                .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
         },
         cell: j.mls.cell,
         level_gap: j.mls.level_gap,

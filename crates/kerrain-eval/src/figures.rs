@@ -69,3 +69,65 @@ pub fn paper_kernels(noise: f64, seed: u64, cfg: &ModelConfig) -> Result<Vec<u8>
     }
     Ok(fig.to_png())
 }
+
+/// The default model's parts over the bounding box of `points`, one panel each, left to
+/// right: the mean with the training points as dots, the coarse trend, the detail
+/// (mean - coarse, ±its 99th percentile), the blend weight of the coarse trend (0-0.5) and
+/// the predictive standard deviation (0 to its 99th percentile). `cols` cells across.
+pub fn adaptive_parts(
+    points: &[[f64; 3]],
+    cfg: &ModelConfig,
+    cols: usize,
+) -> Result<Vec<u8>, ModelError> {
+    let train = TrainingSet::new(points)?;
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in points {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let cell = (hi[0] - lo[0]).max(hi[1] - lo[1]) / cols as f64;
+    let (nx, ny) = (
+        (((hi[0] - lo[0]) / cell).ceil() as usize).max(1),
+        (((hi[1] - lo[1]) / cell).ceil() as usize).max(1),
+    );
+    // Row 0 = smallest y, as grid_panel draws it.
+    let queries: Vec<[f64; 2]> = (0..ny)
+        .flat_map(|r| (0..nx).map(move |c| (r, c)))
+        .map(|(r, c)| [lo[0] + (c as f64 + 0.5) * cell, lo[1] + (r as f64 + 0.5) * cell])
+        .collect();
+    let out = predict(&train, None, &queries, Method::Adaptive, cfg)?;
+    let parts = out.parts.as_ref().expect("the default model reports its parts");
+    let quantile = |v: &[f64], q: f64| {
+        let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        s.sort_by(f64::total_cmp);
+        s.get(((s.len().max(1) - 1) as f64 * q) as usize).copied().unwrap_or(1.0)
+    };
+    let (zlo, zhi) = (quantile(&out.mean, 0.01), quantile(&out.mean, 0.99));
+    let detail: Vec<f64> = out.mean.iter().zip(&parts.coarse).map(|(m, c)| m - c).collect();
+    let abs: Vec<f64> = detail.iter().map(|d| d.abs()).collect();
+    let dmax = quantile(&abs, 0.99).max(1e-9);
+    let sd: Vec<f64> = out.var.iter().flatten().map(|v| v.sqrt()).collect();
+    let smax = quantile(&sd, 0.99).max(1e-9);
+    let px = (480 / nx.max(ny)).max(1);
+    let mut mean_panel = grid_panel(&out.mean, nx, ny, px, zlo, zhi);
+    for p in points {
+        let x = ((p[0] - lo[0]) / cell * px as f64) as i64;
+        let y = ((ny as f64 - (p[1] - lo[1]) / cell) * px as f64) as i64;
+        mean_panel.set(x, y, [255, 255, 255]);
+    }
+    let panels = [
+        mean_panel,
+        grid_panel(&parts.coarse, nx, ny, px, zlo, zhi),
+        grid_panel(&detail, nx, ny, px, -dmax, dmax),
+        grid_panel(&parts.weight, nx, ny, px, 0.0, 0.5),
+        grid_panel(&sd, nx, ny, px, 0.0, smax),
+    ];
+    let (w, h) = (nx * px, ny * px);
+    let mut fig = Canvas::new(panels.len() * (w + GAP) + GAP, h + 2 * GAP, [255, 255, 255]);
+    for (k, p) in panels.iter().enumerate() {
+        fig.blit(p, GAP + k * (w + GAP), GAP);
+    }
+    Ok(fig.to_png())
+}

@@ -132,6 +132,19 @@ pub struct ModelOutput {
     /// Learned measurement noise variance (add it for the variance of a new measurement).
     pub noise_var: Option<f64>,
     pub gp: Option<GpDiagnostics>,
+    /// The default model's parts at each query (`None` for other methods).
+    pub parts: Option<TwoScaleParts>,
+}
+
+/// What the default model blends, per query: `mean = (1 - weight) · tin + weight · coarse`.
+#[derive(Clone, Debug)]
+pub struct TwoScaleParts {
+    /// The coarse trend (plane + GP on block-median knots).
+    pub coarse: Vec<f64>,
+    /// Linear interpolation through the fine GP's denoised training heights.
+    pub tin: Vec<f64>,
+    /// Blend weight of the coarse trend (fitted on artificial gaps, by distance to data).
+    pub weight: Vec<f64>,
 }
 
 /// Learns the stationary hyperparameters (or takes the configured fixed ones).
@@ -197,6 +210,7 @@ pub fn predict_reporting(
         var: None,
         noise_var: None,
         gp: None,
+        parts: None,
     };
     let (index, z) = (&train.index, &train.z);
     match method {
@@ -402,6 +416,7 @@ impl<'t> FittedGp<'t> {
                 taper_radius: self.taper,
                 nnz_per_row,
             }),
+            parts: None,
         }
     }
 }

@@ -31,7 +31,9 @@ use kerrain_gp::stationary::{fit_stationary, seeded_subset, StationaryFitOptions
 use kerrain_gp::{Posterior, SeCov, SeHyper, SolverKind};
 use kerrain_interp::{Interpolator, Tin};
 
-use crate::{FittedGp, ModelConfig, ModelError, ModelOutput, Progress, TrainingSet};
+use crate::{
+    FittedGp, ModelConfig, ModelError, ModelOutput, Progress, TrainingSet, TwoScaleParts,
+};
 
 /// Distance bins (in spacings) of the gap blend.
 const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INFINITY];
@@ -78,14 +80,21 @@ pub(crate) fn predict_two_scale(
     let tin = Tin::new(&train.index, &denoised).predict(&local);
     let coarse_q = coarse.at_all(&local);
     let var = out.var.as_mut().expect("GP methods have variances");
+    let mut weight = Vec::with_capacity(local.len());
     for (i, &q) in local.iter().enumerate() {
         let d = train.index.nearest(q).map_or(0.0, |(_, d)| d);
         let (w, total_var) = blend.at(d, tin[i] - coarse_q[i], var[i] + noise_var);
+        weight.push(w);
         out.mean[i] = (1.0 - w) * tin[i] + w * coarse_q[i];
         if cfg.two_scale.gap_variance {
             var[i] = (total_var - noise_var).max(0.0);
         }
     }
+    out.parts = Some(TwoScaleParts {
+        coarse: coarse_q,
+        tin,
+        weight,
+    });
     Ok(out)
 }
 
