@@ -528,7 +528,9 @@ pub fn run(a: &RunArgs) -> Result<()> {
         Vec::with_capacity(cells.len()),
     );
     for c in &cells {
-        let (m, v) = c.map_or((nodata, nodata), |(m, v)| (m as f32, v as f32));
+        let (m, v) = c.map_or((nodata, nodata), |(m, v)| {
+            (m as f32, if v.is_nan() { nodata } else { v as f32 })
+        });
         elevation.push(m);
         variance.push(v);
     }

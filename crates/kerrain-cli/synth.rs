@@ -10,13 +10,15 @@ pub fn run(a: &SynthArgs) -> Result<()> {
     match a.scene.as_str() {
         "paper" => {}
         "surface" => return surface(a),
-        other => bail!("unknown scene '{other}' (expected: paper, surface)"),
+        "campus" => return campus(a),
+        other => bail!("unknown scene '{other}' (expected: paper, surface, campus)"),
     }
-    let s = paper::sample(a.noise, a.removed, a.seed);
+    let noise = a.noise.unwrap_or(0.3);
+    let s = paper::sample(noise, a.removed, a.seed);
     std::fs::create_dir_all(&a.out)?;
     let header = format!(
         "# kerrain synth paper --noise {} --removed {} --seed {}\n",
-        a.noise, a.removed, a.seed
+        noise, a.removed, a.seed
     );
     write_atomic(&a.out.join("train.xyz"), |w: &mut dyn Write| {
         writeln!(w, "{header}# columns: x y z (noisy)")?;
@@ -49,18 +51,62 @@ pub fn run(a: &SynthArgs) -> Result<()> {
 }
 
 fn surface(a: &SynthArgs) -> Result<()> {
-    let pts = kerrain_synth::surface::jittered(a.points, a.density, a.noise, a.seed);
+    let pts = kerrain_synth::surface::jittered(a.points, a.density, a.noise.unwrap_or(0.3), a.seed);
     std::fs::create_dir_all(&a.out)?;
     write_atomic(&a.out.join("train.xyz"), |w: &mut dyn Write| {
         writeln!(
             w,
             "# kerrain synth surface --points {} --density {} --noise {} --seed {}",
-            a.points, a.density, a.noise, a.seed
+            a.points,
+            a.density,
+            a.noise.unwrap_or(0.3),
+            a.seed
         )?;
         for p in &pts {
             writeln!(w, "{} {} {}", p[0], p[1], p[2])?;
         }
         Ok(())
     })?;
+    Ok(())
+}
+
+fn campus(a: &SynthArgs) -> Result<()> {
+    let noise = a.noise.unwrap_or(0.02);
+    let scene = kerrain_synth::campus::Campus::new(a.scale, a.seed);
+    let pts = scene.scan(noise, a.seed);
+    std::fs::create_dir_all(&a.out)?;
+    write_atomic(&a.out.join("points.xyz"), |w: &mut dyn Write| {
+        writeln!(
+            w,
+            "# {}: {} points over {:.0} x {:.0} m (local metres; EPSG:32632 by convention)",
+            crate::command_line(),
+            pts.len(),
+            scene.width,
+            scene.depth
+        )?;
+        for p in &pts {
+            writeln!(w, "{:.3} {:.3} {:.3}", p[0], p[1], p[2])?;
+        }
+        Ok(())
+    })?;
+    let grid = kerrain_geom::RasterGrid::covering([0.0, 0.0, scene.width, scene.depth], 0.1);
+    let nodata = -9999.0f32;
+    let truth: Vec<f32> = (0..grid.rows)
+        .flat_map(|r| (0..grid.cols).map(move |c| (r, c)))
+        .map(|(r, c)| {
+            let q = grid.centre(r, c);
+            scene.ground(q[0], q[1]).map_or(nodata, |z| z as f32)
+        })
+        .collect();
+    let epsg = kerrain_io::geotiff::Epsg(32632);
+    kerrain_io::geotiff::write(&a.out.join("truth.tif"), &grid, &truth, epsg, nodata)?;
+    eprintln!(
+        "kerrain: synth campus: {} points, {} buildings, {} trees, {} scan positions -> {}",
+        pts.len(),
+        scene.buildings.len(),
+        scene.trees.len(),
+        scene.path.len(),
+        a.out.display()
+    );
     Ok(())
 }

@@ -95,17 +95,32 @@ pub fn adaptive_parts(
     // Row 0 = smallest y, as grid_panel draws it.
     let queries: Vec<[f64; 2]> = (0..ny)
         .flat_map(|r| (0..nx).map(move |c| (r, c)))
-        .map(|(r, c)| [lo[0] + (c as f64 + 0.5) * cell, lo[1] + (r as f64 + 0.5) * cell])
+        .map(|(r, c)| {
+            [
+                lo[0] + (c as f64 + 0.5) * cell,
+                lo[1] + (r as f64 + 0.5) * cell,
+            ]
+        })
         .collect();
     let out = predict(&train, None, &queries, Method::Adaptive, cfg)?;
-    let parts = out.parts.as_ref().expect("the default model reports its parts");
+    let parts = out
+        .parts
+        .as_ref()
+        .expect("the default model reports its parts");
     let quantile = |v: &[f64], q: f64| {
         let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
         s.sort_by(f64::total_cmp);
-        s.get(((s.len().max(1) - 1) as f64 * q) as usize).copied().unwrap_or(1.0)
+        s.get(((s.len().max(1) - 1) as f64 * q) as usize)
+            .copied()
+            .unwrap_or(1.0)
     };
     let (zlo, zhi) = (quantile(&out.mean, 0.01), quantile(&out.mean, 0.99));
-    let detail: Vec<f64> = out.mean.iter().zip(&parts.coarse).map(|(m, c)| m - c).collect();
+    let detail: Vec<f64> = out
+        .mean
+        .iter()
+        .zip(&parts.coarse)
+        .map(|(m, c)| m - c)
+        .collect();
     let abs: Vec<f64> = detail.iter().map(|d| d.abs()).collect();
     let dmax = quantile(&abs, 0.99).max(1e-9);
     let sd: Vec<f64> = out.var.iter().flatten().map(|v| v.sqrt()).collect();

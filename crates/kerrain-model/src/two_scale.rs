@@ -31,9 +31,7 @@ use kerrain_gp::stationary::{fit_stationary, seeded_subset, StationaryFitOptions
 use kerrain_gp::{Posterior, SeCov, SeHyper, SolverKind};
 use kerrain_interp::{Interpolator, Tin};
 
-use crate::{
-    FittedGp, ModelConfig, ModelError, ModelOutput, Progress, TrainingSet, TwoScaleParts,
-};
+use crate::{FittedGp, ModelConfig, ModelError, ModelOutput, Progress, TrainingSet, TwoScaleParts};
 
 /// Distance bins (in spacings) of the gap blend.
 const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INFINITY];

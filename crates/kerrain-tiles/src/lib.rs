@@ -7,7 +7,8 @@
 //! * [`Stitcher`]: blends tile windows with weights that ramp linearly from the window edge
 //!   over `overlap` cells, normalised per cell — a partition of unity across every overlap.
 //!   Mean: the weighted mean. Variance: the variance of the weighted mixture,
-//!   `Σ w (var + (mean - blended)²)`, so disagreement between tiles raises the variance.
+//!   `Σ w (var + (mean - blended)²)`, so disagreement between tiles raises the variance;
+//!   NaN where a tile had no variance (the interpolation baselines).
 //!
 //! Pure: no I/O, no threads.
 
@@ -177,7 +178,7 @@ impl Stitcher {
             for c in 0..cols {
                 let k = r * cols + c;
                 let (m, v) = (mean[k] as f64, var[k] as f64);
-                if !m.is_finite() || !v.is_finite() {
+                if !m.is_finite() {
                     continue;
                 }
                 let w = self.weight(tile, r, c);
@@ -199,14 +200,16 @@ impl Stitcher {
         self.disagreement
     }
 
-    /// `(mean, variance)` per cell, row-major; `None` where no tile gave a value.
+    /// `(mean, variance)` per cell, row-major; `None` where no tile gave a value. The
+    /// variance is NaN where a contributing tile had none (interpolation baselines).
     pub fn finish(self) -> Vec<Option<(f64, f64)>> {
         (0..self.grid.len())
             .map(|g| {
                 let w = self.weight[g];
                 (w > 0.0).then(|| {
                     let m = self.mean[g] / w;
-                    (m, (self.second[g] / w - m * m).max(0.0))
+                    let v = self.second[g] / w - m * m;
+                    (m, if v.is_nan() { v } else { v.max(0.0) })
                 })
             })
             .collect()
