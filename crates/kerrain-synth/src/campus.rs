@@ -34,7 +34,8 @@ pub struct Campus {
 impl Campus {
     pub fn new(scale: f64, seed: u64) -> Self {
         let k = scale.max(1e-3).sqrt();
-        let (width, depth) = (300.0 * k, 150.0 * k);
+        // Whole metres, so that a 10 cm grid fits the scene exactly.
+        let (width, depth) = ((300.0 * k).round().max(20.0), (150.0 * k).round().max(10.0));
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         // Buildings in a loose grid, clear of the central road (y ~ depth / 2).
         let mut buildings = Vec::new();

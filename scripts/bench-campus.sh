@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# Campus-scale benchmark: `kerrain synth campus --scale S` (S = 1: 530,000 points over
+# 300 x 150 m), then in the same run `kerrain run` (10 cm, default model, variance) and
+# `gdal_grid -a linear` on the same reduced points and grid. Prints wall time, CPU time and
+# peak RSS of both, kerrain's per-stage seconds (report.json), the time ratio and both MSEs
+# against the scene's truth raster. Usage: scripts/bench-campus.sh [SCALE] [METHOD]
+# Needs gdal-bin (gdal_grid) and python3 with numpy.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scale=${1:-1}
+method=${2:-adaptive}
+cargo build --release --quiet
+k=target/release/kerrain
+dir=out/bench-campus-$scale
+mkdir -p "$dir"
+$k synth campus --scale "$scale" --out "$dir/scene" 2>/dev/null
+read -r width depth < <(python3 -c "
+import re; h = open('$dir/scene/points.xyz').readline()
+m = re.search(r'over (\d+) x (\d+) m', h); print(m.group(1), m.group(2))")
+cat >"$dir/job.toml" <<EOF
+[input]
+path = "scene/points.xyz"
+[mls]
+level_gap = 0.5
+[output]
+dir = "map"
+resolution = 0.1
+crs = "EPSG:32632"
+extent = [0.0, 0.0, $width.0, $depth.0]
+[model]
+method = "$method"
+[tiling]
+core = 12.8
+EOF
+rm -rf "$dir/map"
+/usr/bin/time -f "%e %U %S %M" -o "$dir/time-kerrain" $k run "$dir/job.toml" 2>"$dir/kerrain.log"
+# gdal_grid on the points kerrain mapped (after the same multi-level surface reduction).
+$k reduce "$dir/scene/points.xyz" --level-gap 0.5 --out "$dir/reduced.xyz" 2>/dev/null
+{ echo "x,y,z"; grep -v '^#' "$dir/reduced.xyz" | tr ' ' ','; } >"$dir/reduced.csv"
+cat >"$dir/reduced.vrt" <<EOF
+<OGRVRTDataSource><OGRVRTLayer name="reduced"><SrcDataSource>$PWD/$dir/reduced.csv</SrcDataSource>
+<GeometryType>wkbPoint</GeometryType><GeometryField encoding="PointFromColumns" x="x" y="y" z="z"/>
+</OGRVRTLayer></OGRVRTDataSource>
+EOF
+cols=$((width * 10)); rows=$((depth * 10))
+/usr/bin/time -f "%e %U %S %M" -o "$dir/time-gdal" gdal_grid -q -a linear -ot Float32 \
+  -txe 0 "$width" -tye 0 "$depth" -outsize "$cols" "$rows" -a_srs EPSG:32632 \
+  -zfield z -l reduced "$dir/reduced.vrt" "$dir/gdal_linear.tif"
+python3 - "$dir" <<'PY'
+import json, subprocess, sys
+import numpy as np
+d = sys.argv[1]
+def read(path):
+    asc = path + ".asc"
+    subprocess.run(["gdal_translate", "-q", "-of", "AAIGrid", path, asc], check=True)
+    lines = open(asc).read().splitlines()
+    n = sum(1 for l in lines[:7] if l[:1].isalpha())
+    head = {l.split()[0].lower(): l.split()[1] for l in lines[:n]}
+    rows = int(head["nrows"])
+    data = np.array([[float(v) for v in l.split()] for l in lines[n:n + rows]])
+    data[data == float(head.get("nodata_value", "nan"))] = np.nan
+    return data
+truth = read(d + "/scene/truth.tif")
+ours = read(d + "/map/elevation.tif")
+gdal = read(d + "/gdal_linear.tif")
+if gdal.shape != truth.shape:
+    sys.exit("grid mismatch: gdal %s truth %s" % (gdal.shape, truth.shape))
+both = np.isfinite(truth) & np.isfinite(ours) & np.isfinite(gdal)
+mse = lambda a: float(np.mean((a[both] - truth[both]) ** 2))
+t = {}
+for name in ("kerrain", "gdal"):
+    wall, user, sysc, rss = open("%s/time-%s" % (d, name)).read().split()
+    t[name] = (float(wall), float(user) + float(sysc), int(rss) / 1024)
+r = json.load(open(d + "/map/report.json"))
+print("points %d read, %d after reduction; grid %d x %d; %d tiles" % (
+    r["points_read"], r["points_reduced"], r["grid"]["cols"], r["grid"]["rows"], r["tiles"]))
+for name, (wall, cpu, rss) in t.items():
+    print("%-8s wall %7.1f s  cpu %7.1f s  peak RSS %6.0f MB" % (name, wall, cpu, rss))
+print("kerrain stages (s): " + ", ".join("%s %.1f" % kv for kv in r["seconds"].items()))
+print("time ratio kerrain / gdal_grid linear: %.1f" % (t["kerrain"][0] / t["gdal"][0]))
+print("MSE vs truth on %d cells both valued: kerrain %.5f, gdal_grid linear %.5f" % (both.sum(), mse(ours), mse(gdal)))
+PY
