@@ -433,7 +433,7 @@ fn compute_tile(p: &Plan, tile: &Tile) -> Result<TileResult> {
         .collect();
     // Cells farther than the support radius from every point: nothing can be said.
     let xy: Vec<[f64; 2]> = pts.iter().map(|q| [q[0], q[1]]).collect();
-    let index = GridIndex::new(&xy, p.support.max(p.grid.resolution));
+    let index = GridIndex::new(&xy, train.spacing());
     let supported: Vec<bool> = centres
         .iter()
         .map(|&c| index.nearest(c).is_some_and(|(_, d)| d <= p.support))

@@ -137,13 +137,11 @@ impl<'a> Tin<'a> {
 impl Interpolator for Tin<'_> {
     fn predict(&self, queries: &[Xy]) -> Vec<f64> {
         let bary = self.triangulation.barycentric();
-        let fallback = self.nearest.predict(queries);
         queries
             .iter()
-            .zip(fallback)
-            .map(|(&q, near)| {
+            .map(|&q| {
                 bary.interpolate(|v| v.data().z / v.data().count, Point2::new(q[0], q[1]))
-                    .unwrap_or(near)
+                    .unwrap_or_else(|| self.nearest.predict(&[q])[0])
             })
             .collect()
     }
