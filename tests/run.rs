@@ -1,5 +1,5 @@
-//! `kerrain run`: determinism across thread counts, resume after damage and after SIGKILL,
-//! and bad job files.
+//! `kerrain run`: determinism across thread counts, seams between tiles, resume after damage
+//! and after SIGKILL, and bad job files.
 
 use std::path::Path;
 use std::process::Command;
@@ -53,6 +53,48 @@ fn same_rasters_for_any_thread_count_and_after_damaged_checkpoints() {
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(two.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["tiles_reused"], 6);
+}
+
+/// The raster's Float32 values, decoded by the `tiff` crate (tiles and all).
+fn decode(path: &Path) -> Vec<f32> {
+    let file = std::fs::File::open(path).unwrap();
+    let mut dec = tiff::decoder::Decoder::new(std::io::BufReader::new(file)).unwrap();
+    match dec.read_image().unwrap() {
+        tiff::decoder::DecodingResult::F32(v) => v,
+        _ => panic!("{}: not Float32", path.display()),
+    }
+}
+
+#[test]
+fn nine_tiles_give_the_single_tile_rasters_within_a_millimetre() {
+    let d = Dir::new("run-seams");
+    let (tiled, single) = (d.path("tiled"), d.path("single"));
+    run_ok(&job(&d, ""), &tiled, "2");
+    let one = d.write(
+        "one.toml",
+        &std::fs::read_to_string(d.path("job.toml"))
+            .unwrap()
+            .replace("core = 1.5", "core = 100.0"),
+    );
+    run_ok(&one, &single, "2");
+    let tiles = |dir: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap()
+    };
+    assert_eq!(tiles(&tiled)["tiles"], 9);
+    assert_eq!(tiles(&single)["tiles"], 1);
+    for (name, tolerance) in [("elevation.tif", 1e-3), ("variance.tif", 1e-4)] {
+        let (a, b) = (decode(&tiled.join(name)), decode(&single.join(name)));
+        assert_eq!(a.len(), b.len());
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| {
+                assert_eq!(*x == -9999.0, *y == -9999.0, "NoData differs");
+                (x - y).abs()
+            })
+            .fold(0.0f32, f32::max);
+        assert!(worst <= tolerance, "{name}: max |tiled - single| = {worst}");
+    }
 }
 
 #[test]

@@ -7,21 +7,24 @@
 //! checkpoint is recomputed. Deterministic: tiles are independent and stitched in id order,
 //! so the thread count does not change a byte.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
 use kerrain_geom::{median_spacing, GridIndex, RasterGrid};
 use kerrain_io::geotiff::{self, Epsg};
 use kerrain_io::mcap::{McapOptions, Rigid};
-use kerrain_model::{predict, AdaptationConfig, Method, ModelConfig, TrainingSet};
+use kerrain_model::{predict, AdaptationConfig, GlobalFit, Method, ModelConfig, TrainingSet};
 use kerrain_tiles::{Stitcher, Tile, Tiling};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::cli::{RunArgs, StatusArgs};
 use crate::ingest::{ingest, IngestCounts, IngestOptions};
+use crate::predict::StderrProgress;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -198,7 +201,10 @@ fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
         err(
             "output",
             "crs",
-            format!("'{}' is not EPSG:n (WKT is not supported yet)", o.crs),
+            format!(
+                "'{}' is neither EPSG:n nor WKT naming its EPSG code (AUTHORITY[\"EPSG\",n] or ID[\"EPSG\",n])",
+                o.crs
+            ),
         )
     })?;
     if !(job.mls.cell > 0.0 && job.mls.cell.is_finite()) {
@@ -408,11 +414,85 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
     })
 }
 
+/// Tile progress: an indicatif bar (tiles, points, ETA) when stderr is a terminal, one
+/// plain line per finished tile otherwise (logs, CI).
+struct TileProgress {
+    bar: Option<ProgressBar>,
+    total: usize,
+    reused: usize,
+    done: AtomicUsize,
+    points: AtomicUsize,
+    start: Instant,
+}
+
+impl TileProgress {
+    fn new(total: usize, reused: usize) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = ProgressBar::new(total as u64);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "kerrain: {bar:40} {pos}/{len} tiles, {msg} points, {elapsed} elapsed, ETA {eta}",
+                )
+                .expect("valid template"),
+            );
+            bar
+        });
+        Self {
+            bar,
+            total,
+            reused,
+            done: AtomicUsize::new(0),
+            points: AtomicUsize::new(0),
+            start: Instant::now(),
+        }
+    }
+
+    fn tile_done(&self, id: usize, points: usize) {
+        let k = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        let pts = self.points.fetch_add(points, Ordering::Relaxed) + points;
+        match &self.bar {
+            Some(bar) => {
+                bar.set_message(pts.to_string());
+                bar.inc(1);
+            }
+            None => {
+                // ETA from the tiles computed so far (reused ones cost nothing).
+                let computed = k.saturating_sub(self.reused).max(1) as f64;
+                let eta = self.start.elapsed().as_secs_f64() / computed * (self.total - k) as f64;
+                eprintln!(
+                    "kerrain: tile {k}/{} done (id {id}, {points} points; {pts} so far), ETA {eta:.0} s",
+                    self.total
+                );
+            }
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
 fn checkpoint_path(dir: &Path, id: usize) -> PathBuf {
     dir.join("tiles").join(format!("tile-{id:05}.bin"))
 }
 
-fn compute_tile(p: &Plan, tile: &Tile) -> Result<TileResult> {
+/// The global stage: what the model learns once from all points, so that every tile
+/// predicts with the same model and tiles differ only by conditioning on their own points.
+fn learn_global(p: &Plan) -> Result<GlobalFit> {
+    let input = p.loaded.input.display();
+    let whole = TrainingSet::new(&p.points).with_context(|| input.to_string())?;
+    GlobalFit::learn(
+        &whole,
+        p.loaded.method,
+        &p.loaded.model,
+        &StderrProgress::new(),
+    )
+    .with_context(|| format!("{input}: learning the model"))
+}
+
+fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult> {
     let window = tile.window_grid(&p.grid);
     let cells = window.len();
     let member = &p.members[tile.id];
@@ -424,7 +504,7 @@ fn compute_tile(p: &Plan, tile: &Tile) -> Result<TileResult> {
         var: vec![f32::NAN; cells],
     };
     let pts: Vec<[f64; 3]> = member.iter().map(|&i| p.points[i]).collect();
-    let Ok(train) = TrainingSet::new(&pts) else {
+    let Ok(train) = global.part(&pts) else {
         return Ok(nan());
     };
     let centres: Vec<[f64; 2]> = (0..window.rows)
@@ -447,8 +527,14 @@ fn compute_tile(p: &Plan, tile: &Tile) -> Result<TileResult> {
     if queries.is_empty() {
         return Ok(nan());
     }
-    let out = predict(&train, None, &queries, p.loaded.method, &p.loaded.model)
-        .with_context(|| format!("tile {}", tile.id))?;
+    let out = predict(
+        &train,
+        Some(global),
+        &queries,
+        p.loaded.method,
+        &p.loaded.model,
+    )
+    .with_context(|| format!("tile {}", tile.id))?;
     let mut result = nan();
     let var = out.var.unwrap_or_else(|| vec![f64::NAN; queries.len()]);
     let mut k = 0;
@@ -474,8 +560,6 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .build()
         .context("thread pool")?;
     let n = p.tiling.tiles.len();
-    let done = AtomicUsize::new(0);
-    let reused = AtomicUsize::new(0);
     eprintln!(
         "kerrain: run: {} points ({} read), grid {} x {} at {} m, {} tiles, buffer {:.2} m",
         p.points.len(),
@@ -486,34 +570,52 @@ pub fn run(a: &RunArgs) -> Result<()> {
         n,
         p.tiling.buffer
     );
+    let cached: Vec<Option<TileResult>> = p
+        .tiling
+        .tiles
+        .iter()
+        .map(|tile| {
+            let cells = tile.window_grid(&p.grid).len();
+            load_checkpoint(
+                &checkpoint_path(out_dir, tile.id),
+                tile.id,
+                p.fingerprint,
+                cells,
+            )
+        })
+        .collect();
+    let reused = cached.iter().filter(|c| c.is_some()).count();
+    let learn_start = Instant::now();
+    let global = if reused < n {
+        Some(learn_global(&p)?)
+    } else {
+        None
+    };
+    let learn_s = learn_start.elapsed().as_secs_f64();
     let predict_start = Instant::now();
+    let progress = TileProgress::new(n, reused);
     let results: Vec<TileResult> = pool.install(|| {
         p.tiling
             .tiles
             .par_iter()
-            .map(|tile| -> Result<TileResult> {
-                let path = checkpoint_path(out_dir, tile.id);
-                let cells = tile.window_grid(&p.grid).len();
-                let result = match load_checkpoint(&path, tile.id, p.fingerprint, cells) {
-                    Some(t) => {
-                        reused.fetch_add(1, Ordering::Relaxed);
-                        t
-                    }
+            .zip(cached)
+            .map(|(tile, cached)| -> Result<TileResult> {
+                let result = match cached {
+                    Some(t) => t,
                     None => {
-                        let t = compute_tile(&p, tile)?;
+                        let global = global.as_ref().expect("learned when a tile is missing");
+                        let t = compute_tile(&p, global, tile)?;
+                        let path = checkpoint_path(out_dir, tile.id);
                         kerrain_io::write_atomic(&path, |w| w.write_all(&encode_checkpoint(&t)))?;
                         t
                     }
                 };
-                let k = done.fetch_add(1, Ordering::Relaxed) + 1;
-                eprintln!(
-                    "kerrain: tile {}/{} done (id {}, {} points)",
-                    k, n, tile.id, result.points
-                );
+                progress.tile_done(tile.id, result.points as usize);
                 Ok(result)
             })
             .collect::<Result<Vec<_>>>()
     })?;
+    progress.finish();
     let predict_s = predict_start.elapsed().as_secs_f64();
     let stitch_start = Instant::now();
     let mut stitcher = Stitcher::new(p.grid, p.tiling.overlap);
@@ -587,14 +689,14 @@ pub fn run(a: &RunArgs) -> Result<()> {
         "cells_with_value": valid,
         "cells_nodata": cells.len() - valid,
         "tiles": n,
-        "tiles_reused": reused.load(Ordering::Relaxed),
+        "tiles_reused": reused,
         "support_radius_m": p.support,
         "buffer_m": p.tiling.buffer,
         "overlap_cells": p.tiling.overlap,
         "max_overlap_disagreement_m": disagreement,
         "method": p.loaded.method.name(),
         "test": test,
-        "seconds": {"ingest": p.ingest_s, "predict": predict_s, "stitch": stitch_s,
+        "seconds": {"ingest": p.ingest_s, "learn": learn_s, "predict": predict_s, "stitch": stitch_s,
                     "write": write_s, "total": total.elapsed().as_secs_f64()},
     });
     let text = serde_json::to_string_pretty(&report)? + "\n";
@@ -606,7 +708,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         out_dir.display(),
         valid,
         cells.len(),
-        reused.load(Ordering::Relaxed),
+        reused,
         disagreement
     );
     Ok(())

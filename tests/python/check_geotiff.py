@@ -5,7 +5,7 @@
 
 Runs the job into a temporary directory, then with GDAL's own tools (gdal-bin):
 `gdalinfo -json -stats` must give EPSG:32612, the geotransform of the grid in report.json,
-Float32, NoData -9999, elevations inside the input's z range and non-negative variances;
+Float32, 256 x 256 DEFLATE tiles, NoData -9999, elevations inside the input's z range and non-negative variances;
 `gdal_translate -of XYZ` values sampled at the held-out points give the MSE report.json has.
 """
 import json
@@ -44,6 +44,8 @@ def main():
                 "size": info["size"] == [g["cols"], g["rows"]],
                 "Float32": band["type"] == "Float32",
                 "NoData -9999": band.get("noDataValue") == -9999.0,
+                "tiled 256x256": band["block"] == [256, 256],
+                "DEFLATE": info["metadata"].get("IMAGE_STRUCTURE", {}).get("COMPRESSION") == "DEFLATE",
             }
             lo, hi = band["minimum"], band["maximum"]
             if name == "elevation":

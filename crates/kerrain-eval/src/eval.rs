@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use kerrain_model::{learn_stationary, predict, Method, ModelConfig, ModelError, TrainingSet};
+use kerrain_model::{predict, GlobalFit, Method, ModelConfig, ModelError, Silent, TrainingSet};
 use serde::Serialize;
 
 use crate::metrics::{coverage, mse};
@@ -68,7 +68,7 @@ pub fn evaluate(
     let truth: Vec<f64> = test.iter().map(|p| p[2]).collect();
     let t = Instant::now();
     let fit = if methods.iter().any(|m| m.is_gp()) {
-        Some(learn_stationary(&set, cfg)?)
+        Some(GlobalFit::stationary_only(&set, cfg, &Silent)?)
     } else {
         None
     };

@@ -7,7 +7,7 @@
 //! `kerrain predict`; the stationary fit is learned once per data set and shared by the
 //! GP methods (learning is deterministic, so this is what each would learn alone).
 
-use kerrain_model::{learn_stationary, predict, Method, ModelConfig, ModelError, TrainingSet};
+use kerrain_model::{predict, GlobalFit, Method, ModelConfig, ModelError, Silent, TrainingSet};
 use kerrain_synth::paper;
 use rayon::prelude::*;
 
@@ -67,7 +67,7 @@ pub fn run_dataset(
     let queries: Vec<[f64; 2]> = grid.iter().map(|p| [p[0], p[1]]).collect();
     let train = TrainingSet::new(&sample.train)?;
     let fit = if methods.iter().any(|m| m.is_gp()) {
-        Some(learn_stationary(&train, config)?)
+        Some(GlobalFit::stationary_only(&train, config, &Silent)?)
     } else {
         None
     };

@@ -87,6 +87,25 @@ impl TrainingSet {
         })
     }
 
+    /// A part of a larger set (a tile, a calibration window) that keeps the larger set's
+    /// length unit, mean height and extent, so that a model fitted on the part is the one
+    /// fitted on the whole, restricted to the part.
+    fn part_of(points: &[[f64; 3]], whole: &Frame) -> Result<Self, ModelError> {
+        let mut set = Self::new(points)?;
+        set.spacing = whole.spacing;
+        set.mean = whole.mean;
+        set.extent = whole.extent;
+        Ok(set)
+    }
+
+    fn frame(&self) -> Frame {
+        Frame {
+            spacing: self.spacing,
+            mean: self.mean,
+            extent: self.extent,
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.z.len()
     }
@@ -104,8 +123,108 @@ impl TrainingSet {
         [q[0] - self.origin[0], q[1] - self.origin[1]]
     }
 
+    /// The absolute `x, y, z` of training point `i`.
+    fn absolute(&self, i: usize) -> [f64; 3] {
+        let p = self.index.points()[i];
+        [p[0] + self.origin[0], p[1] + self.origin[1], self.z[i]]
+    }
+
     fn centred(&self) -> Vec<f64> {
         self.z.iter().map(|v| v - self.mean).collect()
+    }
+}
+
+/// The scale-setting quantities of a training set that every part of it must share.
+#[derive(Clone, Copy, Debug)]
+struct Frame {
+    spacing: f64,
+    mean: f64,
+    extent: f64,
+}
+
+/// What a method learns once from the whole map, before the map is cut into tiles, so
+/// that every tile predicts with the same model and tiles agree where they overlap: the
+/// length unit (point spacing), the mean height, the stationary hyperparameters and, for
+/// the default model, its coarse trend and gap blend. Tiles then only condition on their
+/// own points ([`GlobalFit::part`], [`predict`]).
+pub struct GlobalFit {
+    frame: Frame,
+    stationary: Option<StationaryFit>,
+    two_scale: Option<two_scale::TwoScaleFit>,
+}
+
+impl GlobalFit {
+    /// Learns what `method` needs from `whole` (nothing but the frame for the baselines).
+    pub fn learn(
+        whole: &TrainingSet,
+        method: Method,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+    ) -> Result<Self, ModelError> {
+        Ok(Self::learn_reusing(whole, method, cfg, progress)?.0)
+    }
+
+    /// Only the stationary hyperparameters (what every GP method but the default needs);
+    /// [`predict`] learns the rest from its training set when a method needs more.
+    pub fn stationary_only(
+        whole: &TrainingSet,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+    ) -> Result<Self, ModelError> {
+        Self::learn(whole, Method::Standard, cfg, progress)
+    }
+
+    /// [`GlobalFit::learn`], also handing back the default model's fine GP when its
+    /// calibration fitted one on all of `whole` (so predicting on `whole` can reuse it).
+    fn learn_reusing<'t>(
+        whole: &'t TrainingSet,
+        method: Method,
+        cfg: &'t ModelConfig,
+        progress: &dyn Progress,
+    ) -> Result<(Self, Option<FittedGp<'t>>), ModelError> {
+        let mut fit = Self {
+            frame: whole.frame(),
+            stationary: None,
+            two_scale: None,
+        };
+        let fine = fit.complete(whole, method, cfg, progress)?;
+        Ok((fit, fine))
+    }
+
+    /// Learns from `train` what `method` needs and `self` lacks.
+    fn complete<'t>(
+        &mut self,
+        train: &'t TrainingSet,
+        method: Method,
+        cfg: &'t ModelConfig,
+        progress: &dyn Progress,
+    ) -> Result<Option<FittedGp<'t>>, ModelError> {
+        if method.is_gp() && self.stationary.is_none() {
+            progress.message(&format!(
+                "learning hyperparameters on {} of {} points",
+                train.len().min(cfg.stationary.max_points),
+                train.len()
+            ));
+            self.stationary = Some(learn_stationary(train, cfg)?);
+        }
+        if method != Method::Adaptive || self.two_scale.is_some() {
+            return Ok(None);
+        }
+        let stationary = self.stationary.as_ref().expect("learned above");
+        let (two_scale, fine) = two_scale::learn(train, stationary, cfg, progress)?;
+        self.two_scale = Some(two_scale);
+        Ok(fine)
+    }
+
+    /// The points of one part of the map (absolute `x, y, z`) as a training set in the
+    /// map's frame.
+    pub fn part(&self, points: &[[f64; 3]]) -> Result<TrainingSet, ModelError> {
+        TrainingSet::part_of(points, &self.frame)
+    }
+
+    /// The map's median point spacing (m), the unit of the scale-free defaults.
+    pub fn spacing(&self) -> f64 {
+        self.frame.spacing
     }
 }
 
@@ -183,22 +302,23 @@ impl Progress for Silent {
     fn message(&self, _: &str) {}
 }
 
-/// Predicts at absolute `queries` with `method`. GP methods use `fit` when given (it
-/// must come from [`learn_stationary`] on the same set and config), else learn it.
+/// Predicts at absolute `queries` with `method`. What `global` holds (learned on the
+/// whole map, of which `train` is a part) is used as it is; what it lacks, or all of it
+/// when `None`, is learned from `train`.
 pub fn predict(
     train: &TrainingSet,
-    fit: Option<&StationaryFit>,
+    global: Option<&GlobalFit>,
     queries: &[Xy],
     method: Method,
     cfg: &ModelConfig,
 ) -> Result<ModelOutput, ModelError> {
-    predict_reporting(train, fit, queries, method, cfg, &Silent)
+    predict_reporting(train, global, queries, method, cfg, &Silent)
 }
 
 /// [`predict`], telling `progress` about each stage.
 pub fn predict_reporting(
     train: &TrainingSet,
-    fit: Option<&StationaryFit>,
+    global: Option<&GlobalFit>,
     queries: &[Xy],
     method: Method,
     cfg: &ModelConfig,
@@ -217,11 +337,37 @@ pub fn predict_reporting(
         Method::Tin => return Ok(baseline(Tin::new(index, z).predict(&local))),
         Method::Idw => return Ok(baseline(Idw::new(index, z).predict(&local))),
         Method::Nearest => return Ok(baseline(Nearest::new(index, z).predict(&local))),
-        // Learns its own fit on the residual; a `fit` of the raw heights does not apply.
-        Method::Adaptive => return two_scale::predict_two_scale(train, queries, cfg, progress),
         _ => {}
     }
-    let fitted = FittedGp::fit(train, fit, method, cfg, progress)?;
+    let mut learned = GlobalFit {
+        frame: train.frame(),
+        stationary: global.and_then(|g| g.stationary.clone()),
+        two_scale: None,
+    };
+    let (global, fine) = match global {
+        Some(g)
+            if g.stationary.is_some() && (method != Method::Adaptive || g.two_scale.is_some()) =>
+        {
+            (g, None)
+        }
+        _ => {
+            let fine = learned.complete(train, method, cfg, progress)?;
+            (&learned, fine)
+        }
+    };
+    let stationary = global
+        .stationary
+        .as_ref()
+        .expect("GP methods learn it above");
+    if method == Method::Adaptive {
+        let fit = global.two_scale.as_ref().expect("completed above");
+        let fine = match fine {
+            Some(f) => f,
+            None => FittedGp::fit(train, stationary, cfg.two_scale.fine, cfg, progress)?,
+        };
+        return two_scale::predict(train, fit, fine, queries, cfg, progress);
+    }
+    let fitted = FittedGp::fit(train, stationary, method, cfg, progress)?;
     progress.message(&format!("{method}: predicting {} points", queries.len()));
     Ok(fitted.predict(queries))
 }
@@ -240,28 +386,15 @@ pub(crate) struct FittedGp<'t> {
 }
 
 impl<'t> FittedGp<'t> {
-    /// Learns the hyperparameters unless `fit` is given, then adapts the kernels when
-    /// `method` has an adaptation rule and factorises the covariance.
+    /// Adapts the kernels from the stationary `fit` when `method` has an adaptation rule
+    /// and factorises the covariance.
     pub(crate) fn fit(
         train: &'t TrainingSet,
-        fit: Option<&StationaryFit>,
+        fit: &StationaryFit,
         method: Method,
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
     ) -> Result<Self, ModelError> {
-        let learned;
-        let fit = match fit {
-            Some(f) => f,
-            None => {
-                progress.message(&format!(
-                    "learning hyperparameters on {} of {} points",
-                    train.len().min(cfg.stationary.max_points),
-                    train.len()
-                ));
-                learned = learn_stationary(train, cfg)?;
-                &learned
-            }
-        };
         let hyper = fit.hyper;
         let y = train.centred();
         let index = &train.index;

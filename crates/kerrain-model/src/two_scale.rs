@@ -27,11 +27,13 @@ use std::collections::BTreeMap;
 
 use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
-use kerrain_gp::stationary::{fit_stationary, seeded_subset, StationaryFitOptions};
+use kerrain_gp::stationary::{fit_stationary, seeded_subset, StationaryFit, StationaryFitOptions};
 use kerrain_gp::{Posterior, SeCov, SeHyper, SolverKind};
 use kerrain_interp::{Interpolator, Tin};
 
-use crate::{FittedGp, ModelConfig, ModelError, ModelOutput, Progress, TrainingSet, TwoScaleParts};
+use crate::{
+    FittedGp, ModelConfig, ModelError, ModelOutput, Progress, Silent, TrainingSet, TwoScaleParts,
+};
 
 /// Distance bins (in spacings) of the gap blend.
 const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INFINITY];
@@ -42,46 +44,115 @@ const GAP_DISCS: usize = 16;
 const GAP_ROUNDS: usize = 4;
 const GAP_SEED: u64 = 0x6761_7073;
 const MAX_WEIGHT: f64 = 0.5;
+/// The gap blend is calibrated on all training points up to this many, else on
+/// `CALIBRATION_WINDOWS` windows of nearest points that add up to it.
+const CALIBRATION_POINTS: usize = 40_000;
+const CALIBRATION_WINDOWS: usize = 4;
+/// Knots up to which the coarse GP is conditioned on all of them at once; beyond, on
+/// windows of `COARSE_WINDOW_BLOCKS` blocks, blended over `COARSE_RAMP_BLOCKS` either side
+/// of their edges and conditioned on the knots within a further `COARSE_MARGIN_BLOCKS`.
+const COARSE_KNOTS: usize = 3_000;
+const COARSE_WINDOW_BLOCKS: f64 = 16.0;
+const COARSE_RAMP_BLOCKS: f64 = 2.0;
+const COARSE_MARGIN_BLOCKS: f64 = 4.0;
 
-pub(crate) fn predict_two_scale(
-    train: &TrainingSet,
-    queries: &[Xy],
-    cfg: &ModelConfig,
+/// What the default model learns once from the whole map: the coarse trend and the gap
+/// blend. Tiles share it, so they differ only in the fine GP on their own points.
+pub(crate) struct TwoScaleFit {
+    coarse: CoarseField,
+    blend: GapBlend,
+}
+
+/// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is
+/// calibrated on all of `train` up to [`CALIBRATION_POINTS`], else on windows around
+/// seeded points that add up to it; in the first case the fine GP fitted on all of
+/// `train` is handed back for reuse.
+pub(crate) fn learn<'t>(
+    train: &'t TrainingSet,
+    stationary: &StationaryFit,
+    cfg: &'t ModelConfig,
     progress: &dyn Progress,
-) -> Result<ModelOutput, ModelError> {
-    let xy = train.index.points();
+) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
     let block = cfg.two_scale.block * train.spacing;
-    let (knots, knot_z) = block_knots(xy, &train.z, block);
+    let (knots, knot_z) = block_knots(train.index.points(), &train.z, block);
     progress.message(&format!(
         "adaptive: coarse trend over {} knots",
         knots.len()
     ));
     let hyper = CoarseTrend::learn(&knots, &knot_z, block)?;
-    let coarse = CoarseTrend::condition(&knots, &knot_z, hyper)?;
-    let fine = FittedGp::fit(train, None, cfg.two_scale.fine, cfg, progress)?;
-    let noise_var = fine.noise_var();
-    let denoised = fine.denoised();
-    let blend = GapBlend::calibrate(train, &denoised, block, &hyper)?;
+    let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block)?;
+    let mut bins = GapBins::new();
+    let mut whole = None;
+    if train.len() <= CALIBRATION_POINTS {
+        let fine = FittedGp::fit(train, stationary, cfg.two_scale.fine, cfg, progress)?;
+        bins.collect(train, &fine.denoised(), block, &hyper)?;
+        whole = Some(fine);
+    } else {
+        let windows = calibration_windows(train);
+        progress.message(&format!(
+            "adaptive: calibrating the gap blend on {} windows of {} points",
+            windows.len(),
+            CALIBRATION_POINTS / CALIBRATION_WINDOWS
+        ));
+        for members in windows {
+            let points: Vec<[f64; 3]> = members.iter().map(|&i| train.absolute(i)).collect();
+            let part = TrainingSet::part_of(&points, &train.frame())?;
+            let fine = FittedGp::fit(&part, stationary, cfg.two_scale.fine, cfg, &Silent)?;
+            bins.collect(&part, &fine.denoised(), block, &hyper)?;
+        }
+    }
+    let blend = GapBlend::fit(&bins);
     progress.message(&format!(
-        "adaptive: coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m; {}",
+        "adaptive: coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
         hyper.signal_var.sqrt(),
         hyper.length_scales[0],
         hyper.length_scales[1],
         hyper.noise_var.sqrt(),
+        coarse.windows.len(),
         blend.describe(train.spacing)
     ));
+    Ok((TwoScaleFit { coarse, blend }, whole))
+}
 
+/// The `CALIBRATION_POINTS / CALIBRATION_WINDOWS` points nearest to each of
+/// `CALIBRATION_WINDOWS` seeded training points.
+fn calibration_windows(train: &TrainingSet) -> Vec<Vec<usize>> {
+    let xy = train.index.points();
+    let k = CALIBRATION_POINTS / CALIBRATION_WINDOWS;
+    let mut nearest = Vec::new();
+    seeded_subset(xy.len(), CALIBRATION_WINDOWS, GAP_SEED)
+        .into_iter()
+        .map(|c| {
+            train.index.k_nearest(xy[c], k, &mut nearest);
+            let mut members: Vec<usize> = nearest.iter().map(|&(i, _)| i).collect();
+            members.sort_unstable();
+            members
+        })
+        .collect()
+}
+
+/// The default model at `queries` (absolute): the fine GP `fine` (fitted on `train`)
+/// blended with the map's coarse trend by `fit`'s gap blend.
+pub(crate) fn predict(
+    train: &TrainingSet,
+    fit: &TwoScaleFit,
+    fine: FittedGp<'_>,
+    queries: &[Xy],
+    cfg: &ModelConfig,
+    progress: &dyn Progress,
+) -> Result<ModelOutput, ModelError> {
+    let noise_var = fine.noise_var();
+    let denoised = fine.denoised();
     progress.message(&format!("adaptive: predicting {} points", queries.len()));
     let mut out = fine.predict(queries);
-
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
     let tin = Tin::new(&train.index, &denoised).predict(&local);
-    let coarse_q = coarse.at_all(&local);
+    let coarse_q: Vec<f64> = queries.iter().map(|&q| fit.coarse.at(q)).collect();
     let var = out.var.as_mut().expect("GP methods have variances");
     let mut weight = Vec::with_capacity(local.len());
     for (i, &q) in local.iter().enumerate() {
         let d = train.index.nearest(q).map_or(0.0, |(_, d)| d);
-        let (w, total_var) = blend.at(d, tin[i] - coarse_q[i], var[i] + noise_var);
+        let (w, total_var) = fit.blend.at(d, tin[i] - coarse_q[i], var[i] + noise_var);
         weight.push(w);
         out.mean[i] = (1.0 - w) * tin[i] + w * coarse_q[i];
         if cfg.two_scale.gap_variance {
@@ -178,16 +249,21 @@ impl CoarseTrend {
         Ok(fit_stationary(knots, &r, block, &StationaryFitOptions::default(), Par::Seq)?.hyper)
     }
 
+    /// The plane through the knots plus the GP conditioned on their plane residuals.
     fn condition(knots: &[Xy], z: &[f64], hyper: SeHyper) -> Result<Self, ModelError> {
-        let plane = if knots.len() >= 3 {
-            fit_plane(knots, z)
-        } else {
-            [z.iter().sum::<f64>() / z.len().max(1) as f64, 0.0, 0.0]
-        };
+        Self::condition_on_plane(knots, z, hyper, knot_plane(knots, z))
+    }
+
+    fn condition_on_plane(
+        knots: &[Xy],
+        z: &[f64],
+        hyper: SeHyper,
+        plane: [f64; 3],
+    ) -> Result<Self, ModelError> {
         let r: Vec<f64> = knots
             .iter()
             .zip(z)
-            .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
+            .map(|(p, v)| v - plane_at(&plane, *p))
             .collect();
         let factor = SolverKind::Dense.factorize(&SeCov { xy: knots, hyper }, Par::Seq)?;
         let alpha = Posterior::new(factor, &r).alpha().to_vec();
@@ -209,11 +285,161 @@ impl CoarseTrend {
         self.index.for_each_within(q, self.reach, |j, _| {
             gp += self.hyper.k([q[0] - pts[j][0], q[1] - pts[j][1]]) * self.alpha[j];
         });
-        self.plane[0] + self.plane[1] * q[0] + self.plane[2] * q[1] + gp
+        plane_at(&self.plane, q) + gp
     }
 
     fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
         qs.iter().map(|&q| self.at(q)).collect()
+    }
+}
+
+/// The least-squares plane through the knots; their mean height when fewer than 3.
+fn knot_plane(knots: &[Xy], z: &[f64]) -> [f64; 3] {
+    if knots.len() >= 3 {
+        fit_plane(knots, z)
+    } else {
+        [z.iter().sum::<f64>() / z.len().max(1) as f64, 0.0, 0.0]
+    }
+}
+
+fn plane_at(plane: &[f64; 3], q: Xy) -> f64 {
+    plane[0] + plane[1] * q[0] + plane[2] * q[1]
+}
+
+/// The coarse trend of a whole map: one plane through all knots, and the GP on its
+/// residuals conditioned on all knots at once up to [`COARSE_KNOTS`]; beyond that, on a
+/// lattice of square windows, each conditioned on the knots within a margin of it and
+/// blended with its neighbours by weights that ramp linearly across a band around the
+/// window edges (a partition of unity). The lattice follows the knots, never a tiling,
+/// so every tile of a run sees the same trend.
+struct CoarseField {
+    /// Absolute position of the knots' frame origin.
+    origin: Xy,
+    /// Lower-left corner of the lattice, window side and ramp half-width (m).
+    corner: Xy,
+    size: f64,
+    ramp: f64,
+    cols: usize,
+    rows: usize,
+    plane: [f64; 3],
+    /// Row-major; `None` where no knot is near (the plane alone).
+    windows: Vec<Option<CoarseTrend>>,
+}
+
+impl CoarseField {
+    fn condition(
+        origin: Xy,
+        knots: &[Xy],
+        z: &[f64],
+        hyper: SeHyper,
+        block: f64,
+    ) -> Result<Self, ModelError> {
+        let plane = knot_plane(knots, z);
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in knots {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        if knots.len() <= COARSE_KNOTS {
+            return Ok(Self {
+                origin,
+                corner: lo,
+                size: f64::INFINITY,
+                ramp: 0.0,
+                cols: 1,
+                rows: 1,
+                plane,
+                windows: vec![Some(CoarseTrend::condition_on_plane(
+                    knots, z, hyper, plane,
+                )?)],
+            });
+        }
+        let size = COARSE_WINDOW_BLOCKS * block;
+        let (ramp, margin) = (COARSE_RAMP_BLOCKS * block, COARSE_MARGIN_BLOCKS * block);
+        let cols = (((hi[0] - lo[0]) / size).ceil() as usize).max(1);
+        let rows = (((hi[1] - lo[1]) / size).ceil() as usize).max(1);
+        let index = GridIndex::new(knots, size);
+        let mut windows = Vec::with_capacity(cols * rows);
+        for r in 0..rows {
+            for c in 0..cols {
+                let (x0, y0) = (lo[0] + c as f64 * size, lo[1] + r as f64 * size);
+                let reach = ramp + margin;
+                let centre = [x0 + 0.5 * size, y0 + 0.5 * size];
+                let mut members = Vec::new();
+                index.for_each_within(
+                    centre,
+                    (0.5 * size + reach) * std::f64::consts::SQRT_2,
+                    |j, _| {
+                        let p = knots[j];
+                        if p[0] >= x0 - reach
+                            && p[0] <= x0 + size + reach
+                            && p[1] >= y0 - reach
+                            && p[1] <= y0 + size + reach
+                        {
+                            members.push(j);
+                        }
+                    },
+                );
+                members.sort_unstable();
+                windows.push(if members.is_empty() {
+                    None
+                } else {
+                    let (wk, wz): (Vec<Xy>, Vec<f64>) =
+                        members.iter().map(|&j| (knots[j], z[j])).unzip();
+                    Some(CoarseTrend::condition_on_plane(&wk, &wz, hyper, plane)?)
+                });
+            }
+        }
+        Ok(Self {
+            origin,
+            corner: lo,
+            size,
+            ramp,
+            cols,
+            rows,
+            plane,
+            windows,
+        })
+    }
+
+    /// The trend at absolute `q`.
+    fn at(&self, q: Xy) -> f64 {
+        let q = [q[0] - self.origin[0], q[1] - self.origin[1]];
+        let wx = ramp_weights(q[0] - self.corner[0], self.cols, self.size, self.ramp);
+        let wy = ramp_weights(q[1] - self.corner[1], self.rows, self.size, self.ramp);
+        let mut sum = 0.0;
+        for &(r, vy) in wy.iter().filter(|w| w.1 > 0.0) {
+            for &(c, vx) in wx.iter().filter(|w| w.1 > 0.0) {
+                sum += vx
+                    * vy
+                    * self.windows[r * self.cols + c]
+                        .as_ref()
+                        .map_or_else(|| plane_at(&self.plane, q), |w| w.at(q));
+            }
+        }
+        sum
+    }
+}
+
+/// The windows (index, weight) covering coordinate `t` (from the lattice corner) along
+/// one axis of `n` windows of side `size`: weight 1 inside a window, ramping linearly
+/// from 1 to ½ over the `ramp` before each inner edge, so the weights always sum to 1.
+fn ramp_weights(t: f64, n: usize, size: f64, ramp: f64) -> [(usize, f64); 2] {
+    if n == 1 {
+        return [(0, 1.0), (0, 0.0)];
+    }
+    let k = ((t / size).floor().max(0.0) as usize).min(n - 1);
+    let f = t - k as f64 * size;
+    if f < ramp && k > 0 {
+        let w = 0.5 + 0.5 * f / ramp;
+        [(k, w), (k - 1, 1.0 - w)]
+    } else if f > size - ramp && k + 1 < n {
+        let w = 0.5 + 0.5 * (size - f) / ramp;
+        [(k, w), (k + 1, 1.0 - w)]
+    } else {
+        [(k, 1.0), (k, 0.0)]
     }
 }
 
@@ -229,18 +455,38 @@ struct GapBlend {
     disagreement: Vec<f64>,
 }
 
-impl GapBlend {
-    fn calibrate(
+/// Artificial-gap errors by distance bin: `(distance, TIN error, coarse error)`.
+struct GapBins(Vec<Vec<(f64, f64, f64)>>);
+
+impl GapBins {
+    fn new() -> Self {
+        Self(vec![Vec::new(); BIN_EDGES.len() - 1])
+    }
+
+    /// Cuts the artificial gaps into `train` and records the errors of TIN through the
+    /// remaining `denoised` heights and of the coarse trend re-conditioned on the
+    /// remaining knots (hyperparameters `hyper`).
+    fn collect(
+        &mut self,
         train: &TrainingSet,
         denoised: &[f64],
         block: f64,
         hyper: &SeHyper,
-    ) -> Result<Self, ModelError> {
+    ) -> Result<(), ModelError> {
         let xy = train.index.points();
         let n = xy.len();
         let s = train.spacing;
-        let (r0, r1) = (2.0 * s, (0.06 * train.extent).max(2.0 * s));
-        let mut bins: Vec<Vec<(f64, f64, f64)>> = vec![Vec::new(); BIN_EDGES.len() - 1];
+        // The largest gap follows this set's own size (a window's, not the map's).
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in xy {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
+        let (r0, r1) = (2.0 * s, (0.06 * extent).max(2.0 * s));
+        let bins = &mut self.0;
         for round in 0..GAP_ROUNDS {
             let seed = GAP_SEED + 2 * round as u64;
             let mut removed = vec![false; n];
@@ -291,8 +537,14 @@ impl GapBlend {
                 bins[b].push((d, tin[k] - train.z[i], coarse[k] - train.z[i]));
             }
         }
+        Ok(())
+    }
+}
+
+impl GapBlend {
+    fn fit(bins: &GapBins) -> Self {
         let mut out = Self::empty();
-        for bin in bins.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
+        for bin in bins.0.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
             let (mut num, mut den) = (0.0, 0.0);
             for &(_, et, ec) in bin {
                 num += et * (et - ec);
@@ -334,7 +586,7 @@ impl GapBlend {
             out.var.push(a);
             out.disagreement.push(b);
         }
-        Ok(out)
+        out
     }
 
     /// Only the anchor at the data: a training point is predicted by its denoised
