@@ -142,10 +142,12 @@ impl Default for SolverConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StationaryConfig {
-    /// Learn hyperparameters on at most this many points (a seeded random subset).
+    /// Learn hyperparameters on at most this many points (chosen by `sample`).
     /// 1000: as accurate as all points on a real crop at a fifth of the time
     /// (docs/results/subsample.md).
     pub max_points: usize,
+    /// How the `max_points` are chosen from a larger set.
+    pub sample: LearningSample,
     /// Skip learning and use these (`signal_var`, `length_scales`, `noise_var`).
     pub fixed: Option<SeHyper>,
 }
@@ -154,9 +156,23 @@ impl Default for StationaryConfig {
     fn default() -> Self {
         Self {
             max_points: 1000,
+            sample: LearningSample::default(),
             fixed: None,
         }
     }
+}
+
+/// Which points of a large set the stationary hyperparameters are learned on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LearningSample {
+    /// A seeded random subset: at a map's scale, points far apart, so the fit sees
+    /// coarser structure than one tile of the map does (campus at 1/10: a fine noise sd
+    /// large enough to smooth kerbs away).
+    Random,
+    /// The nearest points around 4 seeded centres: the point density of the data itself.
+    #[default]
+    Patches,
 }
 
 /// Algorithm 1.

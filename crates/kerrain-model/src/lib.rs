@@ -13,8 +13,8 @@ mod method;
 mod two_scale;
 
 pub use config::{
-    AdaptationConfig, ConfigError, ModelConfig, PredictionConfig, SolverChoice, SolverConfig,
-    StationaryConfig, VarianceMode,
+    AdaptationConfig, ConfigError, LearningSample, ModelConfig, PredictionConfig, SolverChoice,
+    SolverConfig, StationaryConfig, VarianceMode,
 };
 pub use kerrain_gp::{AdaptationTrace, KernelField, SeHyper, StationaryFit};
 pub use method::Method;
@@ -24,7 +24,9 @@ use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
 use kerrain_gp::adapt::{adapt_kernels, factorize_field, AdaptationParams};
 use kerrain_gp::nonstationary::KernelAveraging;
 use kerrain_gp::posterior::CompactPredictor;
-use kerrain_gp::stationary::{fit_stationary, lml_from_factor, StationaryFitOptions};
+use kerrain_gp::stationary::{
+    fit_stationary, lml_from_factor, seeded_subset, StationaryFitOptions,
+};
 use kerrain_gp::{Covariance, GpError, NonStationaryCov, SeCov, SolverKind, Tapered};
 use kerrain_interp::{Idw, Interpolator, Nearest, Tin};
 use thiserror::Error;
@@ -283,12 +285,46 @@ pub fn learn_stationary(
             evaluations: 1,
         });
     }
+    let max_points = cfg.stationary.max_points;
     let opts = StationaryFitOptions {
-        max_points: cfg.stationary.max_points,
+        max_points,
         ..Default::default()
     };
+    if cfg.stationary.sample == LearningSample::Patches && xy.len() > max_points {
+        let mut sample: Vec<usize> = patches(
+            train,
+            LEARNING_PATCHES,
+            max_points / LEARNING_PATCHES,
+            PATCH_SEED,
+        )
+        .concat();
+        sample.sort_unstable();
+        sample.dedup();
+        let (sxy, sy): (Vec<Xy>, Vec<f64>) = sample.iter().map(|&i| (xy[i], y[i])).unzip();
+        return Ok(fit_stationary(&sxy, &sy, train.spacing, &opts, Par::Seq)?);
+    }
     Ok(fit_stationary(xy, &y, train.spacing, &opts, Par::Seq)?)
 }
+
+const LEARNING_PATCHES: usize = 4;
+
+/// The `k` points nearest to each of `count` training points chosen with `seed`, each
+/// patch sorted.
+fn patches(train: &TrainingSet, count: usize, k: usize, seed: u64) -> Vec<Vec<usize>> {
+    let xy = train.index.points();
+    let mut nearest = Vec::new();
+    seeded_subset(xy.len(), count, seed)
+        .into_iter()
+        .map(|c| {
+            train.index.k_nearest(xy[c], k, &mut nearest);
+            let mut members: Vec<usize> = nearest.iter().map(|&(i, _)| i).collect();
+            members.sort_unstable();
+            members
+        })
+        .collect()
+}
+
+const PATCH_SEED: u64 = 0x7061_7463;
 
 /// Where long model work says what it is doing; the binary decides how to show it.
 pub trait Progress: Sync {

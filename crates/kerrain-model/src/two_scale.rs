@@ -88,7 +88,8 @@ pub(crate) fn learn<'t>(
         bins.collect(train, &fine.denoised(), block, &hyper)?;
         whole = Some(fine);
     } else {
-        let windows = calibration_windows(train);
+        let k = CALIBRATION_POINTS / CALIBRATION_WINDOWS;
+        let windows = crate::patches(train, CALIBRATION_WINDOWS, k, GAP_SEED);
         progress.message(&format!(
             "adaptive: calibrating the gap blend on {} windows of {} points",
             windows.len(),
@@ -112,23 +113,6 @@ pub(crate) fn learn<'t>(
         blend.describe(train.spacing)
     ));
     Ok((TwoScaleFit { coarse, blend }, whole))
-}
-
-/// The `CALIBRATION_POINTS / CALIBRATION_WINDOWS` points nearest to each of
-/// `CALIBRATION_WINDOWS` seeded training points.
-fn calibration_windows(train: &TrainingSet) -> Vec<Vec<usize>> {
-    let xy = train.index.points();
-    let k = CALIBRATION_POINTS / CALIBRATION_WINDOWS;
-    let mut nearest = Vec::new();
-    seeded_subset(xy.len(), CALIBRATION_WINDOWS, GAP_SEED)
-        .into_iter()
-        .map(|c| {
-            train.index.k_nearest(xy[c], k, &mut nearest);
-            let mut members: Vec<usize> = nearest.iter().map(|&(i, _)| i).collect();
-            members.sort_unstable();
-            members
-        })
-        .collect()
 }
 
 /// The default model at `queries` (absolute): the fine GP `fine` (fitted on `train`)
