@@ -3,12 +3,14 @@
 # 300 x 150 m), then in the same run `kerrain run` (10 cm, default model, variance) and
 # `gdal_grid -a linear` on the same reduced points and grid. Prints wall time, CPU time and
 # peak RSS of both, kerrain's per-stage seconds (report.json), the time ratio and both MSEs
-# against the scene's truth raster. Usage: scripts/bench-campus.sh [SCALE] [METHOD]
+# against the scene's truth raster. Usage: scripts/bench-campus.sh [SCALE] [METHOD] [CORE]
+# (CORE: the tile core in metres, default 4).
 # Needs gdal-bin (gdal_grid) and python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=${1:-1}
 method=${2:-adaptive}
+core=${3:-4.0}
 cargo build --release --quiet
 k=target/release/kerrain
 dir=out/bench-campus-$scale
@@ -30,7 +32,7 @@ extent = [0.0, 0.0, $width.0, $depth.0]
 [model]
 method = "$method"
 [tiling]
-core = 12.8
+core = $core
 EOF
 rm -rf "$dir/map"
 /usr/bin/time -f "%e %U %S %M" -o "$dir/time-kerrain" $k run "$dir/job.toml" 2>"$dir/kerrain.log"

@@ -43,11 +43,13 @@ done
   python3 scripts/real-summary.py docs/results "${splits[@]%%|*}"
   echo
   echo "Ratio = the default model's MSE / the best of TIN, IDW and the stationary GP on that split"
-  echo "(issue 4's target: geometric mean <= 1.0, no split above 1.2). Jacksboro is the one miss: an SRTM"
-  echo "DEM (75 m cells, ridges), where the coarse trend's 6-spacing (450 m) block medians flatten the"
-  echo "relief and the weights fitted on artificial gaps did not carry over to the test's gaps. Autzen's"
-  echo "2-sigma coverage (0.887) misses 0.90: its test shadows lie on the river bank, where errors grow"
-  echo "faster with the distance to the data than on the artificial gaps spread over the whole area."
+  echo "(issue 4's target: geometric mean <= 1.0, no split above 1.2). Jacksboro is the hard one: an"
+  echo "SRTM DEM (75 m cells, ridges), where the coarse trend's 6-spacing (450 m) block medians flatten"
+  echo "the relief, and the coarse weights fitted on artificial gaps vary widely from one round of gaps"
+  echo "to the next (one round's optimum -0.3, another's 3.0, in the same distance bin); the weight is"
+  echo "the median over rounds and gap shapes for that reason (the pooled fit gave 1.40 here). Autzen's"
+  echo "2-sigma coverage misses 0.90: its test shadows lie on the river bank, where errors grow faster"
+  echo "with the distance to the data than on the artificial gaps spread over the whole area."
   echo
   echo "## Calibration: 2-sigma coverage (with noise) before and after"
   echo

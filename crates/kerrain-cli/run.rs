@@ -696,6 +696,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         "max_overlap_disagreement_m": disagreement,
         "method": p.loaded.method.name(),
         "test": test,
+        "peak_rss_mb": peak_rss_mb(),
         "seconds": {"ingest": p.ingest_s, "learn": learn_s, "predict": predict_s, "stitch": stitch_s,
                     "write": write_s, "total": total.elapsed().as_secs_f64()},
     });
@@ -712,6 +713,15 @@ pub fn run(a: &RunArgs) -> Result<()> {
         disagreement
     );
     Ok(())
+}
+
+/// The process's peak resident memory (MB) from `/proc/self/status` (`VmHWM`); `null`
+/// where there is no such file.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }
 
 /// `elevation.png` (hillshade) and `variance.png` (standard deviation, colour-mapped from 0

@@ -44,10 +44,14 @@ const GAP_DISCS: usize = 16;
 const GAP_ROUNDS: usize = 4;
 const GAP_SEED: u64 = 0x6761_7073;
 const MAX_WEIGHT: f64 = 0.5;
-/// The gap blend is calibrated on all training points up to this many, else on
-/// `CALIBRATION_WINDOWS` windows of nearest points that add up to it.
+/// The gap blend is calibrated on all training points up to this many (where the fine GP
+/// fitted on all of them is reused for prediction), else on `CALIBRATION_WINDOWS` windows of
+/// the `CALIBRATION_WINDOW_POINTS` points nearest to seeded centres: the fine GP's factor is
+/// nearly dense within its taper radius, so its cost grows with the cube of a window's
+/// points (4 windows of 10,000 took 274 s on the campus at 1/10, 8 of 2,500 take ... s).
 const CALIBRATION_POINTS: usize = 40_000;
-const CALIBRATION_WINDOWS: usize = 4;
+const CALIBRATION_WINDOWS: usize = 8;
+const CALIBRATION_WINDOW_POINTS: usize = 2_500;
 /// Knots up to which the coarse GP is conditioned on all of them at once; beyond, on
 /// windows of `COARSE_WINDOW_BLOCKS` blocks, blended over `COARSE_RAMP_BLOCKS` either side
 /// of their edges and conditioned on the knots within a further `COARSE_MARGIN_BLOCKS`.
@@ -65,8 +69,8 @@ pub(crate) struct TwoScaleFit {
 
 /// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is
 /// calibrated on all of `train` up to [`CALIBRATION_POINTS`], else on windows around
-/// seeded points that add up to it; in the first case the fine GP fitted on all of
-/// `train` is handed back for reuse.
+/// seeded points; in the first case the fine GP fitted on all of `train` is handed back
+/// for reuse.
 pub(crate) fn learn<'t>(
     train: &'t TrainingSet,
     stationary: &StationaryFit,
@@ -88,12 +92,15 @@ pub(crate) fn learn<'t>(
         bins.collect(train, &fine.denoised(), block, &hyper)?;
         whole = Some(fine);
     } else {
-        let k = CALIBRATION_POINTS / CALIBRATION_WINDOWS;
-        let windows = crate::patches(train, CALIBRATION_WINDOWS, k, GAP_SEED);
+        let windows = crate::patches(
+            train,
+            CALIBRATION_WINDOWS,
+            CALIBRATION_WINDOW_POINTS,
+            GAP_SEED,
+        );
         progress.message(&format!(
-            "adaptive: calibrating the gap blend on {} windows of {} points",
+            "adaptive: calibrating the gap blend on {} windows of {CALIBRATION_WINDOW_POINTS} points",
             windows.len(),
-            CALIBRATION_POINTS / CALIBRATION_WINDOWS
         ));
         for members in windows {
             let points: Vec<[f64; 3]> = members.iter().map(|&i| train.absolute(i)).collect();
@@ -439,12 +446,30 @@ struct GapBlend {
     disagreement: Vec<f64>,
 }
 
-/// Artificial-gap errors by distance bin: `(distance, TIN error, coarse error)`.
-struct GapBins(Vec<Vec<(f64, f64, f64)>>);
+/// One removed point of an artificial gap: its distance to the kept points, the errors of
+/// TIN and of the coarse trend there, and its group — which round of which window, and
+/// which shape (random, disc or strip) removed it.
+#[derive(Clone, Copy)]
+struct GapError {
+    distance: f64,
+    tin: f64,
+    coarse: f64,
+    group: usize,
+}
+
+/// Artificial-gap errors by distance bin.
+struct GapBins {
+    bins: Vec<Vec<GapError>>,
+    /// Rounds collected so far (each with its own group ids).
+    rounds: usize,
+}
 
 impl GapBins {
     fn new() -> Self {
-        Self(vec![Vec::new(); BIN_EDGES.len() - 1])
+        Self {
+            bins: vec![Vec::new(); BIN_EDGES.len() - 1],
+            rounds: 0,
+        }
     }
 
     /// Cuts the artificial gaps into `train` and records the errors of TIN through the
@@ -470,12 +495,12 @@ impl GapBins {
         }
         let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
         let (r0, r1) = (2.0 * s, (0.06 * extent).max(2.0 * s));
-        let bins = &mut self.0;
         for round in 0..GAP_ROUNDS {
             let seed = GAP_SEED + 2 * round as u64;
-            let mut removed = vec![false; n];
+            // 0: kept, 1: removed at random, 2: in a disc, 3: in a strip.
+            let mut removed = vec![0u8; n];
             for i in seeded_subset(n, n / 10, seed) {
-                removed[i] = true;
+                removed[i] = 1;
             }
             // `seeded_subset` is sorted (file order, often spatial order): the radii are
             // permuted so that size and position are unrelated. Every other gap is a
@@ -498,12 +523,12 @@ impl GapBins {
                         || ((dx * cos + dy * sin).abs() <= 2.0 * radius
                             && (dy * cos - dx * sin).abs() <= 0.5 * radius);
                     if inside {
-                        removed[j] = true;
+                        removed[j] = if strip { 3 } else { 2 };
                     }
                 });
             }
-            let kept: Vec<usize> = (0..n).filter(|&i| !removed[i]).collect();
-            let gone: Vec<usize> = (0..n).filter(|&i| removed[i]).collect();
+            let kept: Vec<usize> = (0..n).filter(|&i| removed[i] == 0).collect();
+            let gone: Vec<usize> = (0..n).filter(|&i| removed[i] != 0).collect();
             if kept.len() < 3 || gone.is_empty() {
                 continue;
             }
@@ -518,33 +543,71 @@ impl GapBins {
             for (k, &i) in gone.iter().enumerate() {
                 let d = kindex.nearest(xy[i]).map_or(0.0, |(_, d)| d);
                 let b = (BIN_EDGES.partition_point(|&e| e <= d / s) - 1).min(BIN_EDGES.len() - 2);
-                bins[b].push((d, tin[k] - train.z[i], coarse[k] - train.z[i]));
+                self.bins[b].push(GapError {
+                    distance: d,
+                    tin: tin[k] - train.z[i],
+                    coarse: coarse[k] - train.z[i],
+                    group: 3 * self.rounds + removed[i] as usize - 1,
+                });
             }
+            self.rounds += 1;
         }
         Ok(())
     }
 }
 
+/// The coarse trend's weight in one distance bin: the median over gap groups (round x
+/// shape, with at least `MIN_BIN_POINTS` points) of each group's least-squares weight,
+/// clamped to `[0, MAX_WEIGHT]`; the pooled least-squares weight when no group is that
+/// large. Pooled sums are ruled by the one group with the largest errors, and one round's
+/// optimum ranged from -0.3 to 3.0 between rounds on the jacksboro DEM.
+fn robust_weight(bin: &[GapError]) -> f64 {
+    let optimum = |errors: &mut dyn Iterator<Item = &GapError>| {
+        let (mut num, mut den, mut count) = (0.0, 0.0, 0usize);
+        for g in errors {
+            num += g.tin * (g.tin - g.coarse);
+            den += (g.tin - g.coarse).powi(2);
+            count += 1;
+        }
+        (count, if den > 0.0 { num / den } else { 0.0 })
+    };
+    let mut groups: Vec<usize> = bin.iter().map(|g| g.group).collect();
+    groups.sort_unstable();
+    groups.dedup();
+    let mut weights: Vec<f64> = groups
+        .iter()
+        .map(|&k| optimum(&mut bin.iter().filter(|g| g.group == k)))
+        .filter(|&(count, _)| count >= MIN_BIN_POINTS)
+        .map(|(_, w)| w)
+        .collect();
+    let w = if weights.is_empty() {
+        optimum(&mut bin.iter()).1
+    } else {
+        weights.sort_by(f64::total_cmp);
+        let m = weights.len();
+        if m % 2 == 1 {
+            weights[m / 2]
+        } else {
+            0.5 * (weights[m / 2 - 1] + weights[m / 2])
+        }
+    };
+    w.clamp(0.0, MAX_WEIGHT)
+}
+
 impl GapBlend {
     fn fit(bins: &GapBins) -> Self {
         let mut out = Self::empty();
-        for bin in bins.0.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
-            let (mut num, mut den) = (0.0, 0.0);
-            for &(_, et, ec) in bin {
-                num += et * (et - ec);
-                den += (et - ec) * (et - ec);
-            }
-            let w = if den > 0.0 {
-                (num / den).clamp(0.0, MAX_WEIGHT)
-            } else {
-                0.0
-            };
+        for bin in bins.bins.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
+            let w = robust_weight(bin);
             // e² ≈ a + b δ² by least squares, δ = TIN - coarse: where the two disagree,
             // the blend is less sure.
             let m = bin.len() as f64;
             let pairs: Vec<(f64, f64)> = bin
                 .iter()
-                .map(|&(_, et, ec)| (((1.0 - w) * et + w * ec).powi(2), (et - ec).powi(2)))
+                .map(|g| {
+                    let (et, ec) = (g.tin, g.coarse);
+                    (((1.0 - w) * et + w * ec).powi(2), (et - ec).powi(2))
+                })
                 .collect();
             let (me, md) = (
                 pairs.iter().map(|p| p.0).sum::<f64>() / m,
@@ -563,7 +626,7 @@ impl GapBlend {
                     0.0
                 };
             }
-            let mut ds: Vec<f64> = bin.iter().map(|b| b.0).collect();
+            let mut ds: Vec<f64> = bin.iter().map(|g| g.distance).collect();
             ds.sort_by(f64::total_cmp);
             out.distance.push(ds[ds.len() / 2]);
             out.weight.push(w);
@@ -710,6 +773,76 @@ mod tests {
         let (w, v) = blend.at(5.0, 0.0, 0.05);
         assert!((w - 0.5).abs() < 1e-12 && (v - 0.5).abs() < 1e-12);
         assert_eq!(GapBlend::empty().at(3.0, 1.0, 0.2), (0.0, 0.2));
+    }
+
+    #[test]
+    fn the_weight_is_the_median_over_gap_groups_not_the_pooled_one() {
+        // Groups 0-2: TIN exact-ish, coarse off (optimum 0); group 3: huge errors that
+        // the coarse trend fixes (optimum 1), which would rule a pooled fit.
+        let mut bin = Vec::new();
+        for group in 0..4 {
+            for k in 0..30 {
+                let wiggle = if k % 2 == 0 { 1.0 } else { -1.0 };
+                let (tin, coarse) = if group < 3 {
+                    (0.01 * wiggle, 0.5 * wiggle)
+                } else {
+                    (50.0 * wiggle, 0.0)
+                };
+                bin.push(GapError {
+                    distance: 1.0,
+                    tin,
+                    coarse,
+                    group,
+                });
+            }
+        }
+        assert!(robust_weight(&bin) < 0.05, "{}", robust_weight(&bin));
+        // Too few points per group: the pooled optimum (ruled by group 3), capped.
+        let few: Vec<GapError> = bin.iter().step_by(4).copied().collect();
+        assert_eq!(robust_weight(&few), MAX_WEIGHT);
+    }
+
+    #[test]
+    fn ramp_weights_are_a_partition_of_unity() {
+        for i in 0..400 {
+            let t = -5.0 + 0.1 * i as f64;
+            let w = ramp_weights(t, 3, 10.0, 2.0);
+            assert!((w[0].1 + w[1].1 - 1.0).abs() < 1e-12, "t {t}: {w:?}");
+            assert!(w.iter().all(|&(k, v)| k < 3 && (0.0..=1.0).contains(&v)));
+        }
+        // Continuous across an edge: just left and just right of t = 10 both give ½ / ½.
+        let (l, r) = (
+            ramp_weights(10.0 - 1e-9, 3, 10.0, 2.0),
+            ramp_weights(10.0 + 1e-9, 3, 10.0, 2.0),
+        );
+        assert!((l[0].1 - 0.5).abs() < 1e-6 && (r[0].1 - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_windowed_coarse_trend_follows_the_single_one() {
+        // 3,136 knots (over COARSE_KNOTS) on a smooth surface: the windowed field must stay
+        // close to the field conditioned on all knots at once.
+        let (mut knots, mut z) = (Vec::new(), Vec::new());
+        for i in 0..56 {
+            for j in 0..56 {
+                let (x, y) = (i as f64, j as f64);
+                knots.push([x, y]);
+                z.push(2.0 * (x / 15.0).sin() + (y / 11.0).cos() + 0.01 * x);
+            }
+        }
+        let hyper = SeHyper {
+            signal_var: 1.0,
+            length_scales: [6.0, 6.0],
+            noise_var: 1e-4,
+        };
+        let windowed = CoarseField::condition([0.0, 0.0], &knots, &z, hyper, 1.0).unwrap();
+        assert!(windowed.windows.len() > 1);
+        let single = CoarseTrend::condition(&knots, &z, hyper).unwrap();
+        let worst = (0..200)
+            .map(|k| [3.0 + 0.25 * k as f64, 5.0 + 0.23 * k as f64])
+            .map(|q| (windowed.at(q) - single.at(q)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.002, "windowed vs single: {worst}");
     }
 
     #[test]
