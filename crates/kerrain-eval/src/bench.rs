@@ -119,6 +119,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
             learning_rate: LearningRate::default(),
             min_std: 0.001 * s,
             max_std: 1e3 * s,
+            bounded_start: false,
         };
         let cells = raster(&xy, opts.cell);
         let field = KernelField::uniform(n, hyper.sigma());

@@ -80,6 +80,12 @@ pub struct AdaptationParams {
     /// Direct Inverse only: bounds on kernel standard deviations (its rule has none).
     pub min_std: f64,
     pub max_std: f64,
+    /// Start from the stationary kernel with its axes clamped to `[sigma_min, sigma_max]`
+    /// (bounded rules), not from the stationary kernel itself. The paper starts from the
+    /// latter; a learned length-scale far beyond `sigma_max` (20 m against 0.7 m on the
+    /// campus) is cut by the taper anyway, and while it shrinks over the iterations every
+    /// structure tensor averages over metres of neighbours.
+    pub bounded_start: bool,
 }
 
 impl AdaptationParams {
@@ -217,7 +223,15 @@ pub fn structure_tensor(
     let mut wsum = 0.0;
     index.for_each_within(p, radius, |j, _| {
         let d = [index.points()[j][0] - p[0], index.points()[j][1] - p[1]];
-        let w = (-0.5 * inv.quad(d)).exp();
+        let q = inv.quad(d);
+        // The radius cuts at 3 standard deviations along the kernel's long axis; cut at 3
+        // in every direction too (weights below e^-4.5). A long thin kernel — a learned
+        // length-scale of 20 m by 8 cm on the campus — otherwise sums thousands of
+        // negligible weights, and this loop was 72 % of a campus run (perf).
+        if q > 9.0 {
+            return;
+        }
+        let w = (-0.5 * q).exp();
         sum = sum.add(&Sym2::outer(grads[j]).scale(w));
         wsum += w;
     });
@@ -277,7 +291,12 @@ pub fn adapt_kernels(
     let xy: &[Xy] = index.points();
     let n = xy.len();
     let grads = local_gradients(index, y, params.gradient_radius);
-    let sigma0 = hyper.sigma();
+    let sigma0 = if params.bounded_start && params.rule != AdaptationRule::DirectInverse {
+        let clamp = |l: f64| l.clamp(params.sigma_min, params.sigma_max).powi(2);
+        Sym2::diag(clamp(hyper.length_scales[0]), clamp(hyper.length_scales[1]))
+    } else {
+        hyper.sigma()
+    };
     let det0 = sigma0.det();
     let mut field = KernelField::uniform(n, sigma0);
     let mut trace = AdaptationTrace::default();
@@ -348,6 +367,7 @@ mod tests {
             learning_rate: LearningRate::default(),
             min_std: 0.01,
             max_std: 10.0,
+            bounded_start: false,
         }
     }
 

@@ -34,6 +34,10 @@ pub struct TwoScaleConfig {
     /// Variances from the errors measured on artificial gaps (true), or the fine GP's own
     /// (false: only to measure what the calibration changes).
     pub gap_variance: bool,
+    /// The fine GP's kernels start from the stationary kernel clamped to
+    /// `[sigma_min, sigma_max]` (the paper's methods start unclamped; see
+    /// `kerrain_gp::adapt::AdaptationParams::bounded_start`).
+    pub bounded_start: bool,
 }
 
 impl Default for TwoScaleConfig {
@@ -42,6 +46,7 @@ impl Default for TwoScaleConfig {
             block: 6.0,
             fine: crate::Method::BoundedLinear,
             gap_variance: true,
+            bounded_start: true,
         }
     }
 }

@@ -399,7 +399,7 @@ pub fn predict_reporting(
         let fit = global.two_scale.as_ref().expect("completed above");
         let fine = match fine {
             Some(f) => f,
-            None => FittedGp::fit(train, stationary, cfg.two_scale.fine, cfg, progress)?,
+            None => FittedGp::fit_fine(train, stationary, cfg, progress)?,
         };
         return two_scale::predict(train, fit, fine, queries, cfg, progress);
     }
@@ -422,12 +422,35 @@ pub(crate) struct FittedGp<'t> {
 }
 
 impl<'t> FittedGp<'t> {
+    /// The default model's fine GP: `two_scale.fine`, started as `two_scale.bounded_start`
+    /// says.
+    pub(crate) fn fit_fine(
+        train: &'t TrainingSet,
+        fit: &StationaryFit,
+        cfg: &'t ModelConfig,
+        progress: &dyn Progress,
+    ) -> Result<Self, ModelError> {
+        let t = &cfg.two_scale;
+        Self::fit_started(train, fit, t.fine, t.bounded_start, cfg, progress)
+    }
+
     /// Adapts the kernels from the stationary `fit` when `method` has an adaptation rule
-    /// and factorises the covariance.
+    /// (as the paper does, from the stationary kernel itself) and factorises the covariance.
     pub(crate) fn fit(
         train: &'t TrainingSet,
         fit: &StationaryFit,
         method: Method,
+        cfg: &'t ModelConfig,
+        progress: &dyn Progress,
+    ) -> Result<Self, ModelError> {
+        Self::fit_started(train, fit, method, false, cfg, progress)
+    }
+
+    fn fit_started(
+        train: &'t TrainingSet,
+        fit: &StationaryFit,
+        method: Method,
+        bounded_start: bool,
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
     ) -> Result<Self, ModelError> {
@@ -466,6 +489,7 @@ impl<'t> FittedGp<'t> {
                     learning_rate: a.learning_rate,
                     min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
                     max_std: train.extent.max(s),
+                    bounded_start,
                 };
                 let adapted = adapt_kernels(
                     index,

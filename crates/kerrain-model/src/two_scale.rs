@@ -88,7 +88,7 @@ pub(crate) fn learn<'t>(
     let mut bins = GapBins::new();
     let mut whole = None;
     if train.len() <= CALIBRATION_POINTS {
-        let fine = FittedGp::fit(train, stationary, cfg.two_scale.fine, cfg, progress)?;
+        let fine = FittedGp::fit_fine(train, stationary, cfg, progress)?;
         bins.collect(train, &fine.denoised(), block, &hyper)?;
         whole = Some(fine);
     } else {
@@ -105,7 +105,7 @@ pub(crate) fn learn<'t>(
         for members in windows {
             let points: Vec<[f64; 3]> = members.iter().map(|&i| train.absolute(i)).collect();
             let part = TrainingSet::part_of(&points, &train.frame())?;
-            let fine = FittedGp::fit(&part, stationary, cfg.two_scale.fine, cfg, &Silent)?;
+            let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
             bins.collect(&part, &fine.denoised(), block, &hyper)?;
         }
     }
