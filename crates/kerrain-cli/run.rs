@@ -352,13 +352,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
     let ingest_s = start.elapsed().as_secs_f64();
     let res = j.output.resolution;
     let extent = j.output.extent.unwrap_or_else(|| {
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in &points {
-            for k in 0..2 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
+        let (lo, hi) = kerrain_geom::bounds(&points);
         RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
     });
     let grid = RasterGrid::covering(extent, res);

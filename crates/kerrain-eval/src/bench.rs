@@ -73,13 +73,7 @@ pub struct BenchResult {
 }
 
 fn raster(points: &[Xy], cell: f64) -> Vec<Xy> {
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in points {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
+    let (lo, hi) = kerrain_geom::bounds(points);
     let nx = ((hi[0] - lo[0]) / cell).ceil() as usize;
     let ny = ((hi[1] - lo[1]) / cell).ceil() as usize;
     (0..nx * ny)

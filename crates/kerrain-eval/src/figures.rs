@@ -80,13 +80,7 @@ pub fn adaptive_parts(
     cols: usize,
 ) -> Result<Vec<u8>, ModelError> {
     let train = TrainingSet::new(points)?;
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in points {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
+    let (lo, hi) = kerrain_geom::bounds(points);
     let cell = (hi[0] - lo[0]).max(hi[1] - lo[1]) / cols as f64;
     let (nx, ny) = (
         (((hi[0] - lo[0]) / cell).ceil() as usize).max(1),

@@ -25,13 +25,7 @@ impl GridIndex {
             points.len() < u32::MAX as usize,
             "too many points for one index"
         );
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in points {
-            for k in 0..2 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
+        let (mut lo, mut hi) = bounds(points);
         if points.is_empty() {
             lo = [0.0; 2];
             hi = [0.0; 2];
@@ -181,19 +175,27 @@ impl GridIndex {
     }
 }
 
+/// The bounding box `(lo, hi)` of the points' `x, y` (further coordinates are ignored);
+/// `lo` = +inf and `hi` = -inf when there are none.
+pub fn bounds<P: AsRef<[f64]>>(points: &[P]) -> (Xy, Xy) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in points {
+        let p = p.as_ref();
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi)
+}
+
 /// Median distance from each point to its nearest distinct neighbour (points at the same
 /// location are skipped). `None` when fewer than two distinct locations exist.
 pub fn median_spacing(points: &[Xy]) -> Option<f64> {
     if points.len() < 2 {
         return None;
     }
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in points {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
+    let (lo, hi) = bounds(points);
     let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(0.0);
     let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
     if extent <= 0.0 {

@@ -23,7 +23,7 @@ mod mls;
 mod raster;
 mod sym2;
 
-pub use index::{median_spacing, GridIndex};
+pub use index::{bounds, median_spacing, GridIndex};
 pub use mls::MlsReducer;
 pub use raster::RasterGrid;
 pub use sym2::{Eigen2, Sym2};

@@ -224,13 +224,7 @@ pub struct StationaryFit {
 /// and the two anisotropic ones (short-x/long-y, long-x/short-y) — the LML has several
 /// optima (DESIGN-NOTES §1.1).
 pub fn default_starts(xy: &[Xy], y: &[f64], spacing: f64) -> Vec<SeHyper> {
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in xy {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
+    let (lo, hi) = kerrain_geom::bounds(xy);
     let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(spacing);
     let n = y.len().max(1) as f64;
     let mean = y.iter().sum::<f64>() / n;
@@ -252,13 +246,7 @@ pub fn default_starts(xy: &[Xy], y: &[f64], spacing: f64) -> Vec<SeHyper> {
 
 /// `[min_length_spacings * spacing, max_length_extents * extent]`.
 pub fn length_bounds(xy: &[Xy], spacing: f64, opts: &StationaryFitOptions) -> [f64; 2] {
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in xy {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
+    let (lo, hi) = kerrain_geom::bounds(xy);
     let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]).max(spacing);
     [
         opts.min_length_spacings * spacing,

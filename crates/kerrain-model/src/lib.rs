@@ -64,13 +64,7 @@ impl TrainingSet {
         if let Some(index) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
             return Err(ModelError::NonFinite { index });
         }
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in points {
-            for k in 0..2 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
+        let (lo, hi) = kerrain_geom::bounds(points);
         let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
         let xy: Vec<Xy> = points
             .iter()
@@ -222,11 +216,6 @@ impl GlobalFit {
     /// map's frame.
     pub fn part(&self, points: &[[f64; 3]]) -> Result<TrainingSet, ModelError> {
         TrainingSet::part_of(points, &self.frame)
-    }
-
-    /// The map's median point spacing (m), the unit of the scale-free defaults.
-    pub fn spacing(&self) -> f64 {
-        self.frame.spacing
     }
 }
 

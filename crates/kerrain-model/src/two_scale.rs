@@ -1,27 +1,27 @@
 //! The two-scale model (`--method adaptive`): a coarse GP that carries the terrain
-//! across gaps and slopes, the adaptive GP on the residual detail, and a blend of the two
-//! whose weights and variances are fitted on artificial gaps cut into the training set.
+//! across gaps and slopes, the adaptive GP near the data, and a blend of the two whose
+//! weights and variances are fitted on artificial gaps cut into the training set.
 //!
 //! 1. Coarse trend: knots at the median height of blocks of `two_scale.block` spacings
 //!    (robust to a few outliers per block), a least-squares plane through them, and a
-//!    stationary GP on the knots' plane residuals (hyperparameters learned on the knots).
-//! 2. Residual: `z - coarse(x, y)` at the training points, modelled by
-//!    `two_scale.residual` (Bounded Linear by default); its posterior mean at the training
-//!    points is the denoised terrain `ŷ`.
+//!    stationary GP on the knots' plane residuals (hyperparameters learned on the knots;
+//!    conditioned per window on large maps, [`CoarseField`]).
+//! 2. Fine model: `two_scale.fine` (Bounded Linear) on the heights; its posterior mean at
+//!    the training points is the denoised terrain `ŷ`.
 //! 3. Blend: `mean = (1 - w(d)) · TIN(ŷ) + w(d) · coarse`, where `d` is the distance to the
 //!    nearest training point. Near data the piecewise-linear surface through `ŷ` wins
 //!    (dense ground lidar is almost linear between points); deep in gaps a smooth curved
 //!    trend often beats a flat triangle, and sometimes does not (DESIGN-NOTES §4) — so
-//!    `w(d)` is fitted, not assumed.
-//! 4. Calibration: on the same artificial gaps, the 95th percentile of the blend's
-//!    absolute error at each distance gives the predictive variance there,
-//!    `var = max(v_residual, (q95 / 1.96)² - noise)`: variances grow into a gap as the
-//!    errors do.
+//!    `w(d)` is fitted, not assumed ([`robust_weight`]).
+//! 4. Calibration: on the same artificial gaps, per distance bin, the blend's squared
+//!    error `e² ≈ a + b δ²` (δ = TIN − coarse) gives the variance of a new measurement
+//!    there; at the data the fine GP's own variance.
 //!
-//! The artificial gaps: 24 discs with radii from 2 spacings to 6 % of the bounding-box
-//! diagonal (geometric steps) around seeded training points, plus 10 % of the points at
-//! random; the remaining points predict the removed ones with TIN and the coarse trend
-//! (re-conditioned, same hyperparameters). Everything is seeded: same input, same output.
+//! The artificial gaps: `GAP_ROUNDS` rounds of 10 % of the points at random plus
+//! `GAP_DISCS` discs and strips with radii from 2 spacings to 6 % of the set's bounding-box
+//! diagonal; the remaining points predict the removed ones with TIN and the coarse trend
+//! (re-conditioned, same hyperparameters). What is learned here is learned once per map
+//! ([`learn`]) and shared by its tiles ([`predict`]). Everything is seeded.
 
 use std::collections::BTreeMap;
 
@@ -326,13 +326,7 @@ impl CoarseField {
         block: f64,
     ) -> Result<Self, ModelError> {
         let plane = knot_plane(knots, z);
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in knots {
-            for k in 0..2 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
+        let (lo, hi) = kerrain_geom::bounds(knots);
         if knots.len() <= COARSE_KNOTS {
             return Ok(Self {
                 origin,
@@ -486,13 +480,7 @@ impl GapBins {
         let n = xy.len();
         let s = train.spacing;
         // The largest gap follows this set's own size (a window's, not the map's).
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in xy {
-            for k in 0..2 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
+        let (lo, hi) = kerrain_geom::bounds(xy);
         let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
         let (r0, r1) = (2.0 * s, (0.06 * extent).max(2.0 * s));
         for round in 0..GAP_ROUNDS {
