@@ -12,13 +12,16 @@
 //!    leave-one-out data fit and the kernel complexity. Repeat until no kernel moves by
 //!    more than `tolerance` (relative, Frobenius) or `max_iterations`.
 
+use std::sync::Arc;
+
 use faer::Par;
 use kerrain_geom::{GridIndex, Sym2, Xy};
 use serde::{Deserialize, Serialize};
 
 use crate::nonstationary::{KernelField, NonStationaryCov};
 use crate::posterior::Posterior;
-use crate::solver::SolverKind;
+use crate::solver::{Factorization, SolverKind};
+use crate::sparse::{SparseFactor, SparsePattern};
 use crate::stationary::{lml_from_factor, SeHyper};
 use crate::taper::Tapered;
 use crate::GpError;
@@ -145,22 +148,50 @@ pub struct Adapted {
     pub lml: f64,
 }
 
-/// The posterior of the non-stationary model with kernels `field`, optionally tapered.
-pub fn factorize_field(
-    xy: &[Xy],
-    field: &KernelField,
-    hyper: &SeHyper,
-    y: &[f64],
+/// Factorises the non-stationary model over fixed points for one kernel field after
+/// another: tapered when `taper_radius` is given, and with the sparse solver on one
+/// [`SparsePattern`] for all of them (the pattern depends on the points and the taper only).
+pub struct FieldSolver {
     solver: SolverKind,
     taper_radius: Option<f64>,
-    par: Par,
-) -> Result<Posterior, GpError> {
-    let cov = NonStationaryCov::new(xy, field, hyper.signal_var, hyper.noise_var);
-    let factor = match taper_radius {
-        Some(r) => solver.factorize(&Tapered::new(&cov, xy, r), par)?,
-        None => solver.factorize(&cov, par)?,
-    };
-    Ok(Posterior::new(factor, y))
+    pattern: Option<Arc<SparsePattern>>,
+}
+
+impl FieldSolver {
+    pub fn new(xy: &[Xy], solver: SolverKind, taper_radius: Option<f64>) -> Result<Self, GpError> {
+        let pattern = match (solver, taper_radius) {
+            (SolverKind::Sparse, Some(r)) => Some(Arc::new(SparsePattern::new(xy, r)?)),
+            _ => None,
+        };
+        Ok(Self {
+            solver,
+            taper_radius,
+            pattern,
+        })
+    }
+
+    /// The posterior with kernels `field` (one per point of `xy`, the points given to
+    /// [`FieldSolver::new`]).
+    pub fn factorize(
+        &self,
+        xy: &[Xy],
+        field: &KernelField,
+        hyper: &SeHyper,
+        y: &[f64],
+        par: Par,
+    ) -> Result<Posterior, GpError> {
+        let cov = NonStationaryCov::new(xy, field, hyper.signal_var, hyper.noise_var);
+        let factor: Box<dyn Factorization> = match (self.taper_radius, &self.pattern) {
+            (Some(r), Some(pattern)) => Box::new(SparseFactor::on_pattern(
+                &Tapered::new(&cov, xy, r),
+                pattern.clone(),
+                par,
+            )?),
+            (Some(r), None) => self.solver.factorize(&Tapered::new(&cov, xy, r), par)?,
+            (None, _) => self.solver.factorize(&cov, par)?,
+        };
+        Ok(Posterior::new(factor, y))
+    }
 }
 
 /// Least-squares plane gradients at every point of `index` (targets `y`). Where the
@@ -231,7 +262,7 @@ pub fn structure_tensor(
         if q > 9.0 {
             return;
         }
-        let w = (-0.5 * q).exp();
+        let w = crate::exp::exp(-0.5 * q);
         sum = sum.add(&Sym2::outer(grads[j]).scale(w));
         wsum += w;
     });
@@ -307,8 +338,8 @@ pub fn adapt_kernels(
             .max_std
             .min(10.0 * params.sigma_max)
             .max(params.sigma_max);
-    let factorize =
-        |field: &KernelField| factorize_field(xy, field, hyper, y, solver, taper_radius, par);
+    let field_solver = FieldSolver::new(xy, solver, taper_radius)?;
+    let factorize = |field: &KernelField| field_solver.factorize(xy, field, hyper, y, par);
     let mut posterior = factorize(&field)?;
     for _ in 0..params.max_iterations {
         let lml = lml_from_factor(posterior.factor(), y).0;

@@ -20,6 +20,7 @@
 
 pub mod adapt;
 mod error;
+pub mod exp;
 pub mod lowrank;
 pub mod nonstationary;
 pub mod optimize;
@@ -35,6 +36,6 @@ pub use lowrank::LowRankSparseFactor;
 pub use nonstationary::{KernelAveraging, KernelField, NonStationaryCov};
 pub use posterior::{Posterior, Prediction};
 pub use solver::{Covariance, DenseFactor, Factorization, SolverKind};
-pub use sparse::{FactorTimings, SparseFactor};
+pub use sparse::{FactorTimings, SparseFactor, SparsePattern};
 pub use stationary::{SeCov, SeHyper, StationaryFit, StationaryFitOptions};
 pub use taper::{wendland, Tapered};

@@ -34,7 +34,7 @@ pub fn ns_kernel(signal_var: f64, d: [f64; 2], si: &Sym2, qi: f64, sj: &Sym2, qj
     let det = s.det();
     // dᵀ S⁻¹ d without forming the inverse.
     let q = (s.c * d[0] * d[0] - 2.0 * s.b * d[0] * d[1] + s.a * d[1] * d[1]) / det;
-    signal_var * qi * qj / det.sqrt() * (-0.5 * q).exp()
+    signal_var * qi * qj / det.sqrt() * crate::exp::exp(-0.5 * q)
 }
 
 /// The non-stationary covariance over training points with their kernels.
@@ -135,7 +135,7 @@ impl<'a> KernelAveraging<'a> {
         }
         let inv2 = 1.0 / (self.std * self.std);
         self.index.for_each_within(q, 3.0 * self.std, |j, d2| {
-            let w = (-0.5 * d2 * inv2).exp();
+            let w = crate::exp::exp(-0.5 * d2 * inv2);
             sum = sum.add(&self.field.sigmas[j].scale(w));
             wsum += w;
         });

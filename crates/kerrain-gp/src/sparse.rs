@@ -11,7 +11,7 @@
 //! as much as the factorisation — `diag(K⁻¹)` and the LML gradient's trace term come
 //! without any dense inverse.
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -21,9 +21,9 @@ use faer::sparse::linalg::cholesky::{
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, Mat, MatMut, MatRef, Par, Side};
-use kerrain_geom::GridIndex;
+use kerrain_geom::{GridIndex, Xy};
 
 use crate::solver::{Covariance, Factorization};
 use crate::GpError;
@@ -36,15 +36,89 @@ pub struct FactorTimings {
     pub numeric: Duration,
 }
 
+/// Which pairs of points a compactly supported covariance couples (the lower triangle,
+/// column by column, rows sorted) and the symbolic Cholesky of that pattern: AMD
+/// ordering and supernodes. It depends only on the points and the support radius, so
+/// the adaptation iterations — same points, same taper, new kernels — share one (the AMD
+/// ordering alone was 8 % of a campus run, perf).
+pub struct SparsePattern {
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    radius: f64,
+    symbolic: SymbolicCholesky<usize>,
+    /// `fwd[p]` = original index of permuted position `p`.
+    fwd: Vec<usize>,
+    timings: FactorTimings,
+}
+
+impl SparsePattern {
+    /// The pairs of `xy` within `radius` of each other, and their symbolic factorisation.
+    pub fn new(xy: &[Xy], radius: f64) -> Result<Self, GpError> {
+        let n = xy.len();
+        let t0 = Instant::now();
+        let index = GridIndex::new(xy, radius);
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for (j, &xj) in xy.iter().enumerate() {
+            let first = row_idx.len();
+            index.for_each_within(xj, radius, |i, _| {
+                if i >= j {
+                    row_idx.push(i);
+                }
+            });
+            row_idx[first..].sort_unstable();
+            col_ptr.push(row_idx.len());
+        }
+        let assembly = t0.elapsed();
+        let t1 = Instant::now();
+        let structure = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        let symbolic =
+            factorize_symbolic_cholesky(structure, Side::Lower, SymmetricOrdering::Amd, params)
+                .map_err(|e| GpError::Learning(format!("symbolic factorisation failed: {e:?}")))?;
+        let fwd = match symbolic.perm() {
+            Some(p) => p.arrays().0.to_vec(),
+            None => (0..n).collect(),
+        };
+        Ok(Self {
+            col_ptr,
+            row_idx,
+            radius,
+            symbolic,
+            fwd,
+            timings: FactorTimings {
+                assembly,
+                symbolic: t1.elapsed(),
+                numeric: Duration::ZERO,
+            },
+        })
+    }
+
+    /// Points covered.
+    pub fn len(&self) -> usize {
+        self.fwd.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.fwd.is_empty()
+    }
+
+    /// Stored entries of the lower triangle, diagonal included.
+    pub fn nnz_lower(&self) -> usize {
+        self.row_idx.len()
+    }
+}
+
 /// Supernodal Cholesky factor of a sparse covariance.
 pub struct SparseFactor {
     timings: FactorTimings,
-    symbolic: SymbolicCholesky<usize>,
+    pattern: Arc<SparsePattern>,
     values: Vec<f64>,
-    /// `fwd[p]` = original index of permuted position `p`.
-    fwd: Vec<usize>,
     log_det: f64,
-    nnz_lower: usize,
     par: Par,
     inverse: OnceLock<Vec<f64>>,
 }
@@ -52,56 +126,55 @@ pub struct SparseFactor {
 impl SparseFactor {
     /// Assembles and factorises. `cov.support()` must give the compact support.
     pub fn new(cov: &dyn Covariance, par: Par) -> Result<Self, GpError> {
-        let (xy, radius) = cov.support().ok_or(GpError::InvalidParameter {
-            name: "solver",
-            reason: "the sparse solver needs a compactly supported (tapered) covariance".into(),
-        })?;
-        let n = cov.len();
-        let t0 = Instant::now();
-        let index = GridIndex::new(xy, radius);
-        let noise = cov.noise_var();
-        let mut triplets = Vec::new();
-        for (j, &xj) in xy.iter().enumerate() {
-            index.for_each_within(xj, radius, |i, _| {
-                if i > j {
-                    let v = cov.k(i, j);
-                    if v != 0.0 {
-                        triplets.push(Triplet::new(i, j, v));
-                    }
-                } else if i == j {
-                    triplets.push(Triplet::new(j, j, cov.k(j, j) + noise));
-                }
-            });
-        }
-        let nnz_lower = triplets.len();
-        let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets)
-            .map_err(|e| GpError::Learning(format!("sparse assembly failed: {e:?}")))?;
-        let assembly = t0.elapsed();
-        let mut f = Self::from_lower(a.as_ref(), nnz_lower, par)?;
-        f.timings.assembly = assembly;
+        let (xy, radius) = Self::support(cov)?;
+        let pattern = Arc::new(SparsePattern::new(xy, radius)?);
+        let mut f = Self::on_pattern(cov, pattern, par)?;
+        f.timings.assembly += f.pattern.timings.assembly;
+        f.timings.symbolic = f.pattern.timings.symbolic;
         Ok(f)
     }
 
-    pub fn timings(&self) -> FactorTimings {
-        self.timings
-    }
-
-    fn from_lower(
-        a: faer::sparse::SparseColMatRef<'_, usize, f64>,
-        nnz_lower: usize,
+    /// Assembles and factorises on the pattern of an earlier factor of a covariance with
+    /// the same points and support radius (checked), skipping the symbolic stage.
+    pub fn on_pattern(
+        cov: &dyn Covariance,
+        pattern: Arc<SparsePattern>,
         par: Par,
     ) -> Result<Self, GpError> {
-        let n = a.nrows();
+        let (_, radius) = Self::support(cov)?;
+        if cov.len() != pattern.len() || radius != pattern.radius {
+            return Err(GpError::InvalidParameter {
+                name: "solver",
+                reason: format!(
+                    "a sparse pattern of {} points within {} m cannot hold {} points within {} m",
+                    pattern.len(),
+                    pattern.radius,
+                    cov.len(),
+                    radius
+                ),
+            });
+        }
+        let n = cov.len();
         let t0 = Instant::now();
-        let params = CholeskySymbolicParams {
-            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-            ..Default::default()
-        };
-        let symbolic =
-            factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
-                .map_err(|e| GpError::Learning(format!("symbolic factorisation failed: {e:?}")))?;
-        let symbolic_time = t0.elapsed();
+        let noise = cov.noise_var();
+        // Explicit zeros stay: the pattern is the geometry's, whatever the kernels.
+        let mut a_values = Vec::with_capacity(pattern.nnz_lower());
+        for j in 0..n {
+            for &i in &pattern.row_idx[pattern.col_ptr[j]..pattern.col_ptr[j + 1]] {
+                a_values.push(if i == j {
+                    cov.k(j, j) + noise
+                } else {
+                    cov.k(i, j)
+                });
+            }
+        }
+        let a = SparseColMatRef::new(
+            SymbolicSparseColMatRef::new_checked(n, n, &pattern.col_ptr, None, &pattern.row_idx),
+            &a_values,
+        );
+        let assembly = t0.elapsed();
         let t1 = Instant::now();
+        let symbolic = &pattern.symbolic;
         let mut values = vec![0.0; symbolic.len_val()];
         let mut mem =
             MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
@@ -117,21 +190,15 @@ impl SparseFactor {
             )
             .map_err(|e| GpError::from_llt(e, n))?;
         let numeric = t1.elapsed();
-        let fwd = match symbolic.perm() {
-            Some(p) => p.arrays().0.to_vec(),
-            None => (0..n).collect(),
-        };
         let mut this = Self {
             timings: FactorTimings {
-                assembly: Duration::ZERO,
-                symbolic: symbolic_time,
+                assembly,
+                symbolic: Duration::ZERO,
                 numeric,
             },
-            symbolic,
+            pattern,
             values,
-            fwd,
             log_det: 0.0,
-            nnz_lower,
             par,
             inverse: OnceLock::new(),
         };
@@ -143,6 +210,22 @@ impl SparseFactor {
         });
         this.log_det = log_det;
         Ok(this)
+    }
+
+    fn support(cov: &dyn Covariance) -> Result<(&[Xy], f64), GpError> {
+        cov.support().ok_or(GpError::InvalidParameter {
+            name: "solver",
+            reason: "the sparse solver needs a compactly supported (tapered) covariance".into(),
+        })
+    }
+
+    /// The pattern this factor was computed on, for [`SparseFactor::on_pattern`].
+    pub fn pattern(&self) -> &Arc<SparsePattern> {
+        &self.pattern
+    }
+
+    pub fn timings(&self) -> FactorTimings {
+        self.timings
     }
 
     /// Computes the selected inverse now (it is otherwise computed on first use).
@@ -158,7 +241,7 @@ impl SparseFactor {
     fn supernodal(
         &self,
     ) -> &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize> {
-        match self.symbolic.raw() {
+        match self.pattern.symbolic.raw() {
             SymbolicCholeskyRaw::Supernodal(s) => s,
             SymbolicCholeskyRaw::Simplicial(_) => {
                 unreachable!("supernodal factorisation was forced")
@@ -196,7 +279,7 @@ impl SparseFactor {
             let end = sym.supernode_end();
             let ptr = sym.col_ptr_for_val();
             let ns = sym.n_supernodes();
-            let n = self.fwd.len();
+            let n = self.pattern.fwd.len();
             let mut owner = vec![0usize; n];
             for s in 0..ns {
                 owner[begin[s]..end[s]].fill(s);
@@ -262,8 +345,12 @@ impl SparseFactor {
 
     fn solve_mat(&self, rhs: MatMut<'_, f64>) {
         let ncols = rhs.ncols();
-        let mut mem = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(ncols, self.par));
-        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+        let mut mem = MemBuffer::new(
+            self.pattern
+                .symbolic
+                .solve_in_place_scratch::<f64>(ncols, self.par),
+        );
+        LltRef::new(&self.pattern.symbolic, &self.values).solve_in_place_with_conj(
             Conj::No,
             rhs,
             self.par,
@@ -274,7 +361,7 @@ impl SparseFactor {
 
 impl Factorization for SparseFactor {
     fn len(&self) -> usize {
-        self.fwd.len()
+        self.pattern.fwd.len()
     }
 
     fn log_det(&self) -> f64 {
@@ -282,7 +369,7 @@ impl Factorization for SparseFactor {
     }
 
     fn nnz_lower(&self) -> usize {
-        self.nnz_lower
+        self.pattern.nnz_lower()
     }
 
     fn solve_in_place(&self, rhs: &mut [f64]) {
@@ -298,7 +385,7 @@ impl Factorization for SparseFactor {
         self.for_each_supernode(|s, start, ncols, pattern, _| {
             let nrows = ncols + pattern.len();
             for c in 0..ncols {
-                d[self.fwd[start + c]] = z[ptr[s] + c * nrows + c];
+                d[self.pattern.fwd[start + c]] = z[ptr[s] + c * nrows + c];
             }
         });
         d
@@ -310,12 +397,12 @@ impl Factorization for SparseFactor {
         self.for_each_supernode(|s, start, ncols, pattern, _| {
             let nrows = ncols + pattern.len();
             for c in 0..ncols {
-                let j = self.fwd[start + c];
+                let j = self.pattern.fwd[start + c];
                 for r in c..ncols {
-                    f(self.fwd[start + r], j, z[ptr[s] + c * nrows + r]);
+                    f(self.pattern.fwd[start + r], j, z[ptr[s] + c * nrows + r]);
                 }
                 for (r, &i) in pattern.iter().enumerate() {
-                    f(self.fwd[i], j, z[ptr[s] + c * nrows + ncols + r]);
+                    f(self.pattern.fwd[i], j, z[ptr[s] + c * nrows + ncols + r]);
                 }
             }
         });
@@ -426,6 +513,37 @@ mod tests {
                 ) < 1e-8
             );
         }
+    }
+
+    /// The adaptation's shortcut: new kernels on the points of an earlier factor give the
+    /// factor a fresh symbolic stage would; other points or radii are refused.
+    #[test]
+    fn a_reused_pattern_gives_the_fresh_factor() {
+        let xy = jittered_grid(20, 3);
+        let n = xy.len();
+        let first = KernelField::uniform(n, Sym2::diag(0.02, 0.02));
+        let second = KernelField {
+            sigmas: (0..n)
+                .map(|i| Sym2::from_axes(i as f64 * 0.1, 0.03, 0.005 + 0.001 * (i % 7) as f64))
+                .collect(),
+        };
+        let radius = 0.4;
+        let ns1 = NonStationaryCov::new(&xy, &first, 1.0, 0.01);
+        let earlier = SparseFactor::new(&Tapered::new(&ns1, &xy, radius), Par::Seq).unwrap();
+        let ns2 = NonStationaryCov::new(&xy, &second, 1.0, 0.01);
+        let cov = Tapered::new(&ns2, &xy, radius);
+        let fresh = SparseFactor::new(&cov, Par::Seq).unwrap();
+        let reused = SparseFactor::on_pattern(&cov, earlier.pattern().clone(), Par::Seq).unwrap();
+        assert!(rel(fresh.log_det(), reused.log_det()) < 1e-12);
+        let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.3).cos()).collect();
+        let (mut xf, mut xr) = (b.clone(), b);
+        fresh.solve_in_place(&mut xf);
+        reused.solve_in_place(&mut xr);
+        for (f, r) in xf.iter().zip(&xr) {
+            assert!((f - r).abs() < 1e-10 * f.abs().max(1.0));
+        }
+        let wider = Tapered::new(&ns2, &xy, 0.5);
+        assert!(SparseFactor::on_pattern(&wider, earlier.pattern().clone(), Par::Seq).is_err());
     }
 
     #[test]

@@ -33,7 +33,7 @@ impl SeHyper {
 
     pub fn k(&self, d: [f64; 2]) -> f64 {
         let [l1, l2] = self.length_scales;
-        self.signal_var * (-0.5 * ((d[0] / l1).powi(2) + (d[1] / l2).powi(2))).exp()
+        self.signal_var * crate::exp::exp(-0.5 * ((d[0] / l1).powi(2) + (d[1] / l2).powi(2)))
     }
 
     fn validate(&self) -> Result<(), GpError> {

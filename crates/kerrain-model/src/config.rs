@@ -38,6 +38,10 @@ pub struct TwoScaleConfig {
     /// `[sigma_min, sigma_max]` (the paper's methods start unclamped; see
     /// `kerrain_gp::adapt::AdaptationParams::bounded_start`).
     pub bounded_start: bool,
+    /// The fine GP's adaptation iterations (the paper's methods: `adaptation.max_iterations`).
+    /// 2: on the campus at 1/10 and the six real splits 2 and 5 give the same MSE to 3
+    /// digits (docs/MODEL.md), and each iteration is a factorisation of every tile.
+    pub iterations: usize,
 }
 
 impl Default for TwoScaleConfig {
@@ -47,6 +51,7 @@ impl Default for TwoScaleConfig {
             fine: crate::Method::BoundedLinear,
             gap_variance: true,
             bounded_start: true,
+            iterations: 2,
         }
     }
 }
@@ -271,6 +276,9 @@ impl ModelConfig {
         }
         if a.max_iterations == 0 {
             return err("adaptation.max_iterations", "must be at least 1".into());
+        }
+        if self.two_scale.iterations == 0 {
+            return err("two_scale.iterations", "must be at least 1".into());
         }
         if a.tolerance.is_nan() || a.tolerance < 0.0 {
             return err(

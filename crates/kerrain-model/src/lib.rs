@@ -14,14 +14,14 @@ mod two_scale;
 
 pub use config::{
     AdaptationConfig, ConfigError, LearningSample, ModelConfig, PredictionConfig, SolverChoice,
-    SolverConfig, StationaryConfig, VarianceMode,
+    SolverConfig, StationaryConfig, TwoScaleConfig, VarianceMode,
 };
 pub use kerrain_gp::{AdaptationTrace, KernelField, SeHyper, StationaryFit};
 pub use method::Method;
 
 use faer::Par;
 use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
-use kerrain_gp::adapt::{adapt_kernels, factorize_field, AdaptationParams};
+use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, FieldSolver};
 use kerrain_gp::nonstationary::KernelAveraging;
 use kerrain_gp::posterior::CompactPredictor;
 use kerrain_gp::stationary::{
@@ -420,7 +420,7 @@ impl<'t> FittedGp<'t> {
         progress: &dyn Progress,
     ) -> Result<Self, ModelError> {
         let t = &cfg.two_scale;
-        Self::fit_started(train, fit, t.fine, t.bounded_start, cfg, progress)
+        Self::fit_started(train, fit, t.fine, Some(t), cfg, progress)
     }
 
     /// Adapts the kernels from the stationary `fit` when `method` has an adaptation rule
@@ -432,14 +432,16 @@ impl<'t> FittedGp<'t> {
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
     ) -> Result<Self, ModelError> {
-        Self::fit_started(train, fit, method, false, cfg, progress)
+        Self::fit_started(train, fit, method, None, cfg, progress)
     }
 
+    /// `fine`: the default model's settings for its fine GP (start and iterations), or
+    /// `None` for a paper method as the paper runs it.
     fn fit_started(
         train: &'t TrainingSet,
         fit: &StationaryFit,
         method: Method,
-        bounded_start: bool,
+        fine: Option<&TwoScaleConfig>,
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
     ) -> Result<Self, ModelError> {
@@ -462,7 +464,13 @@ impl<'t> FittedGp<'t> {
         let (field, posterior, trace) = match method.adaptation_rule() {
             None => {
                 let field = KernelField::uniform(xy.len(), hyper.sigma());
-                let posterior = factorize_field(xy, &field, &hyper, &y, solver, taper, Par::Seq)?;
+                let posterior = FieldSolver::new(xy, solver, taper)?.factorize(
+                    xy,
+                    &field,
+                    &hyper,
+                    &y,
+                    Par::Seq,
+                )?;
                 (field, posterior, None)
             }
             Some(rule) => {
@@ -472,13 +480,13 @@ impl<'t> FittedGp<'t> {
                         .sigma_min
                         .unwrap_or(AdaptationConfig::SIGMA_MIN_SPACINGS * s),
                     sigma_max,
-                    max_iterations: a.max_iterations,
+                    max_iterations: fine.map_or(a.max_iterations, |t| t.iterations),
                     tolerance: a.tolerance,
                     gradient_radius: a.gradient_window * s,
                     learning_rate: a.learning_rate,
                     min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
                     max_std: train.extent.max(s),
-                    bounded_start,
+                    bounded_start: fine.is_some_and(|t| t.bounded_start),
                 };
                 let adapted = adapt_kernels(
                     index,

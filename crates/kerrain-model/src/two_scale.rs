@@ -44,6 +44,8 @@ const GAP_DISCS: usize = 16;
 const GAP_ROUNDS: usize = 4;
 const GAP_SEED: u64 = 0x6761_7073;
 const MAX_WEIGHT: f64 = 0.5;
+/// Fraction of a distance bin's artificial-gap errors within 2 predicted standard deviations.
+const COVERED: f64 = 0.95;
 /// The gap blend is calibrated on all training points up to this many (where the fine GP
 /// fitted on all of them is reused for prediction), else on `CALIBRATION_WINDOWS` windows of
 /// the `CALIBRATION_WINDOW_POINTS` points nearest to seeded centres: the fine GP's factor is
@@ -614,6 +616,21 @@ impl GapBlend {
                 } else {
                     0.0
                 };
+            }
+            // Least squares matches the mean squared error, but gap errors are a mixture
+            // of small and large ones, and at the right mean 2-sigma intervals covered only
+            // 0.88 of autzen's test gaps: `a` and `b` are scaled so that 2 standard
+            // deviations cover `COVERED` of this bin's gap errors.
+            let mut spread: Vec<f64> = pairs
+                .iter()
+                .filter(|p| a + b * p.1 > 0.0)
+                .map(|p| p.0 / (a + b * p.1))
+                .collect();
+            if !spread.is_empty() {
+                spread.sort_by(f64::total_cmp);
+                let q = spread[((COVERED * spread.len() as f64) as usize).min(spread.len() - 1)];
+                a *= q / 4.0;
+                b *= q / 4.0;
             }
             let mut ds: Vec<f64> = bin.iter().map(|g| g.distance).collect();
             ds.sort_by(f64::total_cmp);
