@@ -7,9 +7,10 @@
 //! (truncation below 1e-17 relative) and `2^k` from the exponent bits.
 
 const LOG2_E: f64 = std::f64::consts::LOG2_E;
-/// `ln 2` split in two so that `k * LN2_HI` is exact for the `k` in range.
-const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
-const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+/// `ln 2` split in two (fdlibm's): `LN2_HI` has 21 trailing zero bits, so `k * LN2_HI`
+/// is exact for the `k` in range.
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 /// Adding and subtracting `1.5 * 2^52` rounds to the nearest integer.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
@@ -17,8 +18,11 @@ const ROUND: f64 = 6_755_399_441_055_744.0;
 /// kernel values that small are below any noise variance.
 #[inline]
 pub fn exp(x: f64) -> f64 {
-    if !(x >= -708.0) {
-        return if x.is_nan() { x } else { 0.0 };
+    if x.is_nan() {
+        return x;
+    }
+    if x < -708.0 {
+        return 0.0;
     }
     if x > 709.0 {
         return f64::INFINITY;
