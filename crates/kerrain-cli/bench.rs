@@ -24,7 +24,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     let md = bench::markdown(&rows, &opts, &command);
     print!("{md}");
     if let Some(out) = &a.out {
-        write_atomic(out, |w: &mut dyn Write| w.write_all(md.as_bytes()))?;
+        write_atomic(out, |w| w.write_all(md.as_bytes()))?;
     }
     Ok(())
 }

@@ -45,9 +45,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             p.push(ext);
             std::path::PathBuf::from(p)
         };
-        write_atomic(&with(".md"), |w: &mut dyn Write| w.write_all(md.as_bytes()))?;
+        write_atomic(&with(".md"), |w| w.write_all(md.as_bytes()))?;
         let json = serde_json::json!({ "command": command, "train": a.train, "test": a.test, "methods": rows });
-        write_atomic(&with(".json"), |w: &mut dyn Write| {
+        write_atomic(&with(".json"), |w| {
             serde_json::to_writer_pretty(&mut *w, &json)?;
             writeln!(w)
         })?;

@@ -33,11 +33,11 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
     let summary = paper_fig3::summarize(&rows);
     std::fs::create_dir_all(&a.out_dir)?;
     let md = paper_fig3::markdown(&summary, &command);
-    write_atomic(&a.out_dir.join("paper-fig3.md"), |w: &mut dyn Write| {
+    write_atomic(&a.out_dir.join("paper-fig3.md"), |w| {
         w.write_all(md.as_bytes())
     })?;
     let csv = paper_fig3::csv(&rows);
-    write_atomic(&a.out_dir.join("paper-fig3.csv"), |w: &mut dyn Write| {
+    write_atomic(&a.out_dir.join("paper-fig3.csv"), |w| {
         w.write_all(csv.as_bytes())
     })?;
     eprintln!(

@@ -18,7 +18,7 @@ pub fn run(a: &FigureArgs) -> Result<()> {
         ("adaptive-parts", None) => bail!("adaptive-parts needs --train FILE"),
         (name, _) => bail!("unknown figure '{name}' (expected: paper-kernels, adaptive-parts)"),
     };
-    write_atomic(&a.out, |w: &mut dyn Write| w.write_all(&png))?;
+    write_atomic(&a.out, |w| w.write_all(&png))?;
     eprintln!("wrote {}", a.out.display());
     Ok(())
 }

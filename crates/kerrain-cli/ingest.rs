@@ -1,5 +1,6 @@
 //! `kerrain info` and `kerrain reduce`: the readers and the multi-level surface filter.
 
+use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 

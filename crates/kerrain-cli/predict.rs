@@ -36,7 +36,7 @@ pub fn run(a: &PredictArgs) -> Result<()> {
     } else {
         0.0
     };
-    write_atomic(&a.out, |w: &mut dyn Write| {
+    write_atomic(&a.out, |w| {
         writeln!(
             w,
             "# kerrain predict --method {}: {} training points, median spacing {}",

@@ -8,6 +8,7 @@
 //! so the thread count does not change a byte.
 
 use std::io::IsTerminal;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -564,21 +565,15 @@ pub fn run(a: &RunArgs) -> Result<()> {
         n,
         p.tiling.buffer
     );
-    let cached: Vec<Option<TileResult>> = p
+    // Which tiles are done decides whether the global stage runs; their results are
+    // loaded again when their row comes, so only one group of rows is held at a time.
+    let done: Vec<bool> = p
         .tiling
         .tiles
         .iter()
-        .map(|tile| {
-            let cells = tile.window_grid(&p.grid).len();
-            load_checkpoint(
-                &checkpoint_path(out_dir, tile.id),
-                tile.id,
-                p.fingerprint,
-                cells,
-            )
-        })
+        .map(|tile| load_tile(&p, tile).is_some())
         .collect();
-    let reused = cached.iter().filter(|c| c.is_some()).count();
+    let reused = done.iter().filter(|d| **d).count();
     let learn_start = Instant::now();
     let global = if reused < n {
         Some(learn_global(&p)?)
@@ -586,92 +581,72 @@ pub fn run(a: &RunArgs) -> Result<()> {
         None
     };
     let learn_s = learn_start.elapsed().as_secs_f64();
-    let predict_start = Instant::now();
-    let progress = TileProgress::new(n, reused);
-    let results: Vec<TileResult> = pool.install(|| {
-        p.tiling
-            .tiles
-            .par_iter()
-            .zip(cached)
-            .map(|(tile, cached)| -> Result<TileResult> {
-                let result = match cached {
-                    Some(t) => t,
-                    None => {
-                        let global = global.as_ref().expect("learned when a tile is missing");
-                        let t = compute_tile(&p, global, tile)?;
-                        let path = checkpoint_path(out_dir, tile.id);
-                        kerrain_io::write_atomic(&path, |w| w.write_all(&encode_checkpoint(&t)))?;
-                        t
-                    }
-                };
-                progress.tile_done(tile.id, result.points as usize);
-                Ok(result)
-            })
-            .collect::<Result<Vec<_>>>()
-    })?;
-    progress.finish();
-    let predict_s = predict_start.elapsed().as_secs_f64();
-    let stitch_start = Instant::now();
-    let mut stitcher = Stitcher::new(p.grid, p.tiling.overlap);
-    for (tile, r) in p.tiling.tiles.iter().zip(&results) {
-        stitcher.add(tile, &r.mean, &r.var);
-    }
-    let disagreement = stitcher.disagreement();
-    let nodata = p.loaded.job.output.nodata;
-    let cells = stitcher.finish();
-    let (mut elevation, mut variance) = (
-        Vec::with_capacity(cells.len()),
-        Vec::with_capacity(cells.len()),
-    );
-    for c in &cells {
-        let (m, v) = c.map_or((nodata, nodata), |(m, v)| {
-            (m as f32, if v.is_nan() { nodata } else { v as f32 })
-        });
-        elevation.push(m);
-        variance.push(v);
-    }
-    let stitch_s = stitch_start.elapsed().as_secs_f64();
-    let write_start = Instant::now();
-    geotiff::write(
-        &out_dir.join("elevation.tif"),
-        &p.grid,
-        &elevation,
-        p.loaded.crs,
-        nodata,
-    )?;
-    geotiff::write(
-        &out_dir.join("variance.tif"),
-        &p.grid,
-        &variance,
-        p.loaded.crs,
-        nodata,
-    )?;
-    write_previews(out_dir, &p.grid, &cells)?;
-    let write_s = write_start.elapsed().as_secs_f64();
-    let valid = cells.iter().filter(|c| c.is_some()).count();
     let test = match &p.loaded.job.check.test {
-        None => serde_json::Value::Null,
+        None => None,
         Some(t) => {
             let path = p.loaded.path.parent().unwrap_or(Path::new(".")).join(t);
             let pts = kerrain_io::xyz::read_points(&path)?;
-            let g = &p.grid;
-            let (mut n, mut sum) = (0usize, 0.0);
-            for q in &pts {
-                let col = ((q[0] - g.left) / g.resolution).floor();
-                let row = ((g.top - q[1]) / g.resolution).floor();
-                if col < 0.0 || row < 0.0 || col >= g.cols as f64 || row >= g.rows as f64 {
-                    continue;
-                }
-                if let Some((m, _)) = cells[row as usize * g.cols + col as usize] {
-                    // The raster stores f32: score what a reader of the file gets.
-                    sum += (m as f32 as f64 - q[2]).powi(2);
-                    n += 1;
-                }
-            }
-            serde_json::json!({"file": path.display().to_string(), "points": pts.len(),
-                               "scored": n, "mse": if n > 0 { sum / n as f64 } else { f64::NAN }})
+            Some(TestScore::new(path, &pts, &p.grid))
         }
     };
+    let mut output = RasterOutput::create(&p, test)?;
+    let (mut predict_s, mut stitch_s) = (0.0, 0.0);
+    let progress = TileProgress::new(n, reused);
+    let mut stitcher = Stitcher::new(p.grid, p.tiling.overlap);
+    let rows: Vec<&[Tile]> = p.tiling.rows().collect();
+    // Groups of whole tile rows with enough tiles to keep every thread busy.
+    let mut first = 0;
+    while first < rows.len() {
+        let mut last = first + 1;
+        while last < rows.len()
+            && rows[first..last].iter().map(|r| r.len()).sum::<usize>() < 8 * threads
+        {
+            last += 1;
+        }
+        let group: Vec<&Tile> = rows[first..last].iter().flat_map(|r| r.iter()).collect();
+        let predict_start = Instant::now();
+        let results: Vec<TileResult> = pool.install(|| {
+            group
+                .par_iter()
+                .map(|&tile| -> Result<TileResult> {
+                    let result = match load_tile(&p, tile) {
+                        Some(t) => t,
+                        None => {
+                            let Some(global) = global.as_ref() else {
+                                bail!(
+                                    "tile {}: its checkpoint was valid when the run started and is not now",
+                                    tile.id
+                                );
+                            };
+                            let t = compute_tile(&p, global, tile)?;
+                            let path = checkpoint_path(out_dir, tile.id);
+                            kerrain_io::write_atomic(&path, |w| {
+                                w.write_all(&encode_checkpoint(&t))
+                            })?;
+                            t
+                        }
+                    };
+                    progress.tile_done(tile.id, result.points as usize);
+                    Ok(result)
+                })
+                .collect::<Result<Vec<_>>>()
+        })?;
+        predict_s += predict_start.elapsed().as_secs_f64();
+        let stitch_start = Instant::now();
+        for (tile, r) in group.iter().zip(&results) {
+            stitcher.add(tile, &r.mean, &r.var);
+        }
+        // Rows above the next group's windows are final.
+        let end = rows.get(last).map_or(p.grid.rows, |r| r[0].window[0]);
+        output.push(&stitcher.take_rows(end))?;
+        stitch_s += stitch_start.elapsed().as_secs_f64();
+        first = last;
+    }
+    progress.finish();
+    let disagreement = stitcher.disagreement();
+    let write_start = Instant::now();
+    let written = output.finish(out_dir, &p.grid)?;
+    let write_s = write_start.elapsed().as_secs_f64();
     let report = serde_json::json!({
         "job": p.loaded.path.display().to_string(),
         "input": p.loaded.input.display().to_string(),
@@ -680,8 +655,8 @@ pub fn run(a: &RunArgs) -> Result<()> {
         "points_reduced": p.points.len(),
         "grid": {"cols": p.grid.cols, "rows": p.grid.rows, "resolution": p.grid.resolution,
                  "extent": p.grid.extent(), "crs": p.loaded.job.output.crs},
-        "cells_with_value": valid,
-        "cells_nodata": cells.len() - valid,
+        "cells_with_value": written.valid,
+        "cells_nodata": p.grid.len() - written.valid,
         "tiles": n,
         "tiles_reused": reused,
         "support_radius_m": p.support,
@@ -689,7 +664,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         "overlap_cells": p.tiling.overlap,
         "max_overlap_disagreement_m": disagreement,
         "method": p.loaded.method.name(),
-        "test": test,
+        "test": written.test,
         "peak_rss_mb": peak_rss_mb(),
         "seconds": {"ingest": p.ingest_s, "learn": learn_s, "predict": predict_s, "stitch": stitch_s,
                     "write": write_s, "total": total.elapsed().as_secs_f64()},
@@ -701,12 +676,170 @@ pub fn run(a: &RunArgs) -> Result<()> {
     eprintln!(
         "kerrain: run: wrote {} ({} of {} cells with a value; {} tiles reused; max overlap disagreement {:.4} m)",
         out_dir.display(),
-        valid,
-        cells.len(),
+        written.valid,
+        p.grid.len(),
         reused,
         disagreement
     );
     Ok(())
+}
+
+/// The tile's checkpoint, if it is complete and belongs to this job.
+fn load_tile(p: &Plan, tile: &Tile) -> Option<TileResult> {
+    let cells = tile.window_grid(&p.grid).len();
+    let path = checkpoint_path(&p.loaded.out_dir, tile.id);
+    load_checkpoint(&path, tile.id, p.fingerprint, cells)
+}
+
+/// Largest side of the preview PNGs (pixels): larger rasters are previewed every k-th cell.
+const PREVIEW_MAX: usize = 2048;
+
+/// Where finished rows go: both GeoTIFFs (streamed), the previews (every `step`-th cell),
+/// the count of valued cells and the held-out score.
+struct RasterOutput {
+    elevation: geotiff::GeoTiffWriter,
+    variance: geotiff::GeoTiffWriter,
+    nodata: f32,
+    cols: usize,
+    rows_done: usize,
+    valid: usize,
+    step: usize,
+    preview_z: Vec<f64>,
+    preview_sd: Vec<f64>,
+    test: Option<TestScore>,
+}
+
+struct Written {
+    valid: usize,
+    test: serde_json::Value,
+}
+
+impl RasterOutput {
+    fn create(p: &Plan, test: Option<TestScore>) -> Result<Self> {
+        let (dir, grid, crs) = (&p.loaded.out_dir, &p.grid, p.loaded.crs);
+        let nodata = p.loaded.job.output.nodata;
+        Ok(Self {
+            elevation: geotiff::GeoTiffWriter::create(
+                &dir.join("elevation.tif"),
+                grid,
+                crs,
+                nodata,
+            )?,
+            variance: geotiff::GeoTiffWriter::create(&dir.join("variance.tif"), grid, crs, nodata)?,
+            nodata,
+            cols: grid.cols,
+            rows_done: 0,
+            valid: 0,
+            step: grid.cols.max(grid.rows).div_ceil(PREVIEW_MAX),
+            preview_z: Vec::new(),
+            preview_sd: Vec::new(),
+            test,
+        })
+    }
+
+    /// The next rows of the stitched raster.
+    fn push(&mut self, cells: &[Option<(f64, f64)>]) -> Result<()> {
+        let nodata = self.nodata;
+        let (mut elevation, mut variance) = (
+            Vec::with_capacity(cells.len()),
+            Vec::with_capacity(cells.len()),
+        );
+        for c in cells {
+            let (m, v) = c.map_or((nodata, nodata), |(m, v)| {
+                (m as f32, if v.is_nan() { nodata } else { v as f32 })
+            });
+            elevation.push(m);
+            variance.push(v);
+        }
+        self.elevation.push_rows(&elevation)?;
+        self.variance.push_rows(&variance)?;
+        self.valid += cells.iter().filter(|c| c.is_some()).count();
+        for (k, row) in cells.chunks(self.cols).enumerate() {
+            let r = self.rows_done + k;
+            if let Some(t) = &mut self.test {
+                t.score_row(r, row);
+            }
+            if r % self.step == 0 {
+                for c in row.iter().step_by(self.step) {
+                    self.preview_z.push(c.map_or(f64::NAN, |v| v.0));
+                    self.preview_sd.push(c.map_or(f64::NAN, |v| v.1.sqrt()));
+                }
+            }
+        }
+        self.rows_done += cells.len() / self.cols;
+        Ok(())
+    }
+
+    fn finish(self, dir: &Path, grid: &RasterGrid) -> Result<Written> {
+        self.elevation.finish()?;
+        self.variance.finish()?;
+        let cols = grid.cols.div_ceil(self.step);
+        let rows = grid.rows.div_ceil(self.step);
+        write_previews(
+            dir,
+            cols,
+            rows,
+            grid.resolution * self.step as f64,
+            &self.preview_z,
+            &self.preview_sd,
+        )?;
+        Ok(Written {
+            valid: self.valid,
+            test: self.test.map_or(serde_json::Value::Null, TestScore::report),
+        })
+    }
+}
+
+/// The held-out points of `check.test`, scored against the raster row by row as written.
+struct TestScore {
+    path: PathBuf,
+    points: usize,
+    /// `(row, col, z)` of the points inside the grid, by row.
+    cells: Vec<(usize, usize, f64)>,
+    next: usize,
+    scored: usize,
+    sum: f64,
+}
+
+impl TestScore {
+    fn new(path: PathBuf, pts: &[[f64; 3]], g: &RasterGrid) -> Self {
+        let mut cells: Vec<(usize, usize, f64)> = pts
+            .iter()
+            .filter_map(|q| {
+                let col = ((q[0] - g.left) / g.resolution).floor();
+                let row = ((g.top - q[1]) / g.resolution).floor();
+                let inside = col >= 0.0 && row >= 0.0 && col < g.cols as f64 && row < g.rows as f64;
+                inside.then_some((row as usize, col as usize, q[2]))
+            })
+            .collect();
+        // Stable: points of one row keep their file order, so the sum is reproducible.
+        cells.sort_by_key(|c| c.0);
+        Self {
+            path,
+            points: pts.len(),
+            cells,
+            next: 0,
+            scored: 0,
+            sum: 0.0,
+        }
+    }
+
+    fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
+        while let Some(&(_, pc, z)) = self.cells.get(self.next).filter(|c| c.0 == r) {
+            if let Some((m, _)) = row[pc] {
+                // The raster stores f32: score what a reader of the file gets.
+                self.sum += (m as f32 as f64 - z).powi(2);
+                self.scored += 1;
+            }
+            self.next += 1;
+        }
+    }
+
+    fn report(self) -> serde_json::Value {
+        let n = self.scored;
+        serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
+                           "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN }})
+    }
 }
 
 /// The process's peak resident memory (MB) from `/proc/self/status` (`VmHWM`); `null`
@@ -719,35 +852,36 @@ fn peak_rss_mb() -> Option<f64> {
 }
 
 /// `elevation.png` (hillshade) and `variance.png` (standard deviation, colour-mapped from 0
-/// to its 99th percentile); NoData light grey.
-fn write_previews(dir: &Path, grid: &RasterGrid, cells: &[Option<(f64, f64)>]) -> Result<()> {
-    let z: Vec<f64> = cells.iter().map(|c| c.map_or(f64::NAN, |v| v.0)).collect();
-    let shade = kerrain_plot::hillshade(&z, grid.cols, grid.rows, grid.resolution);
+/// to its 99th percentile) of a `cols x rows` preview grid (row 0 north) with cells of
+/// `resolution` m; NoData light grey.
+fn write_previews(
+    dir: &Path,
+    cols: usize,
+    rows: usize,
+    resolution: f64,
+    z: &[f64],
+    sd: &[f64],
+) -> Result<()> {
+    let shade = kerrain_plot::hillshade(z, cols, rows, resolution);
     kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade.to_png()))?;
     // grid_panel draws row 0 at the bottom; the raster's row 0 is north.
-    let sd: Vec<f64> = (0..grid.rows)
-        .rev()
-        .flat_map(|r| (0..grid.cols).map(move |c| (r, c)))
-        .map(|(r, c)| cells[r * grid.cols + c].map_or(f64::NAN, |v| v.1.sqrt()))
-        .collect();
+    let flipped: Vec<f64> = sd.chunks(cols).rev().flatten().copied().collect();
     let mut sorted: Vec<f64> = sd.iter().copied().filter(|v| v.is_finite()).collect();
     sorted.sort_by(f64::total_cmp);
     let hi = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
-    let panel = kerrain_plot::grid_panel(&sd, grid.cols, grid.rows, 1, 0.0, hi);
+    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi);
     kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel.to_png()))?;
     Ok(())
 }
 
 pub fn status(a: &StatusArgs) -> Result<()> {
     let p = plan(&a.job, a.out.as_deref())?;
-    let mut done = 0;
-    for tile in &p.tiling.tiles {
-        let cells = tile.window_grid(&p.grid).len();
-        let path = checkpoint_path(&p.loaded.out_dir, tile.id);
-        if load_checkpoint(&path, tile.id, p.fingerprint, cells).is_some() {
-            done += 1;
-        }
-    }
+    let done = p
+        .tiling
+        .tiles
+        .iter()
+        .filter(|t| load_tile(&p, t).is_some())
+        .count();
     println!(
         "{}: {done} of {} tiles done, {} pending",
         a.job.display(),

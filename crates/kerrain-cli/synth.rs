@@ -20,14 +20,14 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         "# kerrain synth paper --noise {} --removed {} --seed {}\n",
         noise, a.removed, a.seed
     );
-    write_atomic(&a.out.join("train.xyz"), |w: &mut dyn Write| {
+    write_atomic(&a.out.join("train.xyz"), |w| {
         writeln!(w, "{header}# columns: x y z (noisy)")?;
         for p in &s.train {
             writeln!(w, "{} {} {}", p[0], p[1], p[2])?;
         }
         Ok(())
     })?;
-    write_atomic(&a.out.join("grid.xyz"), |w: &mut dyn Write| {
+    write_atomic(&a.out.join("grid.xyz"), |w| {
         writeln!(
             w,
             "{header}# columns: x y z (noise-free truth), all 441 cells"
@@ -37,7 +37,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         }
         Ok(())
     })?;
-    write_atomic(&a.out.join("removed.txt"), |w: &mut dyn Write| {
+    write_atomic(&a.out.join("removed.txt"), |w| {
         writeln!(
             w,
             "{header}# grid indices (row-major, 0-based) of the removed cells"
@@ -53,7 +53,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
 fn surface(a: &SynthArgs) -> Result<()> {
     let pts = kerrain_synth::surface::jittered(a.points, a.density, a.noise.unwrap_or(0.3), a.seed);
     std::fs::create_dir_all(&a.out)?;
-    write_atomic(&a.out.join("train.xyz"), |w: &mut dyn Write| {
+    write_atomic(&a.out.join("train.xyz"), |w| {
         writeln!(
             w,
             "# kerrain synth surface --points {} --density {} --noise {} --seed {}",
@@ -75,7 +75,7 @@ fn campus(a: &SynthArgs) -> Result<()> {
     let scene = kerrain_synth::campus::Campus::new(a.scale, a.seed);
     let pts = scene.scan(noise, a.seed);
     std::fs::create_dir_all(&a.out)?;
-    write_atomic(&a.out.join("points.xyz"), |w: &mut dyn Write| {
+    write_atomic(&a.out.join("points.xyz"), |w| {
         writeln!(
             w,
             "# {}: {} points over {:.0} x {:.0} m (local metres; EPSG:32632 by convention)",

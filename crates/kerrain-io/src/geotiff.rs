@@ -3,8 +3,9 @@
 //! (checked in CI by `tests/python/check_geotiff.py`) and so does the `tiff` crate's
 //! decoder (tests/run.rs).
 
-use std::io::{Cursor, Write};
-use std::path::Path;
+use std::fs::File;
+use std::io::{BufWriter, Read, Seek, Write};
+use std::path::{Path, PathBuf};
 
 use flate2::write::ZlibEncoder;
 use kerrain_geom::RasterGrid;
@@ -74,41 +75,154 @@ impl Epsg {
 /// Side of the square tiles (pixels), a multiple of 16 as TIFF requires.
 pub const TILE: usize = 256;
 
-/// Encodes `data` (row-major, `grid.rows x grid.cols`) as a tiled GeoTIFF in memory:
-/// `TILE x TILE` tiles in row-major order, each DEFLATE-compressed (cells past the raster
-/// edge hold `nodata`). The `tiff` crate's directory encoder writes the tags; the tiles
-/// are written by hand because its image encoder writes strips only.
-pub fn encode(grid: &RasterGrid, data: &[f32], crs: Epsg, nodata: f32) -> Result<Vec<u8>, String> {
-    assert_eq!(data.len(), grid.len(), "one value per cell");
-    let err = |e: tiff::TiffError| e.to_string();
-    let (cols, rows) = (grid.cols, grid.rows);
-    let mut bytes = Cursor::new(Vec::new());
-    let mut enc = TiffEncoder::new(&mut bytes).map_err(err)?;
-    let mut dir = enc.image_directory().map_err(err)?;
-    let (mut offsets, mut counts) = (Vec::new(), Vec::new());
-    let mut tile = vec![nodata; TILE * TILE];
-    let mut raw = Vec::with_capacity(4 * TILE * TILE);
-    for ty in 0..rows.div_ceil(TILE) {
+/// Writes a tiled Float32 GeoTIFF row band by row band, so a raster never has to be held
+/// whole: rows arrive in order ([`GeoTiffWriter::push_rows`]); each completed band of
+/// `TILE` rows is cut into `TILE x TILE` tiles (cells past the raster edge hold `nodata`),
+/// DEFLATE-compressed and spilled to a temporary file. [`GeoTiffWriter::finish`] writes
+/// the file — the `tiff` crate's directory encoder writes the tags, the tiles are copied
+/// in one by one (its image encoder writes strips only) — under a temporary name and
+/// renames it into place. Dropped unfinished, it leaves nothing behind.
+pub struct GeoTiffWriter {
+    path: PathBuf,
+    grid: RasterGrid,
+    crs: Epsg,
+    nodata: f32,
+    spill_path: PathBuf,
+    spill: BufWriter<File>,
+    /// Length of each compressed tile in the spill file, in file order.
+    tiles: Vec<u64>,
+    /// Rows received but not yet compressed (fewer than `TILE`).
+    band: Vec<f32>,
+    rows_done: usize,
+}
+
+impl GeoTiffWriter {
+    pub fn create(path: &Path, grid: &RasterGrid, crs: Epsg, nodata: f32) -> Result<Self, IoError> {
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        let name = name.ok_or_else(|| IoError::new(path, None, "not a file name"))?;
+        let spill_path = dir
+            .unwrap_or(Path::new("."))
+            .join(format!(".{name}.tiles-{}", std::process::id()));
+        let spill = File::create(&spill_path).map_err(|e| IoError::os(&spill_path, e))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            grid: *grid,
+            crs,
+            nodata,
+            spill_path,
+            spill: BufWriter::new(spill),
+            tiles: Vec::new(),
+            band: Vec::with_capacity(TILE * grid.cols),
+            rows_done: 0,
+        })
+    }
+
+    /// Appends whole rows (row-major, `grid.cols` values each) below those already given.
+    pub fn push_rows(&mut self, rows: &[f32]) -> Result<(), IoError> {
+        let cols = self.grid.cols;
+        assert_eq!(rows.len() % cols, 0, "whole rows");
+        let n = rows.len() / cols;
+        if self.rows_done + n > self.grid.rows {
+            return Err(IoError::new(
+                &self.path,
+                None,
+                format!(
+                    "{} rows given for a raster of {}",
+                    self.rows_done + n,
+                    self.grid.rows
+                ),
+            ));
+        }
+        for row in rows.chunks(cols) {
+            self.band.extend_from_slice(row);
+            self.rows_done += 1;
+            if self.band.len() == TILE * cols || self.rows_done == self.grid.rows {
+                self.flush_band()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn flush_band(&mut self) -> Result<(), IoError> {
+        let cols = self.grid.cols;
+        let rows = self.band.len() / cols;
+        let mut tile = vec![self.nodata; TILE * TILE];
+        let mut raw = Vec::with_capacity(4 * TILE * TILE);
         for tx in 0..cols.div_ceil(TILE) {
-            tile.fill(nodata);
+            tile.fill(self.nodata);
             let (c0, c1) = (tx * TILE, ((tx + 1) * TILE).min(cols));
-            for (r, row) in (ty * TILE..((ty + 1) * TILE).min(rows)).enumerate() {
+            for r in 0..rows {
                 tile[r * TILE..r * TILE + c1 - c0]
-                    .copy_from_slice(&data[row * cols + c0..row * cols + c1]);
+                    .copy_from_slice(&self.band[r * cols + c0..r * cols + c1]);
             }
             raw.clear();
             // The directory encoder writes the file in native byte order.
             raw.extend(tile.iter().flat_map(|v| v.to_ne_bytes()));
             let mut z = ZlibEncoder::new(Vec::new(), flate2::Compression::default());
-            z.write_all(&raw).map_err(|e| e.to_string())?;
-            let packed = z.finish().map_err(|e| e.to_string())?;
-            let offset = dir.write_data(&packed[..]).map_err(err)?;
-            offsets.push(u32::try_from(offset).map_err(|_| "raster over 4 GB".to_string())?);
-            counts.push(packed.len() as u32);
+            let packed = z.write_all(&raw).and_then(|_| z.finish());
+            let packed = packed.map_err(|e| IoError::os(&self.spill_path, e))?;
+            self.spill
+                .write_all(&packed)
+                .map_err(|e| IoError::os(&self.spill_path, e))?;
+            self.tiles.push(packed.len() as u64);
         }
+        self.band.clear();
+        Ok(())
     }
-    dir.write_tag(Tag::ImageWidth, cols as u32).map_err(err)?;
-    dir.write_tag(Tag::ImageLength, rows as u32).map_err(err)?;
+
+    /// Writes the GeoTIFF (atomically) once every row has been given.
+    pub fn finish(mut self) -> Result<(), IoError> {
+        if self.rows_done != self.grid.rows {
+            return Err(IoError::new(
+                &self.path,
+                None,
+                format!("only {} of {} rows given", self.rows_done, self.grid.rows),
+            ));
+        }
+        let spill_err = |e| IoError::os(&self.spill_path, e);
+        self.spill.flush().map_err(spill_err)?;
+        let mut spill = File::open(&self.spill_path).map_err(spill_err)?;
+        let (grid, crs, nodata, tiles) = (self.grid, self.crs, self.nodata, &self.tiles);
+        let path = self.path.clone();
+        write_atomic(&path, |w| {
+            let blobs = tiles.iter().map(|&len| {
+                let mut blob = vec![0u8; len as usize];
+                spill.read_exact(&mut blob).map(|_| blob)
+            });
+            assemble(w, &grid, crs, nodata, blobs).map_err(std::io::Error::other)
+        })
+    }
+}
+
+impl Drop for GeoTiffWriter {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.spill_path);
+    }
+}
+
+/// Writes the TIFF: header, the compressed tiles `blobs` (row-major), then the tags.
+fn assemble<W: Write + Seek>(
+    w: W,
+    grid: &RasterGrid,
+    crs: Epsg,
+    nodata: f32,
+    blobs: impl Iterator<Item = std::io::Result<Vec<u8>>>,
+) -> Result<(), String> {
+    let err = |e: tiff::TiffError| e.to_string();
+    let mut enc = TiffEncoder::new(w).map_err(err)?;
+    let mut dir = enc.image_directory().map_err(err)?;
+    let (mut offsets, mut counts) = (Vec::new(), Vec::new());
+    for blob in blobs {
+        let blob = blob.map_err(|e| e.to_string())?;
+        let offset = dir.write_data(&blob[..]).map_err(err)?;
+        offsets.push(u32::try_from(offset).map_err(|_| "raster over 4 GB".to_string())?);
+        counts.push(blob.len() as u32);
+    }
+    dir.write_tag(Tag::ImageWidth, grid.cols as u32)
+        .map_err(err)?;
+    dir.write_tag(Tag::ImageLength, grid.rows as u32)
+        .map_err(err)?;
     dir.write_tag(Tag::BitsPerSample, 32u16).map_err(err)?;
     dir.write_tag(Tag::Compression, 8u16).map_err(err)?; // DEFLATE (zlib)
     dir.write_tag(Tag::PhotometricInterpretation, 1u16)
@@ -152,10 +266,10 @@ pub fn encode(grid: &RasterGrid, data: &[f32], crs: Epsg, nodata: f32) -> Result
     dir.write_tag(Tag::Unknown(42113), nodata_text.as_str())
         .map_err(err)?;
     dir.finish().map_err(err)?;
-    Ok(bytes.into_inner())
+    Ok(())
 }
 
-/// [`encode`], written atomically to `path`.
+/// Writes `data` (row-major, `grid.rows x grid.cols`) to `path` (see [`GeoTiffWriter`]).
 pub fn write(
     path: &Path,
     grid: &RasterGrid,
@@ -163,8 +277,10 @@ pub fn write(
     crs: Epsg,
     nodata: f32,
 ) -> Result<(), IoError> {
-    let bytes = encode(grid, data, crs, nodata).map_err(|m| IoError::new(path, None, m))?;
-    write_atomic(path, |w| w.write_all(&bytes))
+    assert_eq!(data.len(), grid.len(), "one value per cell");
+    let mut w = GeoTiffWriter::create(path, grid, crs, nodata)?;
+    w.push_rows(data)?;
+    w.finish()
 }
 
 #[cfg(test)]
@@ -184,7 +300,7 @@ mod tests {
     }
 
     #[test]
-    fn tiles_cover_a_raster_of_any_size_and_decode_to_the_input() {
+    fn rows_streamed_in_any_chunks_decode_to_the_input() {
         let grid = RasterGrid {
             left: 500_000.0,
             top: 4_000_300.0,
@@ -201,13 +317,30 @@ mod tests {
                 }
             })
             .collect();
-        let bytes = encode(&grid, &data, Epsg(32632), -9999.0).unwrap();
-        let mut dec = tiff::decoder::Decoder::new(Cursor::new(bytes)).unwrap();
+        let dir = std::env::temp_dir().join(format!("kerrain-geotiff-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("streamed.tif");
+        let mut w = GeoTiffWriter::create(&path, &grid, Epsg(32632), -9999.0).unwrap();
+        // Bands that do not line up with the 256-row tiles.
+        for rows in data.chunks(grid.cols * 7) {
+            w.push_rows(rows).unwrap();
+        }
+        w.finish().unwrap();
+        let mut dec = tiff::decoder::Decoder::new(File::open(&path).unwrap()).unwrap();
         assert_eq!(dec.dimensions().unwrap(), (300, 270));
         assert_eq!(dec.tile_count().unwrap(), 4);
         match dec.read_image().unwrap() {
             tiff::decoder::DecodingResult::F32(v) => assert!(v == data),
             _ => panic!("not Float32"),
         }
+        // Unfinished: an error, no file, no spill left behind.
+        let short = dir.join("short.tif");
+        let mut w = GeoTiffWriter::create(&short, &grid, Epsg(32632), -9999.0).unwrap();
+        w.push_rows(&data[..grid.cols * 10]).unwrap();
+        assert!(w.finish().is_err());
+        assert!(!short.exists());
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+        assert_eq!(left.len(), 1, "only streamed.tif remains");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

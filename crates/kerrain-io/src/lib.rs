@@ -12,7 +12,7 @@ pub mod points;
 pub mod xyz;
 
 use std::fmt;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// A read or write failure, naming the file and, where it applies, the line.
@@ -50,7 +50,7 @@ impl IoError {
 /// On any error the temporary file is removed and `path` is untouched.
 pub fn write_atomic(
     path: &Path,
-    fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+    fill: impl FnOnce(&mut BufWriter<std::fs::File>) -> std::io::Result<()>,
 ) -> Result<(), IoError> {
     let dir = path
         .parent()

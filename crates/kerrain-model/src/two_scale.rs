@@ -23,7 +23,7 @@
 //! (re-conditioned, same hyperparameters). What is learned here is learned once per map
 //! ([`learn`]) and shared by its tiles ([`predict`]). Everything is seeded.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
@@ -62,6 +62,8 @@ const COARSE_KNOTS: usize = 3_000;
 const COARSE_WINDOW_BLOCKS: f64 = 16.0;
 const COARSE_RAMP_BLOCKS: f64 = 2.0;
 const COARSE_MARGIN_BLOCKS: f64 = 4.0;
+/// Lattice nodes per coarse length-scale (the shorter one) of [`CoarseField::at_all`].
+const LATTICE_PER_LENGTH: f64 = 8.0;
 
 /// What the default model learns once from the whole map: the coarse trend and the gap
 /// blend. Tiles share it, so they differ only in the fine GP on their own points.
@@ -141,7 +143,7 @@ pub(crate) fn predict(
     let mut out = fine.predict(queries);
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
     let tin = Tin::new(&train.index, &denoised).predict(&local);
-    let coarse_q: Vec<f64> = queries.iter().map(|&q| fit.coarse.at(q)).collect();
+    let coarse_q = fit.coarse.at_all(queries);
     let var = out.var.as_mut().expect("GP methods have variances");
     let mut weight = Vec::with_capacity(local.len());
     for (i, &q) in local.iter().enumerate() {
@@ -318,6 +320,8 @@ struct CoarseField {
     plane: [f64; 3],
     /// Row-major; `None` where no knot is near (the plane alone).
     windows: Vec<Option<CoarseTrend>>,
+    /// Spacing of the lattice the trend is interpolated from (m), see [`CoarseField::at_all`].
+    step: f64,
 }
 
 impl CoarseField {
@@ -330,6 +334,7 @@ impl CoarseField {
     ) -> Result<Self, ModelError> {
         let plane = knot_plane(knots, z);
         let (lo, hi) = kerrain_geom::bounds(knots);
+        let step = hyper.length_scales[0].min(hyper.length_scales[1]) / LATTICE_PER_LENGTH;
         if knots.len() <= COARSE_KNOTS {
             return Ok(Self {
                 origin,
@@ -342,6 +347,7 @@ impl CoarseField {
                 windows: vec![Some(CoarseTrend::condition_on_plane(
                     knots, z, hyper, plane,
                 )?)],
+                step,
             });
         }
         let size = COARSE_WINDOW_BLOCKS * block;
@@ -389,11 +395,50 @@ impl CoarseField {
             rows,
             plane,
             windows,
+            step,
         })
     }
 
-    /// The trend at absolute `q`.
-    fn at(&self, q: Xy) -> f64 {
+    /// The trend at absolute `qs`: bilinear between its values on a lattice of spacing
+    /// `step` anchored at the lattice corner (the same nodes for every tile, so tiles
+    /// agree). The trend is smooth at that scale — interpolation error at most
+    /// `step² / 8` times its curvature, about `sd / 512` for the SE kernel — and a tile's
+    /// 10 cm cells then need one exact evaluation per few dozen cells instead of each
+    /// summing a couple of hundred knots (campus: the coarse trend was 20 % of a run).
+    fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
+        let (corner, h) = (
+            [
+                self.origin[0] + self.corner[0],
+                self.origin[1] + self.corner[1],
+            ],
+            self.step,
+        );
+        let cell = |q: Xy| {
+            let (u, v) = ((q[0] - corner[0]) / h, (q[1] - corner[1]) / h);
+            let (i, j) = (u.floor(), v.floor());
+            ((i as i64, j as i64), (u - i, v - j))
+        };
+        let mut nodes: HashMap<(i64, i64), f64> = HashMap::new();
+        for &q in qs {
+            let ((i, j), _) = cell(q);
+            for key in [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)] {
+                nodes.entry(key).or_insert_with(|| {
+                    self.exact_at([corner[0] + key.0 as f64 * h, corner[1] + key.1 as f64 * h])
+                });
+            }
+        }
+        qs.iter()
+            .map(|&q| {
+                let ((i, j), (tu, tv)) = cell(q);
+                let n = |a, b| nodes[&(i + a, j + b)];
+                (1.0 - tv) * ((1.0 - tu) * n(0, 0) + tu * n(1, 0))
+                    + tv * ((1.0 - tu) * n(0, 1) + tu * n(1, 1))
+            })
+            .collect()
+    }
+
+    /// The trend at absolute `q`, exactly.
+    fn exact_at(&self, q: Xy) -> f64 {
         let q = [q[0] - self.origin[0], q[1] - self.origin[1]];
         let wx = ramp_weights(q[0] - self.corner[0], self.cols, self.size, self.ramp);
         let wy = ramp_weights(q[1] - self.corner[1], self.rows, self.size, self.ramp);
@@ -846,9 +891,42 @@ mod tests {
         let single = CoarseTrend::condition(&knots, &z, hyper).unwrap();
         let worst = (0..200)
             .map(|k| [3.0 + 0.25 * k as f64, 5.0 + 0.23 * k as f64])
-            .map(|q| (windowed.at(q) - single.at(q)).abs())
+            .map(|q| (windowed.exact_at(q) - single.at(q)).abs())
             .fold(0.0, f64::max);
         assert!(worst < 0.002, "windowed vs single: {worst}");
+    }
+
+    #[test]
+    fn the_interpolated_trend_is_close_and_does_not_depend_on_the_query_set() {
+        let (mut knots, mut z) = (Vec::new(), Vec::new());
+        for i in 0..30 {
+            for j in 0..30 {
+                let (x, y) = (i as f64, j as f64);
+                knots.push([x, y]);
+                z.push(2.0 * (x / 5.0).sin() + (y / 4.0).cos());
+            }
+        }
+        let hyper = SeHyper {
+            signal_var: 1.0,
+            length_scales: [3.0, 3.0],
+            noise_var: 1e-4,
+        };
+        let field = CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0).unwrap();
+        let qs: Vec<Xy> = (0..500)
+            .map(|k| [12.0 + 0.051 * k as f64, 21.0 + 0.047 * k as f64])
+            .collect();
+        let all = field.at_all(&qs);
+        let worst = qs
+            .iter()
+            .zip(&all)
+            .map(|(&q, v)| (v - field.exact_at(q)).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst > 0.0 && worst < 1.0 / 512.0,
+            "interpolation error {worst}"
+        );
+        // A tile asks for a subset: the same values, bit for bit.
+        assert_eq!(field.at_all(&qs[100..140]), all[100..140]);
     }
 
     #[test]

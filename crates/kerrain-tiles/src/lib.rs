@@ -84,6 +84,11 @@ impl Tiling {
         }
     }
 
+    /// The tiles row by row (north first), each row west to east.
+    pub fn rows(&self) -> std::slice::Chunks<'_, Tile> {
+        self.tiles.chunks(self.grid.cols.div_ceil(self.core).max(1))
+    }
+
     /// Indices of `points` inside each tile's buffered extent (a point can be in several).
     pub fn assign(&self, points: &[[f64; 3]]) -> Vec<Vec<usize>> {
         let res = self.grid.resolution;
@@ -121,30 +126,35 @@ impl Tiling {
     }
 }
 
-/// Accumulates tile windows; [`Stitcher::finish`] gives mean and variance per cell, or
-/// `None` where no tile gave a value.
+/// Accumulates tile windows; [`Stitcher::take_rows`] hands back finished rows (mean and
+/// variance per cell, or `None` where no tile gave a value) and forgets them, so a caller
+/// adding tiles row of tiles by row of tiles holds only the rows still open — a band as
+/// tall as a tile window, not the raster.
 pub struct Stitcher {
     grid: RasterGrid,
     overlap: usize,
+    /// First grid row still held; the accumulators below cover rows `base..`.
+    base: usize,
     weight: Vec<f64>,
     mean: Vec<f64>,
     second: Vec<f64>,
+    /// The first tile's mean at each held cell (NaN: none yet), for `disagreement`.
+    first: Vec<f64>,
     /// Largest |mean difference| between two tiles at one cell, before blending.
     disagreement: f64,
-    first: Vec<f64>,
 }
 
 impl Stitcher {
     pub fn new(grid: RasterGrid, overlap: usize) -> Self {
-        let n = grid.len();
         Self {
             grid,
             overlap,
-            weight: vec![0.0; n],
-            mean: vec![0.0; n],
-            second: vec![0.0; n],
+            base: 0,
+            weight: Vec::new(),
+            mean: Vec::new(),
+            second: Vec::new(),
+            first: Vec::new(),
             disagreement: 0.0,
-            first: vec![f64::NAN; n],
         }
     }
 
@@ -170,9 +180,22 @@ impl Stitcher {
             * ramp(c, c1 - c0, c0 == 0, c1 == self.grid.cols)
     }
 
-    /// Adds a tile's window values (row-major over the window; `NaN` = no value).
+    /// Adds a tile's window values (row-major over the window; `NaN` = no value). Its
+    /// rows must not have been taken yet.
     pub fn add(&mut self, tile: &Tile, mean: &[f32], var: &[f32]) {
         let [r0, r1, c0, c1] = tile.window;
+        assert!(
+            r0 >= self.base,
+            "rows above {} were already taken",
+            self.base
+        );
+        let held = (r1 - self.base) * self.grid.cols;
+        if self.weight.len() < held {
+            self.weight.resize(held, 0.0);
+            self.mean.resize(held, 0.0);
+            self.second.resize(held, 0.0);
+            self.first.resize(held, f64::NAN);
+        }
         let cols = c1 - c0;
         for r in 0..(r1 - r0) {
             for c in 0..cols {
@@ -182,7 +205,7 @@ impl Stitcher {
                     continue;
                 }
                 let w = self.weight(tile, r, c);
-                let g = (r0 + r) * self.grid.cols + c0 + c;
+                let g = (r0 + r - self.base) * self.grid.cols + c0 + c;
                 if self.first[g].is_finite() {
                     self.disagreement = self.disagreement.max((self.first[g] - m).abs());
                 } else {
@@ -200,10 +223,15 @@ impl Stitcher {
         self.disagreement
     }
 
-    /// `(mean, variance)` per cell, row-major; `None` where no tile gave a value. The
-    /// variance is NaN where a contributing tile had none (interpolation baselines).
-    pub fn finish(self) -> Vec<Option<(f64, f64)>> {
-        (0..self.grid.len())
+    /// `(mean, variance)` per cell of the rows from the first not yet taken up to `end`,
+    /// row-major; `None` where no tile gave a value. The variance is NaN where a
+    /// contributing tile had none (interpolation baselines). Tiles added later must not
+    /// reach these rows.
+    pub fn take_rows(&mut self, end: usize) -> Vec<Option<(f64, f64)>> {
+        let end = end.clamp(self.base, self.grid.rows);
+        let n = (end - self.base) * self.grid.cols;
+        let held = n.min(self.weight.len());
+        let mut out: Vec<Option<(f64, f64)>> = (0..held)
             .map(|g| {
                 let w = self.weight[g];
                 (w > 0.0).then(|| {
@@ -212,7 +240,23 @@ impl Stitcher {
                     (m, if v.is_nan() { v } else { v.max(0.0) })
                 })
             })
-            .collect()
+            .collect();
+        out.resize(n, None);
+        for v in [
+            &mut self.weight,
+            &mut self.mean,
+            &mut self.second,
+            &mut self.first,
+        ] {
+            v.drain(..held);
+        }
+        self.base = end;
+        out
+    }
+
+    /// All rows not taken yet.
+    pub fn finish(mut self) -> Vec<Option<(f64, f64)>> {
+        self.take_rows(self.grid.rows)
     }
 }
 
@@ -273,5 +317,35 @@ mod tests {
         assert_eq!(s.disagreement(), 1.0);
         let out = s.finish();
         assert!(out.iter().any(|v| v.unwrap().1 > 0.0));
+    }
+
+    /// Rows taken as soon as no later tile reaches them equal the rows of one finish.
+    #[test]
+    fn rows_taken_band_by_band_equal_the_whole() {
+        let grid = RasterGrid::covering([0.0, 0.0, 11.0, 10.0], 1.0);
+        let tiling = Tiling::new(grid, 3, 1, 0.0);
+        let value = |t: &Tile| {
+            let n = t.window_grid(&grid).len();
+            let m: Vec<f32> = (0..n).map(|k| (t.id * 7 + k) as f32 * 0.1).collect();
+            (m, vec![0.5; n])
+        };
+        let mut whole = Stitcher::new(grid, 1);
+        for t in &tiling.tiles {
+            let (m, v) = value(t);
+            whole.add(t, &m, &v);
+        }
+        let whole = whole.finish();
+        let mut banded = Stitcher::new(grid, 1);
+        let mut rows = Vec::new();
+        let per_row = grid.cols.div_ceil(3);
+        for row in tiling.tiles.chunks(per_row) {
+            for t in row {
+                let (m, v) = value(t);
+                banded.add(t, &m, &v);
+            }
+            let next = tiling.tiles.get(row[0].id + per_row);
+            rows.extend(banded.take_rows(next.map_or(grid.rows, |t| t.window[0])));
+        }
+        assert_eq!(rows, whole);
     }
 }
