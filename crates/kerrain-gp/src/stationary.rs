@@ -183,8 +183,13 @@ pub fn lml_and_gradient(
 pub struct StationaryFitOptions {
     /// Starting points; empty means the data-derived defaults of [`default_starts`].
     pub starts: Vec<SeHyper>,
-    /// Learn on at most this many points (a seeded random subset beyond it).
+    /// Learn on at most this many points (a seeded random subset beyond it; not with
+    /// `blocks`).
     pub max_points: usize,
+    /// Lengths of consecutive blocks of the points, learned as independent GPs: the LML
+    /// is the sum of the blocks' (a composite likelihood). Empty: one GP on all points.
+    /// Blocks of `b` points cost `n b²` per evaluation instead of `n³`.
+    pub blocks: Vec<usize>,
     /// Seed of that subset.
     pub seed: u64,
     /// Noise variance floor relative to the variance of `y`.
@@ -201,6 +206,7 @@ impl Default for StationaryFitOptions {
         Self {
             starts: Vec::new(),
             max_points: 1000,
+            blocks: Vec::new(),
             seed: 0x6b65_7272_6169_6e00,
             noise_floor_rel: 1e-6,
             min_length_spacings: 0.1,
@@ -292,8 +298,23 @@ pub fn fit_stationary(
             got: xy.len(),
         });
     }
-    let subset = seeded_subset(xy.len(), opts.max_points, opts.seed);
-    let (sx, sy): (Vec<Xy>, Vec<f64>) = subset.iter().map(|&i| (xy[i], y[i])).unzip();
+    let (sx, sy): (Vec<Xy>, Vec<f64>) = if opts.blocks.is_empty() {
+        let subset = seeded_subset(xy.len(), opts.max_points, opts.seed);
+        subset.iter().map(|&i| (xy[i], y[i])).unzip()
+    } else {
+        assert_eq!(
+            opts.blocks.iter().sum::<usize>(),
+            xy.len(),
+            "blocks cover the points"
+        );
+        (xy.to_vec(), y.to_vec())
+    };
+    let single = [sy.len()];
+    let blocks = if opts.blocks.is_empty() {
+        &single[..]
+    } else {
+        &opts.blocks[..]
+    };
     let n = sy.len() as f64;
     let mean = sy.iter().sum::<f64>() / n;
     let var = sy.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
@@ -311,9 +332,16 @@ pub fn fit_stationary(
     for s in &starts {
         s.validate()?;
         let objective = |t: &[f64]| {
-            lml_and_gradient(&sx, &sy, t, params, par)
-                .ok()
-                .map(|(v, g)| (-v, g.iter().map(|d| -d).collect()))
+            let (mut value, mut grad, mut first) = (0.0, vec![0.0; 4], 0);
+            for &b in blocks {
+                let range = first..first + b;
+                let (v, g) =
+                    lml_and_gradient(&sx[range.clone()], &sy[range], t, params, par).ok()?;
+                value -= v;
+                grad.iter_mut().zip(g).for_each(|(a, d)| *a -= d);
+                first += b;
+            }
+            Some((value, grad))
         };
         let Some(m) = minimize(objective, &params.theta(s), &opts.lbfgs) else {
             continue;
@@ -354,6 +382,45 @@ mod tests {
             .collect();
         let m = y.iter().sum::<f64>() / y.len() as f64;
         (xy, y.iter().map(|v| v - m).collect())
+    }
+
+    /// Blocks far apart next to the length-scale are independent in the joint GP too: the
+    /// composite likelihood then learns what one GP on all the points learns.
+    #[test]
+    fn far_apart_blocks_learn_what_the_joint_gp_learns() {
+        let (xy, y) = data();
+        let mut all_xy = xy.clone();
+        all_xy.extend(xy.iter().map(|p| [p[0] + 1000.0, p[1] - 500.0]));
+        let mut all_y = y.clone();
+        all_y.extend(y.iter().map(|v| -v));
+        let joint = fit_stationary(
+            &all_xy,
+            &all_y,
+            1.0,
+            &StationaryFitOptions::default(),
+            Par::Seq,
+        )
+        .unwrap();
+        let opts = StationaryFitOptions {
+            blocks: vec![xy.len(), xy.len()],
+            ..Default::default()
+        };
+        let blocks = fit_stationary(&all_xy, &all_y, 1.0, &opts, Par::Seq).unwrap();
+        assert!(
+            (joint.lml - blocks.lml).abs() < 1e-6 * joint.lml.abs(),
+            "{} vs {}",
+            joint.lml,
+            blocks.lml
+        );
+        let (a, b) = (joint.hyper, blocks.hyper);
+        for (u, v) in [
+            (a.signal_var, b.signal_var),
+            (a.length_scales[0], b.length_scales[0]),
+            (a.length_scales[1], b.length_scales[1]),
+            (a.noise_var, b.noise_var),
+        ] {
+            assert!((u - v).abs() < 1e-4 * u, "{a:?} vs {b:?}");
+        }
     }
 
     #[test]

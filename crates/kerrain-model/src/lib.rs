@@ -280,32 +280,39 @@ pub fn learn_stationary(
         ..Default::default()
     };
     if cfg.stationary.sample == LearningSample::Patches && xy.len() > max_points {
-        let mut sample: Vec<usize> = patches(
-            train,
+        // Patches are learned as independent GPs (a composite likelihood): they lie far
+        // apart next to the length-scales, and 4 blocks of 250 cost a sixteenth of one
+        // GP on 1000 points per evaluation (campus at 1/10: 6.0 s -> 1.5 s; the six real
+        // splits' ratios change in the third decimal, scripts/real-splits.sh).
+        let patches = patches(
+            &train.index,
             LEARNING_PATCHES,
             max_points / LEARNING_PATCHES,
             PATCH_SEED,
-        )
-        .concat();
-        sample.sort_unstable();
-        sample.dedup();
-        let (sxy, sy): (Vec<Xy>, Vec<f64>) = sample.iter().map(|&i| (xy[i], y[i])).unzip();
+        );
+        let (sxy, sy): (Vec<Xy>, Vec<f64>) =
+            patches.iter().flatten().map(|&i| (xy[i], y[i])).unzip();
+        let opts = StationaryFitOptions {
+            blocks: patches.iter().map(Vec::len).collect(),
+            ..opts
+        };
         return Ok(fit_stationary(&sxy, &sy, train.spacing, &opts, Par::Seq)?);
     }
     Ok(fit_stationary(xy, &y, train.spacing, &opts, Par::Seq)?)
 }
 
-const LEARNING_PATCHES: usize = 4;
+/// Patches of the `patches` learning sample (also of the coarse trend's knots).
+pub(crate) const LEARNING_PATCHES: usize = 4;
 
-/// The `k` points nearest to each of `count` training points chosen with `seed`, each
+/// The `k` points nearest to each of `count` points of `index` chosen with `seed`, each
 /// patch sorted.
-fn patches(train: &TrainingSet, count: usize, k: usize, seed: u64) -> Vec<Vec<usize>> {
-    let xy = train.index.points();
+pub(crate) fn patches(index: &GridIndex, count: usize, k: usize, seed: u64) -> Vec<Vec<usize>> {
+    let xy = index.points();
     let mut nearest = Vec::new();
     seeded_subset(xy.len(), count, seed)
         .into_iter()
         .map(|c| {
-            train.index.k_nearest(xy[c], k, &mut nearest);
+            index.k_nearest(xy[c], k, &mut nearest);
             let mut members: Vec<usize> = nearest.iter().map(|&(i, _)| i).collect();
             members.sort_unstable();
             members

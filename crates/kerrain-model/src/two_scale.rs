@@ -98,7 +98,7 @@ pub(crate) fn learn<'t>(
         whole = Some(fine);
     } else {
         let windows = crate::patches(
-            train,
+            &train.index,
             CALIBRATION_WINDOWS,
             CALIBRATION_WINDOW_POINTS,
             GAP_SEED,
