@@ -140,21 +140,43 @@ pub(crate) fn predict(
     let noise_var = fine.noise_var();
     let denoised = fine.denoised();
     progress.message(&format!("adaptive: predicting {} points", queries.len()));
-    let mut out = fine.predict(queries);
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
+    let distance: Vec<f64> = local
+        .iter()
+        .map(|&q| train.index.nearest(q).map_or(0.0, |(_, d)| d))
+        .collect();
+    // The fine GP's variance is needed only near the data, where the blend uses it
+    // (everywhere without the gap variance); its mean never (TIN carries the detail). On
+    // 10 cm cells between points about 0.3 m apart that skips most cells.
+    let needed: Vec<usize> = (0..queries.len())
+        .filter(|&i| !cfg.two_scale.gap_variance || fit.blend.uses_data_variance(distance[i]))
+        .collect();
+    let at: Vec<Xy> = needed.iter().map(|&i| queries[i]).collect();
+    let mut out = fine.predict(&at);
+    let mut var = vec![f64::NAN; queries.len()];
+    for (&i, v) in needed
+        .iter()
+        .zip(out.var.take().expect("GP methods have variances"))
+    {
+        var[i] = v;
+    }
     let tin = Tin::new(&train.index, &denoised).predict(&local);
     let coarse_q = fit.coarse.at_all(queries);
-    let var = out.var.as_mut().expect("GP methods have variances");
+    let mut mean = Vec::with_capacity(local.len());
     let mut weight = Vec::with_capacity(local.len());
-    for (i, &q) in local.iter().enumerate() {
-        let d = train.index.nearest(q).map_or(0.0, |(_, d)| d);
-        let (w, total_var) = fit.blend.at(d, tin[i] - coarse_q[i], var[i] + noise_var);
+    for i in 0..local.len() {
+        let (w, total_var) = fit
+            .blend
+            .at(distance[i], tin[i] - coarse_q[i], var[i] + noise_var);
         weight.push(w);
-        out.mean[i] = (1.0 - w) * tin[i] + w * coarse_q[i];
+        mean.push((1.0 - w) * tin[i] + w * coarse_q[i]);
         if cfg.two_scale.gap_variance {
+            debug_assert!(!total_var.is_nan(), "a skipped variance was used");
             var[i] = (total_var - noise_var).max(0.0);
         }
     }
+    out.mean = mean;
+    out.var = Some(var);
     out.parts = Some(TwoScaleParts {
         coarse: coarse_q,
         tin,
@@ -696,6 +718,11 @@ impl GapBlend {
             var: vec![0.0],
             disagreement: vec![0.0],
         }
+    }
+
+    /// Whether [`GapBlend::at`] at distance `d` uses the variance at the data.
+    fn uses_data_variance(&self, d: f64) -> bool {
+        self.distance.len() <= 1 || d < self.distance[1]
     }
 
     /// Blend weight and variance of a new measurement at distance `d` from the data,
