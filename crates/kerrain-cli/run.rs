@@ -475,15 +475,21 @@ fn checkpoint_path(dir: &Path, id: usize) -> PathBuf {
 
 /// The global stage: what the model learns once from all points, so that every tile
 /// predicts with the same model and tiles differ only by conditioning on their own points.
-fn learn_global(p: &Plan) -> Result<GlobalFit> {
+/// Its independent parts run on the job's pool (`pool`), with the same result for any
+/// thread count.
+fn learn_global(p: &Plan, pool: &rayon::ThreadPool) -> Result<GlobalFit> {
     let input = p.loaded.input.display();
     let whole = TrainingSet::new(&p.points).with_context(|| input.to_string())?;
-    GlobalFit::learn(
-        &whole,
-        p.loaded.method,
-        &p.loaded.model,
-        &StderrProgress::new(),
-    )
+    let par = kerrain_model::Par::rayon(pool.current_num_threads());
+    pool.install(|| {
+        GlobalFit::learn(
+            &whole,
+            p.loaded.method,
+            &p.loaded.model,
+            &StderrProgress::new(),
+            par,
+        )
+    })
     .with_context(|| format!("{input}: learning the model"))
 }
 
@@ -576,7 +582,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let reused = done.iter().filter(|d| **d).count();
     let learn_start = Instant::now();
     let global = if reused < n {
-        Some(learn_global(&p)?)
+        Some(learn_global(&p, &pool)?)
     } else {
         None
     };

@@ -39,3 +39,18 @@ pub use solver::{Covariance, DenseFactor, Factorization, SolverKind};
 pub use sparse::{FactorTimings, SparseFactor, SparsePattern};
 pub use stationary::{SeCov, SeHyper, StationaryFit, StationaryFitOptions};
 pub use taper::{wendland, Tapered};
+
+/// `f` over `items` in order: on the rayon pool when `par` is `Par::Rayon`, else in this
+/// thread. Each item runs sequentially and results keep `items`' order, so the thread count
+/// never changes a result — the only way this crate uses threads, and only when asked.
+pub fn par_map<T: Sync, R: Send>(
+    par: faer::Par,
+    items: &[T],
+    f: impl Fn(&T) -> R + Sync + Send,
+) -> Vec<R> {
+    use rayon::prelude::*;
+    match par {
+        faer::Par::Seq => items.iter().map(f).collect(),
+        _ => items.par_iter().map(f).collect(),
+    }
+}

@@ -327,25 +327,29 @@ pub fn fit_stationary(
     } else {
         opts.starts.clone()
     };
-    let mut best: Option<StationaryFit> = None;
-    let mut evaluations = 0;
     for s in &starts {
         s.validate()?;
+    }
+    // Each start is a sequential optimisation; with `par` they run side by side, and the
+    // best is chosen in start order either way (same result for any thread count).
+    let minima = crate::par_map(par, &starts, |s| {
         let objective = |t: &[f64]| {
             let (mut value, mut grad, mut first) = (0.0, vec![0.0; 4], 0);
             for &b in blocks {
                 let range = first..first + b;
                 let (v, g) =
-                    lml_and_gradient(&sx[range.clone()], &sy[range], t, params, par).ok()?;
+                    lml_and_gradient(&sx[range.clone()], &sy[range], t, params, Par::Seq).ok()?;
                 value -= v;
                 grad.iter_mut().zip(g).for_each(|(a, d)| *a -= d);
                 first += b;
             }
             Some((value, grad))
         };
-        let Some(m) = minimize(objective, &params.theta(s), &opts.lbfgs) else {
-            continue;
-        };
+        minimize(objective, &params.theta(s), &opts.lbfgs)
+    });
+    let mut best: Option<StationaryFit> = None;
+    let mut evaluations = 0;
+    for m in minima.into_iter().flatten() {
         evaluations += m.evaluations;
         let fit = StationaryFit {
             hyper: params.hyper(&m.x),

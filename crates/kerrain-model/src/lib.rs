@@ -16,10 +16,11 @@ pub use config::{
     AdaptationConfig, ConfigError, LearningSample, ModelConfig, PredictionConfig, SolverChoice,
     SolverConfig, StationaryConfig, TwoScaleConfig, VarianceMode,
 };
+/// How much of the rayon pool learning may use (faer's type, re-exported).
+pub use faer::Par;
 pub use kerrain_gp::{AdaptationTrace, KernelField, SeHyper, StationaryFit};
 pub use method::Method;
 
-use faer::Par;
 use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
 use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, FieldSolver};
 use kerrain_gp::nonstationary::KernelAveraging;
@@ -151,13 +152,16 @@ pub struct GlobalFit {
 
 impl GlobalFit {
     /// Learns what `method` needs from `whole` (nothing but the frame for the baselines).
+    /// With `par` = `Par::Rayon`, independent parts (stationary starts, coarse-trend
+    /// windows, calibration windows) run on the rayon pool; the result is the same.
     pub fn learn(
         whole: &TrainingSet,
         method: Method,
         cfg: &ModelConfig,
         progress: &dyn Progress,
+        par: Par,
     ) -> Result<Self, ModelError> {
-        Ok(Self::learn_reusing(whole, method, cfg, progress)?.0)
+        Ok(Self::learn_reusing(whole, method, cfg, progress, par)?.0)
     }
 
     /// Only the stationary hyperparameters (what every GP method but the default needs);
@@ -167,7 +171,7 @@ impl GlobalFit {
         cfg: &ModelConfig,
         progress: &dyn Progress,
     ) -> Result<Self, ModelError> {
-        Self::learn(whole, Method::Standard, cfg, progress)
+        Self::learn(whole, Method::Standard, cfg, progress, Par::Seq)
     }
 
     /// [`GlobalFit::learn`], also handing back the default model's fine GP when its
@@ -177,13 +181,14 @@ impl GlobalFit {
         method: Method,
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
+        par: Par,
     ) -> Result<(Self, Option<FittedGp<'t>>), ModelError> {
         let mut fit = Self {
             frame: whole.frame(),
             stationary: None,
             two_scale: None,
         };
-        let fine = fit.complete(whole, method, cfg, progress)?;
+        let fine = fit.complete(whole, method, cfg, progress, par)?;
         Ok((fit, fine))
     }
 
@@ -194,6 +199,7 @@ impl GlobalFit {
         method: Method,
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
+        par: Par,
     ) -> Result<Option<FittedGp<'t>>, ModelError> {
         if method.is_gp() && self.stationary.is_none() {
             progress.message(&format!(
@@ -201,13 +207,13 @@ impl GlobalFit {
                 train.len().min(cfg.stationary.max_points),
                 train.len()
             ));
-            self.stationary = Some(learn_stationary(train, cfg)?);
+            self.stationary = Some(learn_stationary(train, cfg, par)?);
         }
         if method != Method::Adaptive || self.two_scale.is_some() {
             return Ok(None);
         }
         let stationary = self.stationary.as_ref().expect("learned above");
-        let (two_scale, fine) = two_scale::learn(train, stationary, cfg, progress)?;
+        let (two_scale, fine) = two_scale::learn(train, stationary, cfg, progress, par)?;
         self.two_scale = Some(two_scale);
         Ok(fine)
     }
@@ -261,6 +267,7 @@ pub struct TwoScaleParts {
 pub fn learn_stationary(
     train: &TrainingSet,
     cfg: &ModelConfig,
+    par: Par,
 ) -> Result<StationaryFit, ModelError> {
     let xy = train.index.points();
     let y = train.centred();
@@ -296,9 +303,9 @@ pub fn learn_stationary(
             blocks: patches.iter().map(Vec::len).collect(),
             ..opts
         };
-        return Ok(fit_stationary(&sxy, &sy, train.spacing, &opts, Par::Seq)?);
+        return Ok(fit_stationary(&sxy, &sy, train.spacing, &opts, par)?);
     }
-    Ok(fit_stationary(xy, &y, train.spacing, &opts, Par::Seq)?)
+    Ok(fit_stationary(xy, &y, train.spacing, &opts, par)?)
 }
 
 /// Patches of the `patches` learning sample (also of the coarse trend's knots).
@@ -383,7 +390,7 @@ pub fn predict_reporting(
             (g, None)
         }
         _ => {
-            let fine = learned.complete(train, method, cfg, progress)?;
+            let fine = learned.complete(train, method, cfg, progress, Par::Seq)?;
             (&learned, fine)
         }
     };

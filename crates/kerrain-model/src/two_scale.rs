@@ -81,6 +81,7 @@ pub(crate) fn learn<'t>(
     stationary: &StationaryFit,
     cfg: &'t ModelConfig,
     progress: &dyn Progress,
+    par: Par,
 ) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
     let block = cfg.two_scale.block * train.spacing;
     let (knots, knot_z) = block_knots(train.index.points(), &train.z, block);
@@ -88,8 +89,8 @@ pub(crate) fn learn<'t>(
         "adaptive: coarse trend over {} knots",
         knots.len()
     ));
-    let hyper = CoarseTrend::learn(&knots, &knot_z, block)?;
-    let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block)?;
+    let hyper = CoarseTrend::learn(&knots, &knot_z, block, par)?;
+    let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block, par)?;
     let mut bins = GapBins::new();
     let mut whole = None;
     if train.len() <= CALIBRATION_POINTS {
@@ -107,11 +108,17 @@ pub(crate) fn learn<'t>(
             "adaptive: calibrating the gap blend on {} windows of {CALIBRATION_WINDOW_POINTS} points",
             windows.len(),
         ));
-        for members in windows {
+        // Each window's gap errors on their own, pooled in window order.
+        let collected = kerrain_gp::par_map(par, &windows, |members| {
             let points: Vec<[f64; 3]> = members.iter().map(|&i| train.absolute(i)).collect();
             let part = TrainingSet::part_of(&points, &train.frame())?;
             let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
-            bins.collect(&part, &fine.denoised(), block, &hyper)?;
+            let mut window_bins = GapBins::new();
+            window_bins.collect(&part, &fine.denoised(), block, &hyper)?;
+            Ok::<_, ModelError>(window_bins)
+        });
+        for window_bins in collected {
+            bins.append(window_bins?);
         }
     }
     let blend = GapBlend::fit(&bins);
@@ -250,7 +257,7 @@ struct CoarseTrend {
 
 impl CoarseTrend {
     /// Hyperparameters of the GP on the knots' plane residuals.
-    fn learn(knots: &[Xy], z: &[f64], block: f64) -> Result<SeHyper, ModelError> {
+    fn learn(knots: &[Xy], z: &[f64], block: f64, par: Par) -> Result<SeHyper, ModelError> {
         if knots.len() < 3 {
             return Ok(SeHyper {
                 signal_var: 1e-12,
@@ -264,7 +271,7 @@ impl CoarseTrend {
             .zip(z)
             .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
             .collect();
-        Ok(fit_stationary(knots, &r, block, &StationaryFitOptions::default(), Par::Seq)?.hyper)
+        Ok(fit_stationary(knots, &r, block, &StationaryFitOptions::default(), par)?.hyper)
     }
 
     /// The plane through the knots plus the GP conditioned on their plane residuals.
@@ -353,6 +360,7 @@ impl CoarseField {
         z: &[f64],
         hyper: SeHyper,
         block: f64,
+        par: Par,
     ) -> Result<Self, ModelError> {
         let plane = knot_plane(knots, z);
         let (lo, hi) = kerrain_geom::bounds(knots);
@@ -377,37 +385,37 @@ impl CoarseField {
         let cols = (((hi[0] - lo[0]) / size).ceil() as usize).max(1);
         let rows = (((hi[1] - lo[1]) / size).ceil() as usize).max(1);
         let index = GridIndex::new(knots, size);
-        let mut windows = Vec::with_capacity(cols * rows);
-        for r in 0..rows {
-            for c in 0..cols {
-                let (x0, y0) = (lo[0] + c as f64 * size, lo[1] + r as f64 * size);
-                let reach = ramp + margin;
-                let centre = [x0 + 0.5 * size, y0 + 0.5 * size];
-                let mut members = Vec::new();
-                index.for_each_within(
-                    centre,
-                    (0.5 * size + reach) * std::f64::consts::SQRT_2,
-                    |j, _| {
-                        let p = knots[j];
-                        if p[0] >= x0 - reach
-                            && p[0] <= x0 + size + reach
-                            && p[1] >= y0 - reach
-                            && p[1] <= y0 + size + reach
-                        {
-                            members.push(j);
-                        }
-                    },
-                );
-                members.sort_unstable();
-                windows.push(if members.is_empty() {
-                    None
-                } else {
-                    let (wk, wz): (Vec<Xy>, Vec<f64>) =
-                        members.iter().map(|&j| (knots[j], z[j])).unzip();
-                    Some(CoarseTrend::condition_on_plane(&wk, &wz, hyper, plane)?)
-                });
+        let cells: Vec<(usize, usize)> = (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| (r, c)))
+            .collect();
+        let windows = kerrain_gp::par_map(par, &cells, |&(r, c)| {
+            let (x0, y0) = (lo[0] + c as f64 * size, lo[1] + r as f64 * size);
+            let reach = ramp + margin;
+            let centre = [x0 + 0.5 * size, y0 + 0.5 * size];
+            let mut members = Vec::new();
+            index.for_each_within(
+                centre,
+                (0.5 * size + reach) * std::f64::consts::SQRT_2,
+                |j, _| {
+                    let p = knots[j];
+                    if p[0] >= x0 - reach
+                        && p[0] <= x0 + size + reach
+                        && p[1] >= y0 - reach
+                        && p[1] <= y0 + size + reach
+                    {
+                        members.push(j);
+                    }
+                },
+            );
+            members.sort_unstable();
+            if members.is_empty() {
+                return Ok(None);
             }
-        }
+            let (wk, wz): (Vec<Xy>, Vec<f64>) = members.iter().map(|&j| (knots[j], z[j])).unzip();
+            CoarseTrend::condition_on_plane(&wk, &wz, hyper, plane).map(Some)
+        })
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             origin,
             corner: lo,
@@ -529,6 +537,18 @@ struct GapBins {
 }
 
 impl GapBins {
+    /// Adds `other`'s errors after this one's, its groups renumbered after this one's.
+    fn append(&mut self, other: GapBins) {
+        let offset = 3 * self.rounds;
+        for (mine, theirs) in self.bins.iter_mut().zip(other.bins) {
+            mine.extend(theirs.into_iter().map(|g| GapError {
+                group: g.group + offset,
+                ..g
+            }));
+        }
+        self.rounds += other.rounds;
+    }
+
     fn new() -> Self {
         Self {
             bins: vec![Vec::new(); BIN_EDGES.len() - 1],
@@ -913,7 +933,8 @@ mod tests {
             length_scales: [6.0, 6.0],
             noise_var: 1e-4,
         };
-        let windowed = CoarseField::condition([0.0, 0.0], &knots, &z, hyper, 1.0).unwrap();
+        let windowed =
+            CoarseField::condition([0.0, 0.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
         assert!(windowed.windows.len() > 1);
         let single = CoarseTrend::condition(&knots, &z, hyper).unwrap();
         let worst = (0..200)
@@ -938,7 +959,7 @@ mod tests {
             length_scales: [3.0, 3.0],
             noise_var: 1e-4,
         };
-        let field = CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0).unwrap();
+        let field = CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
         let qs: Vec<Xy> = (0..500)
             .map(|k| [12.0 + 0.051 * k as f64, 21.0 + 0.047 * k as f64])
             .collect();
