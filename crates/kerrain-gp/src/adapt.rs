@@ -150,7 +150,8 @@ pub struct Adapted {
 
 /// Factorises the non-stationary model over fixed points for one kernel field after
 /// another: tapered when `taper_radius` is given, and with the sparse solver on one
-/// [`SparsePattern`] for all of them (the pattern depends on the points and the taper only).
+/// [`SparsePattern`] for all of them (the pattern depends on the points and the taper only)
+/// — densely where the pattern is not supernodal.
 pub struct FieldSolver {
     solver: SolverKind,
     taper_radius: Option<f64>,
@@ -159,8 +160,12 @@ pub struct FieldSolver {
 
 impl FieldSolver {
     pub fn new(xy: &[Xy], solver: SolverKind, taper_radius: Option<f64>) -> Result<Self, GpError> {
-        let pattern = match (solver, taper_radius) {
-            (SolverKind::Sparse, Some(r)) => Some(Arc::new(SparsePattern::new(xy, r)?)),
+        let pattern = match taper_radius {
+            Some(r) if solver == SolverKind::Sparse => match SparsePattern::new(xy, r) {
+                Ok(p) => Some(Arc::new(p)),
+                Err(GpError::NotSupernodal) => None,
+                Err(e) => return Err(e),
+            },
             _ => None,
         };
         Ok(Self {
@@ -187,7 +192,7 @@ impl FieldSolver {
                 pattern.clone(),
                 par,
             )?),
-            (Some(r), None) => self.solver.factorize(&Tapered::new(&cov, xy, r), par)?,
+            (Some(r), None) => SolverKind::Dense.factorize(&Tapered::new(&cov, xy, r), par)?,
             (None, _) => self.solver.factorize(&cov, par)?,
         };
         Ok(Posterior::new(factor, y))

@@ -12,6 +12,9 @@ pub enum GpError {
     Learning(String),
     #[error("invalid parameter {name}: {reason}")]
     InvalidParameter { name: &'static str, reason: String },
+    /// faer kept the pattern simplicial (a few isolated points); factorise densely.
+    #[error("the sparse pattern has no supernodal factorisation; use the dense solver")]
+    NotSupernodal,
 }
 
 impl GpError {

@@ -63,15 +63,21 @@ pub enum SolverKind {
 }
 
 impl SolverKind {
+    /// Sparse falls back to dense where faer finds no supernodal factorisation (a few
+    /// isolated points).
     pub fn factorize(
         self,
         cov: &dyn Covariance,
         par: Par,
     ) -> Result<Box<dyn Factorization>, GpError> {
-        match self {
-            SolverKind::Dense => Ok(Box::new(DenseFactor::new(cov, par)?)),
-            SolverKind::Sparse => Ok(Box::new(crate::sparse::SparseFactor::new(cov, par)?)),
+        if self == SolverKind::Sparse {
+            match crate::sparse::SparseFactor::new(cov, par) {
+                Ok(f) => return Ok(Box::new(f)),
+                Err(GpError::NotSupernodal) => {}
+                Err(e) => return Err(e),
+            }
         }
+        Ok(Box::new(DenseFactor::new(cov, par)?))
     }
 }
 

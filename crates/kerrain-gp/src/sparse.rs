@@ -80,6 +80,11 @@ impl SparsePattern {
         let symbolic =
             factorize_symbolic_cholesky(structure, Side::Lower, SymmetricOrdering::Amd, params)
                 .map_err(|e| GpError::Learning(format!("symbolic factorisation failed: {e:?}")))?;
+        // faer keeps some patterns simplicial whatever the threshold (seen on a tile of a
+        // few isolated points); the selected inversion needs supernodes.
+        if matches!(symbolic.raw(), SymbolicCholeskyRaw::Simplicial(_)) {
+            return Err(GpError::NotSupernodal);
+        }
         let fwd = match symbolic.perm() {
             Some(p) => p.arrays().0.to_vec(),
             None => (0..n).collect(),
@@ -544,6 +549,22 @@ mod tests {
         }
         let wider = Tapered::new(&ns2, &xy, 0.5);
         assert!(SparseFactor::on_pattern(&wider, earlier.pattern().clone(), Par::Seq).is_err());
+    }
+
+    /// A tile of a few points farther apart than the support radius: faer keeps the
+    /// pattern simplicial, and the sparse solver answers with the dense factor (it panicked).
+    #[test]
+    fn isolated_points_factorise() {
+        let xy: Vec<Xy> = (0..6).map(|i| [i as f64 * 10.0, 0.0]).collect();
+        let field = KernelField::uniform(xy.len(), Sym2::diag(0.01, 0.01));
+        let ns = NonStationaryCov::new(&xy, &field, 2.0, 0.5);
+        let cov = Tapered::new(&ns, &xy, 1.0);
+        assert!(matches!(
+            SparsePattern::new(&xy, 1.0),
+            Err(GpError::NotSupernodal)
+        ));
+        let f = crate::SolverKind::Sparse.factorize(&cov, Par::Seq).unwrap();
+        assert!(rel(f.log_det(), 6.0 * 2.5f64.ln()) < 1e-12);
     }
 
     #[test]
