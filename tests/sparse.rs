@@ -35,7 +35,7 @@ fn dense_and_sparse_agree_on_the_same_tapered_problem() {
     let d = Dir::new("dense-vs-sparse");
     let cfg = d.write(
         "tapered.toml",
-        "[solver]\ntaper_factor = 3.0\nvariance = \"exact\"\ndense_below = 0\n",
+        "[solver]\ntaper_factor = 3.0\nvariance = \"exact\"\n",
     );
     let synth = kerrain(&[
         "synth",

@@ -112,12 +112,6 @@ pub struct SolverConfig {
     pub local_margin: f64,
     /// Side of a local-variance block of queries, in units of R.
     pub local_block: f64,
-    /// With `kind = "sparse"`, training sets smaller than this are factorised densely (the
-    /// same tapered matrix, exactly): a dense factor of a few hundred points is cheaper than
-    /// the sparse one with its ordering (one adaptation iteration at 12 points/m²: 300
-    /// points 8.2 ms dense vs 14.3 ms sparse, 600 points 27.9 vs 44.6, 1000 points 197 vs
-    /// 117; `kerrain bench sparse --sizes 300,600,1000,1500 --density 12 --dense-max 1500`).
-    pub dense_below: usize,
 }
 
 impl SolverConfig {
@@ -150,7 +144,6 @@ impl Default for SolverConfig {
             variance: VarianceMode::Auto,
             local_margin: 0.5,
             local_block: 0.25,
-            dense_below: 600,
         }
     }
 }

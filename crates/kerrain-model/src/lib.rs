@@ -469,10 +469,9 @@ impl<'t> FittedGp<'t> {
             .sigma_max
             .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * s);
         let taper = cfg.solver.taper_radius(sigma_max);
-        // The taper follows the configured solver; small sets factorise it densely.
         let solver = match cfg.solver.kind {
-            SolverChoice::Sparse if xy.len() >= cfg.solver.dense_below => SolverKind::Sparse,
-            _ => SolverKind::Dense,
+            SolverChoice::Dense => SolverKind::Dense,
+            SolverChoice::Sparse => SolverKind::Sparse,
         };
         // The stationary GP is the non-stationary one with every kernel equal to
         // diag(l1², l2²) (identical to 1e-12, see kerrain-gp), so one path serves all.
