@@ -48,8 +48,10 @@ done
   echo "the relief, and the coarse weights fitted on artificial gaps vary widely from one round of gaps"
   echo "to the next (one round's optimum -0.3, another's 3.0, in the same distance bin); the weight is"
   echo "the median over rounds and gap shapes for that reason (the pooled fit gave 1.40 here). Autzen's"
-  echo "2-sigma coverage misses 0.90: its test shadows lie on the river bank, where errors grow faster"
-  echo "with the distance to the data than on the artificial gaps spread over the whole area."
+  echo "test shadows lie on the river bank, where errors grow faster with the distance to the data than"
+  echo "on the artificial gaps spread over the whole area: with variances fitted to the gaps' mean"
+  echo "squared error its 2-sigma coverage was 0.878; scaled so that 2 sigma covers 95 % of each"
+  echo "distance bin's gap errors (docs/MODEL.md, the default model, 5) it is just inside 0.90."
   echo
   echo "## Calibration: 2-sigma coverage (with noise) before and after"
   echo
