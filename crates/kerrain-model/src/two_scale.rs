@@ -916,18 +916,23 @@ mod tests {
         assert!((l[0].1 - 0.5).abs() < 1e-6 && (r[0].1 - 0.5).abs() < 1e-6);
     }
 
+    /// Knots on the integer grid `side x side` with heights `height(x, y)`.
+    fn knot_grid(side: usize, height: impl Fn(f64, f64) -> f64) -> (Vec<Xy>, Vec<f64>) {
+        (0..side * side)
+            .map(|k| {
+                let (x, y) = ((k / side) as f64, (k % side) as f64);
+                ([x, y], height(x, y))
+            })
+            .unzip()
+    }
+
     #[test]
     fn a_windowed_coarse_trend_follows_the_single_one() {
         // 3,136 knots (over COARSE_KNOTS) on a smooth surface: the windowed field must stay
         // close to the field conditioned on all knots at once.
-        let (mut knots, mut z) = (Vec::new(), Vec::new());
-        for i in 0..56 {
-            for j in 0..56 {
-                let (x, y) = (i as f64, j as f64);
-                knots.push([x, y]);
-                z.push(2.0 * (x / 15.0).sin() + (y / 11.0).cos() + 0.01 * x);
-            }
-        }
+        let (knots, z) = knot_grid(56, |x, y| {
+            2.0 * (x / 15.0).sin() + (y / 11.0).cos() + 0.01 * x
+        });
         let hyper = SeHyper {
             signal_var: 1.0,
             length_scales: [6.0, 6.0],
@@ -946,14 +951,7 @@ mod tests {
 
     #[test]
     fn the_interpolated_trend_is_close_and_does_not_depend_on_the_query_set() {
-        let (mut knots, mut z) = (Vec::new(), Vec::new());
-        for i in 0..30 {
-            for j in 0..30 {
-                let (x, y) = (i as f64, j as f64);
-                knots.push([x, y]);
-                z.push(2.0 * (x / 5.0).sin() + (y / 4.0).cos());
-            }
-        }
+        let (knots, z) = knot_grid(30, |x, y| 2.0 * (x / 5.0).sin() + (y / 4.0).cos());
         let hyper = SeHyper {
             signal_var: 1.0,
             length_scales: [3.0, 3.0],
