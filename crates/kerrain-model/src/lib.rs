@@ -252,14 +252,15 @@ pub struct ModelOutput {
     pub parts: Option<TwoScaleParts>,
 }
 
-/// What the default model blends, per query: `mean = (1 - weight) · tin + weight · coarse`.
+/// What the default model blends, per query: `mean = (1 - weight) · tin + weight · trend`,
+/// the trend being the coarse trend or TIN bent by it (docs/MODEL.md, the default model).
 #[derive(Clone, Debug)]
 pub struct TwoScaleParts {
     /// The coarse trend (plane + GP on block-median knots).
     pub coarse: Vec<f64>,
     /// Linear interpolation through the fine GP's denoised training heights.
     pub tin: Vec<f64>,
-    /// Blend weight of the coarse trend (fitted on artificial gaps, by distance to data).
+    /// Blend weight of the trend (fitted on artificial gaps, by distance to data).
     pub weight: Vec<f64>,
 }
 

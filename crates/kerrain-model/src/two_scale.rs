@@ -8,11 +8,15 @@
 //!    conditioned per window on large maps, [`CoarseField`]).
 //! 2. Fine model: `two_scale.fine` (Bounded Linear) on the heights; its posterior mean at
 //!    the training points is the denoised terrain `ŷ`.
-//! 3. Blend: `mean = (1 - w(d)) · TIN(ŷ) + w(d) · coarse`, where `d` is the distance to the
-//!    nearest training point. Near data the piecewise-linear surface through `ŷ` wins
-//!    (dense ground lidar is almost linear between points); deep in gaps a smooth curved
-//!    trend often beats a flat triangle, and sometimes does not (DESIGN-NOTES §4) — so
-//!    `w(d)` is fitted, not assumed ([`robust_weight`]).
+//! 3. Blend: `mean = (1 - w(d)) · TIN(ŷ) + w(d) · trend`, where `d` is the distance to the
+//!    nearest training point and `trend`, per distance bin, is the better on the artificial
+//!    gaps of two: the coarse trend itself, or TIN(ŷ) bent by the coarse trend's own
+//!    departure from linearity, `TIN(ŷ) + coarse - TIN(coarse at the data)` (the trend's
+//!    shape without its offsets from the data: block medians flatten ridges). Near data the
+//!    piecewise-linear surface through `ŷ` is hard to beat (dense ground lidar is almost
+//!    linear between points); deep in gaps a smooth curved trend often beats a flat
+//!    triangle, and sometimes does not (DESIGN-NOTES §4) — so `w(d)` and the choice are
+//!    fitted, not assumed ([`balanced_weight`], [`GapBlend::fit`]).
 //! 4. Calibration: on the same artificial gaps, per distance bin, the blend's squared
 //!    error `e² ≈ a + b δ²` (δ = TIN − coarse) gives the variance of a new measurement
 //!    there; at the data the fine GP's own variance.
@@ -44,6 +48,8 @@ const GAP_DISCS: usize = 16;
 const GAP_ROUNDS: usize = 4;
 const GAP_SEED: u64 = 0x6761_7073;
 const MAX_WEIGHT: f64 = 0.5;
+/// Weights tried in `[0, MAX_WEIGHT]` ([`balanced_weight`]).
+const WEIGHT_STEPS: usize = 50;
 /// Fraction of a distance bin's artificial-gap errors within 2 predicted standard deviations.
 const COVERED: f64 = 0.95;
 /// The gap blend is calibrated on all training points up to this many (where the fine GP
@@ -169,17 +175,33 @@ pub(crate) fn predict(
     }
     let tin = Tin::new(&train.index, &denoised).predict(&local);
     let coarse_q = fit.coarse.at_all(queries);
+    // TIN through the coarse trend at the data, for the bent TIN.
+    let linear_coarse = if fit.blend.bends() {
+        let at_data: Vec<Xy> = (0..train.len())
+            .map(|i| {
+                let [x, y, _] = train.absolute(i);
+                [x, y]
+            })
+            .collect();
+        Tin::new(&train.index, &fit.coarse.at_all(&at_data)).predict(&local)
+    } else {
+        coarse_q.clone()
+    };
     let mut mean = Vec::with_capacity(local.len());
     let mut weight = Vec::with_capacity(local.len());
     for i in 0..local.len() {
-        let (w, total_var) = fit
+        let blend = fit
             .blend
             .at(distance[i], tin[i] - coarse_q[i], var[i] + noise_var);
-        weight.push(w);
-        mean.push((1.0 - w) * tin[i] + w * coarse_q[i]);
+        weight.push(blend.coarse + blend.bent);
+        mean.push(
+            tin[i]
+                + blend.coarse * (coarse_q[i] - tin[i])
+                + blend.bent * (coarse_q[i] - linear_coarse[i]),
+        );
         if cfg.two_scale.gap_variance {
-            debug_assert!(!total_var.is_nan(), "a skipped variance was used");
-            var[i] = (total_var - noise_var).max(0.0);
+            debug_assert!(!blend.var.is_nan(), "a skipped variance was used");
+            var[i] = (blend.var - noise_var).max(0.0);
         }
     }
     out.mean = mean;
@@ -506,27 +528,56 @@ fn ramp_weights(t: f64, n: usize, size: f64, ramp: f64) -> [(usize, f64); 2] {
     }
 }
 
-/// Blend weight and predictive variance as functions of the distance to the data,
+/// Blend weights and predictive variance as functions of the distance to the data,
 /// piecewise linear between the fitted bins and constant beyond them.
 struct GapBlend {
     /// Median distance of each fitted bin's points (m), increasing.
     distance: Vec<f64>,
-    weight: Vec<f64>,
+    /// Weight of the coarse trend and of the bent TIN (at most one non-zero per bin).
+    weight: Vec<[f64; 2]>,
     /// Variance of a new measurement at that distance (non-decreasing).
     var: Vec<f64>,
     /// Variance per squared disagreement of TIN and coarse trend.
     disagreement: Vec<f64>,
 }
 
+/// The gap blend at one query: `mean = tin + coarse (C - tin) + bent (C - TIN(C))`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct BlendAt {
+    coarse: f64,
+    bent: f64,
+    /// Variance of a new measurement.
+    var: f64,
+}
+
 /// One removed point of an artificial gap: its distance to the kept points, the errors of
-/// TIN and of the coarse trend there, and its group — which round of which window, and
-/// which shape (random, disc or strip) removed it.
+/// TIN, of the coarse trend and of the bent TIN there, and its group — which round of which
+/// window, and which shape (random, disc or strip) removed it.
 #[derive(Clone, Copy)]
 struct GapError {
     distance: f64,
     tin: f64,
     coarse: f64,
+    bent: f64,
     group: usize,
+}
+
+/// The two trends a distance bin can blend with TIN.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Trend {
+    /// The coarse trend.
+    Coarse,
+    /// `TIN(ŷ) + coarse - TIN(coarse at the data)`.
+    Bent,
+}
+
+impl Trend {
+    fn error(self, g: &GapError) -> f64 {
+        match self {
+            Trend::Coarse => g.coarse,
+            Trend::Bent => g.bent,
+        }
+    }
 }
 
 /// Artificial-gap errors by distance bin.
@@ -617,7 +668,9 @@ impl GapBins {
             let qxy: Vec<Xy> = gone.iter().map(|&i| xy[i]).collect();
             let tin = Tin::new(&kindex, &kdenoised).predict(&qxy);
             let (knots, knot_z) = block_knots(&kxy, &kz, block);
-            let coarse = CoarseTrend::condition(&knots, &knot_z, *hyper)?.at_all(&qxy);
+            let trend = CoarseTrend::condition(&knots, &knot_z, *hyper)?;
+            let coarse = trend.at_all(&qxy);
+            let linear_coarse = Tin::new(&kindex, &trend.at_all(&kxy)).predict(&qxy);
             for (k, &i) in gone.iter().enumerate() {
                 let d = kindex.nearest(xy[i]).map_or(0.0, |(_, d)| d);
                 let b = (BIN_EDGES.partition_point(|&e| e <= d / s) - 1).min(BIN_EDGES.len() - 2);
@@ -625,6 +678,7 @@ impl GapBins {
                     distance: d,
                     tin: tin[k] - train.z[i],
                     coarse: coarse[k] - train.z[i],
+                    bent: tin[k] + coarse[k] - linear_coarse[k] - train.z[i],
                     group: 3 * self.rounds + removed[i] as usize - 1,
                 });
             }
@@ -634,57 +688,96 @@ impl GapBins {
     }
 }
 
-/// The coarse trend's weight in one distance bin: the median over gap groups (round x
-/// shape, with at least `MIN_BIN_POINTS` points) of each group's least-squares weight,
-/// clamped to `[0, MAX_WEIGHT]`; the pooled least-squares weight when no group is that
-/// large. Pooled sums are ruled by the one group with the largest errors, and one round's
-/// optimum ranged from -0.3 to 3.0 between rounds on the jacksboro DEM.
-fn robust_weight(bin: &[GapError]) -> f64 {
-    let optimum = |errors: &mut dyn Iterator<Item = &GapError>| {
-        let (mut num, mut den, mut count) = (0.0, 0.0, 0usize);
+/// One gap group's blend of TIN with a trend at weight `w`: its squared error relative to
+/// TIN's is `1 - 2 w a + w² b` (`a`, `b` from the group's sums).
+#[derive(Clone, Copy)]
+struct RelativeError {
+    a: f64,
+    b: f64,
+}
+
+impl RelativeError {
+    fn at(self, w: f64) -> f64 {
+        1.0 - 2.0 * w * self.a + w * w * self.b
+    }
+}
+
+/// The relative error of blending TIN with `trend`, per gap group (round x shape) with at
+/// least `MIN_BIN_POINTS` points in `bin`; the whole bin as one group when none is that
+/// large.
+fn relative_errors(bin: &[GapError], trend: Trend) -> Vec<RelativeError> {
+    let sums = |errors: &mut dyn Iterator<Item = &GapError>| {
+        let (mut tin, mut cross, mut apart) = (0.0, 0.0, 0.0);
         for g in errors {
-            num += g.tin * (g.tin - g.coarse);
-            den += (g.tin - g.coarse).powi(2);
-            count += 1;
+            let (et, ep) = (g.tin, trend.error(g));
+            tin += et * et;
+            cross += et * (et - ep);
+            apart += (et - ep).powi(2);
         }
-        (count, if den > 0.0 { num / den } else { 0.0 })
+        let tin = tin.max(f64::MIN_POSITIVE);
+        RelativeError {
+            a: cross / tin,
+            b: apart / tin,
+        }
     };
     let mut groups: Vec<usize> = bin.iter().map(|g| g.group).collect();
     groups.sort_unstable();
     groups.dedup();
-    let mut weights: Vec<f64> = groups
+    let per_group: Vec<RelativeError> = groups
         .iter()
-        .map(|&k| optimum(&mut bin.iter().filter(|g| g.group == k)))
-        .filter(|&(count, _)| count >= MIN_BIN_POINTS)
-        .map(|(_, w)| w)
+        .filter(|&&k| bin.iter().filter(|g| g.group == k).count() >= MIN_BIN_POINTS)
+        .map(|&k| sums(&mut bin.iter().filter(|g| g.group == k)))
         .collect();
-    let w = if weights.is_empty() {
-        optimum(&mut bin.iter()).1
+    if per_group.is_empty() {
+        vec![sums(&mut bin.iter())]
     } else {
-        weights.sort_by(f64::total_cmp);
-        let m = weights.len();
-        if m % 2 == 1 {
-            weights[m / 2]
-        } else {
-            0.5 * (weights[m / 2 - 1] + weights[m / 2])
-        }
+        per_group
+    }
+}
+
+/// `trend`'s weight in one distance bin (in `[0, MAX_WEIGHT]`) and the blend's error
+/// relative to TIN's there: the weight minimises the geometric mean over gap groups of the
+/// blend's squared error relative to TIN's — the statistic issue 4 scores across data sets —
+/// so each group counts the same whatever the size of its errors, and a weight that halves
+/// one group's error while doubling another's gains nothing. Pooled least squares is ruled
+/// by the one group with the largest errors (jacksboro: 1.40 times TIN's MSE on the test),
+/// and the median of the groups' own optima ignores what a weight costs where it is wrong
+/// (jacksboro, 6-12 spacings: optima from -0.37 to 3.2, median 0.36, a third worse than
+/// TIN on the test gaps there).
+fn balanced_weight(bin: &[GapError], trend: Trend) -> (f64, f64) {
+    let groups = relative_errors(bin, trend);
+    let error = |w: f64| {
+        let logs: f64 = groups.iter().map(|g| g.at(w).max(1e-12).ln()).sum();
+        (logs / groups.len() as f64).exp()
     };
-    w.clamp(0.0, MAX_WEIGHT)
+    (0..=WEIGHT_STEPS)
+        .map(|k| MAX_WEIGHT * k as f64 / WEIGHT_STEPS as f64)
+        .map(|w| (w, error(w)))
+        .fold(
+            (0.0, f64::INFINITY),
+            |best, c| if c.1 < best.1 { c } else { best },
+        )
 }
 
 impl GapBlend {
     fn fit(bins: &GapBins) -> Self {
         let mut out = Self::empty();
         for bin in bins.bins.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
-            let w = robust_weight(bin);
-            // e² ≈ a + b δ² by least squares, δ = TIN - coarse: where the two disagree,
-            // the blend is less sure.
+            // The trend that brings the blend's error furthest below TIN's (the coarse
+            // trend on a tie: nothing to bend).
+            let [coarse, bent] = [Trend::Coarse, Trend::Bent].map(|t| {
+                let (w, error) = balanced_weight(bin, t);
+                (error, w, t)
+            });
+            let (_, w, trend) = if bent.0 < coarse.0 { bent } else { coarse };
+            // e² ≈ a + b δ² by least squares, δ = TIN - coarse: where the data and the
+            // coarse trend disagree, the blend is less sure.
             let m = bin.len() as f64;
             let pairs: Vec<(f64, f64)> = bin
                 .iter()
                 .map(|g| {
-                    let (et, ec) = (g.tin, g.coarse);
-                    (((1.0 - w) * et + w * ec).powi(2), (et - ec).powi(2))
+                    let e = (1.0 - w) * g.tin + w * trend.error(g);
+                    (e * e, (g.tin - g.coarse).powi(2))
                 })
                 .collect();
             let (me, md) = (
@@ -722,7 +815,10 @@ impl GapBlend {
             let mut ds: Vec<f64> = bin.iter().map(|g| g.distance).collect();
             ds.sort_by(f64::total_cmp);
             out.distance.push(ds[ds.len() / 2]);
-            out.weight.push(w);
+            out.weight.push(match trend {
+                Trend::Coarse => [w, 0.0],
+                Trend::Bent => [0.0, w],
+            });
             out.var.push(a);
             out.disagreement.push(b);
         }
@@ -734,7 +830,7 @@ impl GapBlend {
     fn empty() -> Self {
         Self {
             distance: vec![0.0],
-            weight: vec![0.0],
+            weight: vec![[0.0; 2]],
             var: vec![0.0],
             disagreement: vec![0.0],
         }
@@ -745,15 +841,25 @@ impl GapBlend {
         self.distance.len() <= 1 || d < self.distance[1]
     }
 
-    /// Blend weight and variance of a new measurement at distance `d` from the data,
+    /// Whether any bin blends with the bent TIN (which needs the coarse trend at the data).
+    fn bends(&self) -> bool {
+        self.weight.iter().any(|w| w[1] > 0.0)
+    }
+
+    /// Blend weights and variance of a new measurement at distance `d` from the data,
     /// where TIN and the coarse trend differ by `delta`. `at_data` is the variance at a
     /// training point (the fine GP's, with noise): the GP's variance is used at the data
     /// and the measured gap errors from the first fitted distance on, linearly in between;
     /// beyond the largest artificial gap the last segment's growth continues.
-    fn at(&self, d: f64, delta: f64, at_data: f64) -> (f64, f64) {
+    fn at(&self, d: f64, delta: f64, at_data: f64) -> BlendAt {
         let n = self.distance.len();
+        let blend = |w: [f64; 2], var: f64| BlendAt {
+            coarse: w[0],
+            bent: w[1],
+            var,
+        };
         if n <= 1 {
-            return (0.0, at_data);
+            return blend([0.0; 2], at_data);
         }
         // At the data the fine GP's own variance: capping it by the errors measured one
         // spacing away made noisy data over-confident (paper terrain, sigma 0.5: 2-sigma
@@ -770,11 +876,12 @@ impl GapBlend {
             let slope =
                 (self.var[n - 1] - self.var[n - 2]) / (self.distance[n - 1] - self.distance[n - 2]);
             let extra = if n > 2 { slope.max(0.0) } else { 0.0 } * (d - self.distance[n - 1]);
-            return (self.weight[n - 1], var(n - 1) + extra);
+            return blend(self.weight[n - 1], var(n - 1) + extra);
         }
         let t = (d - self.distance[k - 1]) / (self.distance[k] - self.distance[k - 1]);
-        (
-            self.weight[k - 1] + t * (self.weight[k] - self.weight[k - 1]),
+        let (w0, w1) = (self.weight[k - 1], self.weight[k]);
+        blend(
+            [0, 1].map(|j| w0[j] + t * (w1[j] - w0[j])),
             var(k - 1) + t * (var(k) - var(k - 1)),
         )
     }
@@ -782,10 +889,15 @@ impl GapBlend {
     fn describe(&self, spacing: f64) -> String {
         let parts: Vec<String> = (1..self.distance.len())
             .map(|i| {
+                let [coarse, bent] = self.weight[i];
+                let w = if bent > 0.0 {
+                    format!("w {bent:.2} bent")
+                } else {
+                    format!("w {coarse:.2}")
+                };
                 format!(
-                    "d {:.1} s: w {:.2}, var {:.3} + {:.2} delta²",
+                    "d {:.1} s: {w}, var {:.3} + {:.2} delta²",
                     self.distance[i] / spacing,
-                    self.weight[i],
                     self.var[i],
                     self.disagreement[i]
                 )
@@ -858,25 +970,31 @@ mod tests {
     fn gap_blend_starts_at_the_data_and_keeps_growing_past_the_last_bin() {
         let blend = GapBlend {
             distance: vec![0.0, 1.0, 3.0],
-            weight: vec![0.0, 0.2, 0.5],
+            weight: vec![[0.0; 2], [0.2, 0.0], [0.0, 0.5]],
             var: vec![0.0, 0.1, 0.3],
             disagreement: vec![0.0, 0.0, 1.0],
         };
-        assert_eq!(blend.at(0.0, 0.0, 0.05), (0.0, 0.05));
-        assert_eq!(blend.at(0.0, 0.0, 0.5), (0.0, 0.5));
-        let (w, v) = blend.at(0.5, 0.0, 0.05);
-        assert!((w - 0.1).abs() < 1e-12 && (v - 0.075).abs() < 1e-12);
-        let (w, v) = blend.at(2.0, 0.5, 0.05);
-        assert!((w - 0.35).abs() < 1e-12 && (v - (0.2 + 0.125)).abs() < 1e-12);
-        let (w, v) = blend.at(5.0, 0.0, 0.05);
-        assert!((w - 0.5).abs() < 1e-12 && (v - 0.5).abs() < 1e-12);
-        assert_eq!(GapBlend::empty().at(3.0, 1.0, 0.2), (0.0, 0.2));
+        let at = |coarse, bent, var| BlendAt { coarse, bent, var };
+        let close = |a: BlendAt, b: BlendAt| {
+            (a.coarse - b.coarse).abs() < 1e-12
+                && (a.bent - b.bent).abs() < 1e-12
+                && (a.var - b.var).abs() < 1e-12
+        };
+        assert_eq!(blend.at(0.0, 0.0, 0.05), at(0.0, 0.0, 0.05));
+        assert_eq!(blend.at(0.0, 0.0, 0.5), at(0.0, 0.0, 0.5));
+        assert!(close(blend.at(0.5, 0.0, 0.05), at(0.1, 0.0, 0.075)));
+        // Between a coarse bin and a bent one both weights ramp.
+        assert!(close(blend.at(2.0, 0.5, 0.05), at(0.1, 0.25, 0.2 + 0.125)));
+        assert!(close(blend.at(5.0, 0.0, 0.05), at(0.0, 0.5, 0.5)));
+        assert!(blend.bends());
+        assert_eq!(GapBlend::empty().at(3.0, 1.0, 0.2), at(0.0, 0.0, 0.2));
+        assert!(!GapBlend::empty().bends());
     }
 
     #[test]
-    fn the_weight_is_the_median_over_gap_groups_not_the_pooled_one() {
-        // Groups 0-2: TIN exact-ish, coarse off (optimum 0); group 3: huge errors that
-        // the coarse trend fixes (optimum 1), which would rule a pooled fit.
+    fn every_gap_group_counts_the_same_in_the_weight() {
+        // Groups 0-2: TIN nearly exact, the trend off (optimum 0); group 3: huge errors
+        // that the trend fixes (optimum 1), which would rule a pooled fit.
         let mut bin = Vec::new();
         for group in 0..4 {
             for k in 0..30 {
@@ -890,14 +1008,37 @@ mod tests {
                     distance: 1.0,
                     tin,
                     coarse,
+                    bent: tin,
                     group,
                 });
             }
         }
-        assert!(robust_weight(&bin) < 0.05, "{}", robust_weight(&bin));
+        let (w, error) = balanced_weight(&bin, Trend::Coarse);
+        assert!(w < 0.05, "{w}");
+        assert!((error - 1.0).abs() < 0.05, "{error}");
+        // The bent TIN equal to TIN changes nothing.
+        assert_eq!(balanced_weight(&bin, Trend::Bent), (0.0, 1.0));
         // Too few points per group: the pooled optimum (ruled by group 3), capped.
         let few: Vec<GapError> = bin.iter().step_by(4).copied().collect();
-        assert_eq!(robust_weight(&few), MAX_WEIGHT);
+        assert_eq!(balanced_weight(&few, Trend::Coarse).0, MAX_WEIGHT);
+        // Groups where the trend is TIN do not dilute the weight of one that it fixes.
+        let fixes = |group| GapError {
+            distance: 1.0,
+            tin: 1.0,
+            coarse: 0.0,
+            bent: 1.0,
+            group,
+        };
+        let mut bin: Vec<GapError> = (0..30).map(|_| fixes(0)).collect();
+        for group in 1..4 {
+            bin.extend((0..30).map(|_| GapError {
+                coarse: 1.0,
+                ..fixes(group)
+            }));
+        }
+        let (w, error) = balanced_weight(&bin, Trend::Coarse);
+        assert_eq!(w, MAX_WEIGHT);
+        assert!((error - 0.25f64.powf(0.25)).abs() < 1e-12, "{error}");
     }
 
     #[test]
