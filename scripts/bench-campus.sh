@@ -4,13 +4,13 @@
 # `gdal_grid -a linear` on the same reduced points and grid. Prints wall time, CPU time and
 # peak RSS of both, kerrain's per-stage seconds (report.json), the time ratio and both MSEs
 # against the scene's truth raster. Usage: scripts/bench-campus.sh [SCALE] [METHOD] [CORE]
-# (CORE: the tile core in metres, default 4).
+# (CORE: the tile core in metres, default 8: docs/results/performance.md compares 4-16).
 # Needs gdal-bin (gdal_grid) and python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=${1:-1}
 method=${2:-adaptive}
-core=${3:-4.0}
+core=${3:-8.0}
 cargo build --release --quiet
 k=target/release/kerrain
 dir=out/bench-campus-$scale
