@@ -367,12 +367,11 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * spacing);
     let support = loaded
         .model
-        .solver
-        .taper_radius(sigma_max)
+        .taper_radius(loaded.method, sigma_max)
         .unwrap_or(kerrain_model::SolverConfig::TAPER_FACTOR * sigma_max);
     let buffer = match j.tiling.buffer {
         Some(b) if b < support => bail!(
-            "{}:{}: tiling.buffer: {b} m is below the support radius {support:.3} m (3 x sigma_max)",
+            "{}:{}: tiling.buffer: {b} m is below the support radius {support:.3} m (the model's taper radius)",
             path.display(),
             line_of(&loaded.text, "tiling", "buffer")
         ),

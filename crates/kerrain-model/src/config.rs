@@ -42,6 +42,12 @@ pub struct TwoScaleConfig {
     /// 2: on the campus at 1/10 and the six real splits 2 and 5 give the same MSE to 3
     /// digits (docs/MODEL.md), and each iteration is a factorisation of every tile.
     pub iterations: usize,
+    /// The fine GP's taper radius in units of `sigma_max` with the sparse solver, unless
+    /// `solver.taper_factor` sets one for every method (the paper's methods:
+    /// [`SolverConfig::TAPER_FACTOR`]). 2: the fine GP only denoises near the data (TIN and
+    /// the trend carry the gaps), and on the campus at 1/4 it took 0.56x the time of 3 with
+    /// MSE against truth 0.402 vs 0.470, the six real splits unchanged (docs/MODEL.md).
+    pub taper_factor: f64,
 }
 
 impl Default for TwoScaleConfig {
@@ -52,6 +58,7 @@ impl Default for TwoScaleConfig {
             gap_variance: true,
             bounded_start: true,
             iterations: 2,
+            taper_factor: 2.0,
         }
     }
 }
@@ -252,6 +259,20 @@ pub struct ConfigError {
 }
 
 impl ModelConfig {
+    /// The taper radius of `method`'s kernels bounded by `sigma_max`, if tapered: the
+    /// solver's rule, except the default model's fine GP with the sparse solver and no
+    /// `solver.taper_factor`, which takes `two_scale.taper_factor`.
+    pub fn taper_radius(&self, method: crate::Method, sigma_max: f64) -> Option<f64> {
+        let fine_default = method == crate::Method::Adaptive
+            && self.solver.kind == SolverChoice::Sparse
+            && self.solver.taper_factor.is_none();
+        if fine_default {
+            Some(self.two_scale.taper_factor * sigma_max)
+        } else {
+            self.solver.taper_radius(sigma_max)
+        }
+    }
+
     /// Checks values the TOML types allow but the model cannot use.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let err = |key, reason: String| Err(ConfigError { key, reason });
@@ -329,6 +350,12 @@ impl ModelConfig {
             return err(
                 "two_scale.block",
                 format!("must be positive, got {}", t.block),
+            );
+        }
+        if !(t.taper_factor > 0.0 && t.taper_factor.is_finite()) {
+            return err(
+                "two_scale.taper_factor",
+                format!("must be positive, got {}", t.taper_factor),
             );
         }
         if t.fine == crate::Method::Adaptive || !t.fine.is_gp() {

@@ -423,6 +423,10 @@ pub(crate) struct FittedGp<'t> {
     posterior: kerrain_gp::Posterior,
     trace: Option<AdaptationTrace>,
     taper: Option<f64>,
+    /// The radius that `solver.local_margin` and `solver.local_block` are fractions of:
+    /// the solver's taper radius, also where the default model's fine GP has a smaller
+    /// taper, so its local variances condition on as many metres around each block.
+    local_reach: Option<f64>,
 }
 
 impl<'t> FittedGp<'t> {
@@ -469,7 +473,15 @@ impl<'t> FittedGp<'t> {
         let sigma_max = a
             .sigma_max
             .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * s);
-        let taper = cfg.solver.taper_radius(sigma_max);
+        // The default model's fine GP has a taper of its own.
+        let taper = cfg.taper_radius(
+            if fine.is_some() {
+                Method::Adaptive
+            } else {
+                method
+            },
+            sigma_max,
+        );
         let solver = match cfg.solver.kind {
             SolverChoice::Dense => SolverKind::Dense,
             SolverChoice::Sparse => SolverKind::Sparse,
@@ -531,6 +543,7 @@ impl<'t> FittedGp<'t> {
             posterior,
             trace,
             taper,
+            local_reach: cfg.solver.taper_radius(sigma_max),
         })
     }
 
@@ -575,6 +588,10 @@ impl<'t> FittedGp<'t> {
             })
             .collect();
         let tapered = self.taper.map(|r| Tapered::new(&cov, xy, r));
+        let widen = |radius: f64| match self.local_reach {
+            Some(reach) if reach != radius => reach / radius,
+            _ => 1.0,
+        };
         let cross = |q: usize, j: usize| {
             let t = tapered.as_ref().map_or(1.0, |tc| tc.taper_at(local[q], j));
             if t == 0.0 {
@@ -587,8 +604,8 @@ impl<'t> FittedGp<'t> {
             Some(tc) if cfg.solver.local_variance() => CompactPredictor {
                 index,
                 radius: tc.radius(),
-                margin: cfg.solver.local_margin,
-                block: cfg.solver.local_block,
+                margin: cfg.solver.local_margin * widen(tc.radius()),
+                block: cfg.solver.local_block * widen(tc.radius()),
             }
             .predict(
                 self.posterior.alpha(),
