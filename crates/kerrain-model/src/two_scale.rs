@@ -175,8 +175,8 @@ pub(crate) fn predict(
     }
     let tin = Tin::new(&train.index, &denoised).predict(&local);
     let coarse_q = fit.coarse.at_all(queries);
-    // TIN through the coarse trend at the data, for the bent TIN.
-    let linear_coarse = if fit.blend.bends() {
+    // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
+    let linear_coarse = fit.blend.bends().then(|| {
         let at_data: Vec<Xy> = (0..train.len())
             .map(|i| {
                 let [x, y, _] = train.absolute(i);
@@ -184,9 +184,7 @@ pub(crate) fn predict(
             })
             .collect();
         Tin::new(&train.index, &fit.coarse.at_all(&at_data)).predict(&local)
-    } else {
-        coarse_q.clone()
-    };
+    });
     let mut mean = Vec::with_capacity(local.len());
     let mut weight = Vec::with_capacity(local.len());
     for i in 0..local.len() {
@@ -194,11 +192,11 @@ pub(crate) fn predict(
             .blend
             .at(distance[i], tin[i] - coarse_q[i], var[i] + noise_var);
         weight.push(blend.coarse + blend.bent);
-        mean.push(
-            tin[i]
-                + blend.coarse * (coarse_q[i] - tin[i])
-                + blend.bent * (coarse_q[i] - linear_coarse[i]),
-        );
+        let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
+        if let Some(linear) = &linear_coarse {
+            m += blend.bent * (coarse_q[i] - linear[i]);
+        }
+        mean.push(m);
         if cfg.two_scale.gap_variance {
             debug_assert!(!blend.var.is_nan(), "a skipped variance was used");
             var[i] = (blend.var - noise_var).max(0.0);
@@ -720,13 +718,14 @@ fn relative_errors(bin: &[GapError], trend: Trend) -> Vec<RelativeError> {
             b: apart / tin,
         }
     };
-    let mut groups: Vec<usize> = bin.iter().map(|g| g.group).collect();
-    groups.sort_unstable();
-    groups.dedup();
+    let mut groups: BTreeMap<usize, Vec<&GapError>> = BTreeMap::new();
+    for g in bin {
+        groups.entry(g.group).or_default().push(g);
+    }
     let per_group: Vec<RelativeError> = groups
-        .iter()
-        .filter(|&&k| bin.iter().filter(|g| g.group == k).count() >= MIN_BIN_POINTS)
-        .map(|&k| sums(&mut bin.iter().filter(|g| g.group == k)))
+        .values()
+        .filter(|members| members.len() >= MIN_BIN_POINTS)
+        .map(|members| sums(&mut members.iter().copied()))
         .collect();
     if per_group.is_empty() {
         vec![sums(&mut bin.iter())]
