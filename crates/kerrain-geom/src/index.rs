@@ -130,48 +130,93 @@ impl GridIndex {
             return;
         }
         let k = k.min(self.points.len());
-        // Grow the search ring until k points are found inside a radius whose square
-        // is certainly covered; then sort.
-        let max_ring = self.nx.max(self.ny);
-        let qx = self.cell_range(q[0], 0, self.nx);
-        let qy = self.cell_range(q[1], 1, self.ny);
-        // Distance from q to the nearest edge of its cell neighbourhood of ring r is at
-        // least r * cell minus the offset inside the cell; use (r) * cell conservatively
-        // once the ring fully contains the query's cell.
-        let mut ring = 0usize;
-        loop {
-            out.clear();
-            let r = ring as isize;
-            for iy in (qy - r).max(0)..=(qy + r).min(self.ny as isize - 1) {
-                for ix in (qx - r).max(0)..=(qx + r).min(self.nx as isize - 1) {
-                    let c = iy as usize * self.nx + ix as usize;
-                    for &j in &self.order[self.start[c] as usize..self.start[c + 1] as usize] {
-                        let p = self.points[j as usize];
-                        out.push((j as usize, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)));
-                    }
-                }
-            }
-            let covered = (ring as f64) * self.cell;
-            let exhausted = ring > max_ring + 1;
+        let by_distance =
+            |a: &(usize, f64), b: &(usize, f64)| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0));
+        // Rings of cells around q's cell, each scanned once, until the k-th nearest
+        // candidate lies within the distance the scanned square certainly covers.
+        for ring in 0.. {
+            self.ring_cells(q, ring, |j, d2| out.push((j, d2)));
+            let covered = self.covered(q, ring);
             if out.len() >= k {
-                out.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
-                if out[k - 1].1 <= covered * covered || exhausted {
+                let (_, kth, _) = out.select_nth_unstable_by(k - 1, by_distance);
+                if kth.1 <= covered * covered {
                     out.truncate(k);
-                    return;
+                    break;
                 }
-            } else if exhausted {
-                out.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            } else if covered == f64::INFINITY {
+                break;
+            }
+        }
+        out.sort_unstable_by(by_distance);
+    }
+
+    /// The nearest point to `q` as `(index, distance)` (the lowest index on a tie).
+    pub fn nearest(&self, q: Xy) -> Option<(usize, f64)> {
+        let mut best: Option<(usize, f64)> = None;
+        for ring in 0.. {
+            self.ring_cells(q, ring, |j, d2| {
+                if best.is_none_or(|(i, b)| d2 < b || (d2 == b && j < i)) {
+                    best = Some((j, d2));
+                }
+            });
+            let covered = self.covered(q, ring);
+            if best.is_some_and(|(_, b)| b <= covered * covered) || covered == f64::INFINITY {
+                break;
+            }
+        }
+        best.map(|(i, d2)| (i, d2.sqrt()))
+    }
+
+    /// Calls `f(index, squared_distance)` for the points in the cells at Chebyshev
+    /// distance exactly `ring` from the cell of `q` (which may lie outside the grid).
+    fn ring_cells(&self, q: Xy, ring: usize, mut f: impl FnMut(usize, f64)) {
+        let (qx, qy) = (
+            self.cell_range(q[0], 0, self.nx),
+            self.cell_range(q[1], 1, self.ny),
+        );
+        let r = ring as isize;
+        let (nx, ny) = (self.nx as isize, self.ny as isize);
+        let mut cell = |ix: isize, iy: isize| {
+            let c = iy as usize * self.nx + ix as usize;
+            for &j in &self.order[self.start[c] as usize..self.start[c + 1] as usize] {
+                let p = self.points[j as usize];
+                f(j as usize, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
+            }
+        };
+        let (x0, x1) = ((qx - r).max(0), (qx + r).min(nx - 1));
+        for iy in [qy - r, qy + r] {
+            if (0..ny).contains(&iy) {
+                (x0..=x1).for_each(|ix| cell(ix, iy));
+            }
+            if r == 0 {
                 return;
             }
-            ring += 1;
+        }
+        let (y0, y1) = ((qy - r + 1).max(0), (qy + r - 1).min(ny - 1));
+        for ix in [qx - r, qx + r] {
+            if (0..nx).contains(&ix) {
+                (y0..=y1).for_each(|iy| cell(ix, iy));
+            }
         }
     }
 
-    /// The nearest point to `q` as `(index, distance)`.
-    pub fn nearest(&self, q: Xy) -> Option<(usize, f64)> {
-        let mut buf = Vec::with_capacity(16);
-        self.k_nearest(q, 1, &mut buf);
-        buf.first().map(|&(i, d2)| (i, d2.sqrt()))
+    /// A distance from `q` within which every point lies in the rings up to `ring`: to
+    /// the nearest side of their square that has cells beyond it (infinite when all
+    /// cells have been scanned).
+    fn covered(&self, q: Xy, ring: usize) -> f64 {
+        let r = ring as isize;
+        let mut d = f64::INFINITY;
+        for (k, n) in [(0, self.nx), (1, self.ny)] {
+            let c = self.cell_range(q[k], k, n);
+            if c - r > 0 {
+                d = d.min(q[k] - (self.origin[k] + (c - r) as f64 * self.cell));
+            }
+            if c + r < n as isize - 1 {
+                d = d.min(self.origin[k] + (c + r + 1) as f64 * self.cell - q[k]);
+            }
+        }
+        // Less a hair: a point's cell comes from a division, the sides from products.
+        (d - 1e-9 * self.cell).max(0.0)
     }
 }
 
@@ -271,6 +316,44 @@ mod tests {
                 .collect();
             all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
             assert_eq!(knn, all[..7].to_vec());
+        }
+    }
+
+    /// Ties (a lattice with duplicates), queries inside, on and far outside the grid,
+    /// clusters with empty cells between them, and k up to more than there are points.
+    #[test]
+    fn nearest_and_knn_match_brute_force_with_ties_and_far_queries() {
+        let mut pts: Vec<Xy> = (0..60).map(|i| [(i % 6) as f64, (i / 6) as f64]).collect();
+        pts.extend(lcg_points(40).iter().map(|p| [p[0] + 30.0, p[1]]));
+        pts.push([2.0, 3.0]);
+        let index = GridIndex::new(&pts, 0.7);
+        let mut queries: Vec<Xy> = lcg_points(200)
+            .iter()
+            .map(|p| [p[0] * 1.6 - 20.0, p[1] * 3.0 - 20.0])
+            .collect();
+        queries.extend([
+            [2.0, 3.0],
+            [2.5, 3.5],
+            [-1e3, 5.0],
+            [1e3, -1e3],
+            [15.0, 4.0],
+        ]);
+        let mut knn = Vec::new();
+        for q in queries {
+            let mut all: Vec<(usize, f64)> = (0..pts.len())
+                .map(|i| (i, (pts[i][0] - q[0]).powi(2) + (pts[i][1] - q[1]).powi(2)))
+                .collect();
+            all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            let (i, d) = index.nearest(q).unwrap();
+            assert_eq!((i, d), (all[0].0, all[0].1.sqrt()), "nearest to {q:?}");
+            for k in [1, 4, 9, 150] {
+                index.k_nearest(q, k, &mut knn);
+                assert_eq!(
+                    knn,
+                    all[..k.min(pts.len())].to_vec(),
+                    "{k} nearest to {q:?}"
+                );
+            }
         }
     }
 

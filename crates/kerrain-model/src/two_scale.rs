@@ -95,7 +95,10 @@ pub(crate) fn learn<'t>(
         "adaptive: coarse trend over {} knots",
         knots.len()
     ));
-    let hyper = CoarseTrend::learn(&knots, &knot_z, block, par)?;
+    let (hyper, evaluations) = CoarseTrend::learn(&knots, &knot_z, block, par)?;
+    progress.message(&format!(
+        "adaptive: coarse hyperparameters learned ({evaluations} likelihood evaluations); conditioning the trend"
+    ));
     let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block, par)?;
     let mut bins = GapBins::new();
     let mut whole = None;
@@ -276,14 +279,21 @@ struct CoarseTrend {
 }
 
 impl CoarseTrend {
-    /// Hyperparameters of the GP on the knots' plane residuals.
-    fn learn(knots: &[Xy], z: &[f64], block: f64, par: Par) -> Result<SeHyper, ModelError> {
+    /// Hyperparameters of the GP on the knots' plane residuals, and how many likelihood
+    /// evaluations learning them took.
+    fn learn(
+        knots: &[Xy],
+        z: &[f64],
+        block: f64,
+        par: Par,
+    ) -> Result<(SeHyper, usize), ModelError> {
         if knots.len() < 3 {
-            return Ok(SeHyper {
+            let flat = SeHyper {
                 signal_var: 1e-12,
                 length_scales: [block, block],
                 noise_var: 1e-12,
-            });
+            };
+            return Ok((flat, 0));
         }
         let plane = fit_plane(knots, z);
         let r: Vec<f64> = knots
@@ -291,7 +301,8 @@ impl CoarseTrend {
             .zip(z)
             .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
             .collect();
-        Ok(fit_stationary(knots, &r, block, &StationaryFitOptions::default(), par)?.hyper)
+        let fit = fit_stationary(knots, &r, block, &StationaryFitOptions::default(), par)?;
+        Ok((fit.hyper, fit.evaluations))
     }
 
     /// The plane through the knots plus the GP conditioned on their plane residuals.
