@@ -65,6 +65,9 @@ const CALIBRATION_WINDOW_POINTS: usize = 2_500;
 /// windows of `COARSE_WINDOW_BLOCKS` blocks, blended over `COARSE_RAMP_BLOCKS` either side
 /// of their edges and conditioned on the knots within a further `COARSE_MARGIN_BLOCKS`.
 const COARSE_KNOTS: usize = 3_000;
+/// Knots the coarse hyperparameters' multi-start search runs on before the best start
+/// is refined on the stationary learner's `max_points` ([`CoarseTrend::learn`]).
+const COARSE_SCOUT_KNOTS: usize = 250;
 const COARSE_WINDOW_BLOCKS: f64 = 16.0;
 const COARSE_RAMP_BLOCKS: f64 = 2.0;
 const COARSE_MARGIN_BLOCKS: f64 = 4.0;
@@ -301,8 +304,25 @@ impl CoarseTrend {
             .zip(z)
             .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
             .collect();
-        let fit = fit_stationary(knots, &r, block, &StationaryFitOptions::default(), par)?;
-        Ok((fit.hyper, fit.evaluations))
+        // Every start on a scouting subset, then only the best one on the full subset:
+        // each likelihood evaluation costs the cube of the points, and most evaluations
+        // of a multi-start search are spent in basins that lose (campus: 187 evaluations
+        // on 1000 knots took 16 s of a 93 s run).
+        let scout = StationaryFitOptions {
+            max_points: COARSE_SCOUT_KNOTS,
+            ..Default::default()
+        };
+        let first = fit_stationary(knots, &r, block, &scout, par)?;
+        if knots.len() <= COARSE_SCOUT_KNOTS {
+            return Ok((first.hyper, first.evaluations));
+        }
+        // The scouting subset is the first part of this one (the same seeded shuffle).
+        let refine = StationaryFitOptions {
+            starts: vec![first.hyper],
+            ..Default::default()
+        };
+        let fit = fit_stationary(knots, &r, block, &refine, par)?;
+        Ok((fit.hyper, first.evaluations + fit.evaluations))
     }
 
     /// The plane through the knots plus the GP conditioned on their plane residuals.
