@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use faer::{Mat, Par};
 use kerrain_geom::{median_spacing, GridIndex, Xy};
 use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, AdaptationRule, LearningRate};
-use kerrain_gp::posterior::CompactPredictor;
+use kerrain_gp::posterior::{CompactPredictor, TrainCovariance};
 use kerrain_gp::{
     Covariance, DenseFactor, Factorization, GpError, KernelField, NonStationaryCov, Posterior,
     SeHyper, SolverKind, SparseFactor, Tapered,
@@ -163,10 +163,9 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
         }
         .predict(
             posterior.alpha(),
-            hyper.noise_var,
             &cells,
             |q, j| cross(&cells[q], j),
-            |i, j| cov.k(i, j),
+            TrainCovariance::Kernel(&|i, j| cov.k(i, j), hyper.noise_var),
             |_| hyper.signal_var,
         );
         let per_cell = t.elapsed() / cells.len().max(1) as u32;

@@ -35,7 +35,7 @@ pub use error::GpError;
 pub use lowrank::LowRankSparseFactor;
 pub use nonstationary::{KernelAveraging, KernelField, NonStationaryCov};
 pub use posterior::{Posterior, Prediction};
-pub use solver::{Covariance, DenseFactor, Factorization, SolverKind};
+pub use solver::{Covariance, DenseFactor, Factorization, LowerEntries, SolverKind};
 pub use sparse::{FactorTimings, SparseFactor, SparsePattern};
 pub use stationary::{SeCov, SeHyper, StationaryFit, StationaryFitOptions};
 pub use taper::{wendland, Tapered};

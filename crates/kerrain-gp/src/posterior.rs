@@ -2,7 +2,7 @@
 
 use faer::Mat;
 
-use crate::solver::Factorization;
+use crate::solver::{Factorization, LowerEntries};
 
 /// A factorised training covariance with `alpha = (K + sigma_n² I)^-1 y`.
 pub struct Posterior {
@@ -121,22 +121,56 @@ pub struct CompactPredictor<'a> {
     pub block: f64,
 }
 
+/// `K + sigma_n² I` among the training points, as [`CompactPredictor`] reads it for
+/// each neighbourhood.
+#[derive(Clone, Copy)]
+pub enum TrainCovariance<'a> {
+    /// `k(i, j)` (without noise) evaluated pair by pair, and the noise variance.
+    Kernel(&'a dyn Fn(usize, usize) -> f64, f64),
+    /// The entries of the matrix a sparse factor was computed from: the same values,
+    /// without evaluating the kernel again (on the campus the neighbourhoods' kernel
+    /// evaluations were a tenth of a run, perf).
+    Assembled(LowerEntries<'a>),
+}
+
 impl CompactPredictor<'_> {
-    /// `k(q, j)` for training point `j` and query `q` by `cross(q, j)`, `k(i, j)` among
-    /// training points by `train(i, j)` (without noise), `prior(q) = k(q, q)`.
-    #[allow(clippy::too_many_arguments)]
+    /// Means and variances at `queries`: `k(q, j)` for training point `j` and query `q`
+    /// by `cross(q, j)`, `prior(q) = k(q, q)`.
     pub fn predict(
         &self,
         alpha: &[f64],
-        noise_var: f64,
         queries: &[kerrain_geom::Xy],
         cross: impl Fn(usize, usize) -> f64,
-        train: impl Fn(usize, usize) -> f64,
+        train: TrainCovariance<'_>,
+        prior: impl Fn(usize) -> f64,
+    ) -> Prediction {
+        self.run(Some(alpha), queries, cross, train, prior)
+    }
+
+    /// Only the variances of [`CompactPredictor::predict`] (the same values): the
+    /// cross-covariances are evaluated for the neighbourhood alone.
+    pub fn variance(
+        &self,
+        queries: &[kerrain_geom::Xy],
+        cross: impl Fn(usize, usize) -> f64,
+        train: TrainCovariance<'_>,
+        prior: impl Fn(usize) -> f64,
+    ) -> Vec<f64> {
+        self.run(None, queries, cross, train, prior).var
+    }
+
+    /// `mean` is left empty without `alpha`.
+    fn run(
+        &self,
+        alpha: Option<&[f64]>,
+        queries: &[kerrain_geom::Xy],
+        cross: impl Fn(usize, usize) -> f64,
+        train: TrainCovariance<'_>,
         prior: impl Fn(usize) -> f64,
     ) -> Prediction {
         use std::collections::BTreeMap;
         let m = queries.len();
-        let mut mean = vec![0.0; m];
+        let mut mean = vec![0.0; if alpha.is_some() { m } else { 0 }];
         let mut var = vec![0.0; m];
         let r = self.radius * self.block;
         // Block of each query: integer cell of side `block · R` (BTreeMap: deterministic order).
@@ -149,7 +183,7 @@ impl CompactPredictor<'_> {
         }
         let mut neighbours = Vec::new();
         // slot[j] = 1 + position of training point j in the current neighbourhood, or 0.
-        let mut slot = vec![0u32; alpha.len()];
+        let mut slot = vec![0u32; self.index.len()];
         for (&(bx, by), qs) in &blocks {
             // Points within margin·R of the block square (a disc around its centre that
             // covers the square grown by margin·R).
@@ -165,20 +199,27 @@ impl CompactPredictor<'_> {
                 slot[j] = a as u32 + 1;
             }
             for (c, &q) in qs.iter().enumerate() {
-                // The mean over every point within R (exact, whatever the margin); each
-                // covariance is evaluated once and reused for the variance.
-                let mut mu = 0.0;
-                self.index.for_each_within(queries[q], self.radius, |j, _| {
-                    let k = cross(q, j);
-                    mu += k * alpha[j];
-                    if slot[j] > 0 {
-                        kc[(slot[j] as usize - 1, c)] = k;
+                match alpha {
+                    // The mean over every point within R (exact, whatever the margin);
+                    // each covariance is evaluated once and reused for the variance.
+                    Some(alpha) => {
+                        let mut mu = 0.0;
+                        self.index.for_each_within(queries[q], self.radius, |j, _| {
+                            let k = cross(q, j);
+                            mu += k * alpha[j];
+                            if slot[j] > 0 {
+                                kc[(slot[j] as usize - 1, c)] = k;
+                            }
+                        });
+                        mean[q] = mu;
                     }
-                });
-                mean[q] = mu;
-            }
-            for &j in neighbours.iter() {
-                slot[j] = 0;
+                    // Beyond R the cross-covariance is 0, as above.
+                    None => {
+                        for (a, &j) in neighbours.iter().enumerate() {
+                            kc[(a, c)] = cross(q, j);
+                        }
+                    }
+                }
             }
             if nb == 0 {
                 for &q in qs {
@@ -187,11 +228,33 @@ impl CompactPredictor<'_> {
                 continue;
             }
             let mut knn = Mat::<f64>::zeros(nb, nb);
-            for b in 0..nb {
-                for a in b..nb {
-                    knn[(a, b)] = train(neighbours[a], neighbours[b]);
+            match train {
+                TrainCovariance::Kernel(k, noise_var) => {
+                    for b in 0..nb {
+                        for a in b..nb {
+                            knn[(a, b)] = k(neighbours[a], neighbours[b]);
+                        }
+                        knn[(b, b)] += noise_var;
+                    }
                 }
-                knn[(b, b)] += noise_var;
+                // Neighbours are sorted, so the lower triangle's column j holds the rows of
+                // the neighbourhood's lower triangle.
+                TrainCovariance::Assembled(lower) => {
+                    for (b, &j) in neighbours.iter().enumerate() {
+                        let entries = lower.col_ptr[j]..lower.col_ptr[j + 1];
+                        for (&i, &v) in lower.row_idx[entries.clone()]
+                            .iter()
+                            .zip(&lower.values[entries])
+                        {
+                            if slot[i] > 0 {
+                                knn[(slot[i] as usize - 1, b)] = v;
+                            }
+                        }
+                    }
+                }
+            }
+            for &j in neighbours.iter() {
+                slot[j] = 0;
             }
             let reduction = match crate::solver::DenseFactor::from_lower(knn, faer::Par::Seq) {
                 Ok(f) => f.inv_quad_forms(kc.as_ref()),
@@ -209,5 +272,76 @@ impl CompactPredictor<'_> {
             }
         }
         Prediction { mean, var }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Covariance, SeCov, SeHyper, SparseFactor, Tapered};
+    use kerrain_geom::{GridIndex, Xy};
+
+    /// The variance-only path reading the sparse factor's matrix gives the variances of
+    /// the full path evaluating the kernel, bit for bit.
+    #[test]
+    fn variances_from_the_assembled_matrix_are_the_kernel_ones() {
+        let xy: Vec<Xy> = (0..400)
+            .map(|i| {
+                let (a, b) = ((i % 20) as f64, (i / 20) as f64);
+                [
+                    a * 0.3 + 0.05 * (b * 1.7).sin(),
+                    b * 0.3 + 0.05 * (a * 2.3).cos(),
+                ]
+            })
+            .collect();
+        let y: Vec<f64> = xy.iter().map(|p| (p[0] * 0.7).sin() + 0.2 * p[1]).collect();
+        let hyper = SeHyper {
+            signal_var: 1.3,
+            length_scales: [0.5, 0.3],
+            noise_var: 0.01,
+        };
+        let cov = SeCov { xy: &xy, hyper };
+        let tapered = Tapered::new(&cov, &xy, 1.2);
+        let posterior = Posterior::new(
+            Box::new(SparseFactor::new(&tapered, faer::Par::Seq).unwrap()),
+            &y,
+        );
+        let queries: Vec<Xy> = (0..150)
+            .map(|k| [0.13 * (k % 15) as f64 * 3.0, 0.41 * (k / 15) as f64])
+            .collect();
+        let index = GridIndex::new(&xy, 0.3);
+        let predictor = CompactPredictor {
+            index: &index,
+            radius: 1.2,
+            margin: 0.5,
+            block: 0.25,
+        };
+        let cross = |q: usize, j: usize| {
+            let (a, p) = (queries[q], xy[j]);
+            let d = ((a[0] - p[0]).powi(2) + (a[1] - p[1]).powi(2)).sqrt();
+            crate::wendland(d / 1.2) * hyper.k([a[0] - p[0], a[1] - p[1]])
+        };
+        let prior = |_| hyper.signal_var;
+        let full = predictor.predict(
+            posterior.alpha(),
+            &queries,
+            cross,
+            TrainCovariance::Kernel(&|i, j| tapered.k(i, j), hyper.noise_var),
+            prior,
+        );
+        let lower = posterior
+            .factor()
+            .assembled()
+            .expect("a sparse factor keeps its matrix");
+        let var = predictor.variance(&queries, cross, TrainCovariance::Assembled(lower), prior);
+        assert_eq!(var, full.var);
+        assert!(var.iter().all(|v| *v > 0.0 && *v < hyper.signal_var));
+        // The mean is exact: every training point within the radius.
+        for (q, m) in full.mean.iter().enumerate() {
+            let exact: f64 = (0..xy.len())
+                .map(|j| cross(q, j) * posterior.alpha()[j])
+                .sum();
+            assert!((m - exact).abs() < 1e-12, "{m} vs {exact}");
+        }
     }
 }

@@ -50,6 +50,22 @@ pub trait Factorization: Send + Sync {
     fn for_each_inverse_entry(&self, f: &mut dyn FnMut(usize, usize, f64));
     /// For each column `k` of the `n x m` matrix `cross`: `k^T (K + sigma_n² I)^-1 k`.
     fn inv_quad_forms(&self, cross: MatRef<'_, f64>) -> Vec<f64>;
+    /// The matrix `K + sigma_n² I` the factor was computed from, when it keeps it (the
+    /// sparse factor does: a local variance reads its entries instead of evaluating
+    /// the kernel again).
+    fn assembled(&self) -> Option<LowerEntries<'_>> {
+        None
+    }
+}
+
+/// The lower triangle (diagonal included) of a sparse symmetric matrix, column by column
+/// with rows sorted: column `j` holds rows `row_idx[col_ptr[j]..col_ptr[j + 1]]` (all
+/// `>= j`) with those `values`.
+#[derive(Clone, Copy, Debug)]
+pub struct LowerEntries<'a> {
+    pub col_ptr: &'a [usize],
+    pub row_idx: &'a [usize],
+    pub values: &'a [f64],
 }
 
 /// Which factorisation to use.

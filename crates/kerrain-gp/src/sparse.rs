@@ -25,7 +25,7 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, Mat, MatMut, MatRef, Par, Side};
 use kerrain_geom::{GridIndex, Xy};
 
-use crate::solver::{Covariance, Factorization};
+use crate::solver::{Covariance, Factorization, LowerEntries};
 use crate::GpError;
 
 /// Wall time of the stages of [`SparseFactor::new`], for benchmarks.
@@ -122,6 +122,8 @@ impl SparsePattern {
 pub struct SparseFactor {
     timings: FactorTimings,
     pattern: Arc<SparsePattern>,
+    /// `K + sigma_n² I` on the pattern ([`Factorization::assembled`]).
+    matrix: Vec<f64>,
     values: Vec<f64>,
     log_det: f64,
     par: Par,
@@ -202,6 +204,7 @@ impl SparseFactor {
                 numeric,
             },
             pattern,
+            matrix: a_values,
             values,
             log_det: 0.0,
             par,
@@ -375,6 +378,14 @@ impl Factorization for SparseFactor {
 
     fn nnz_lower(&self) -> usize {
         self.pattern.nnz_lower()
+    }
+
+    fn assembled(&self) -> Option<LowerEntries<'_>> {
+        Some(LowerEntries {
+            col_ptr: &self.pattern.col_ptr,
+            row_idx: &self.pattern.row_idx,
+            values: &self.matrix,
+        })
     }
 
     fn solve_in_place(&self, rhs: &mut [f64]) {

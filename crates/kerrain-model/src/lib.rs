@@ -24,11 +24,11 @@ pub use method::Method;
 use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
 use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, FieldSolver};
 use kerrain_gp::nonstationary::KernelAveraging;
-use kerrain_gp::posterior::CompactPredictor;
+use kerrain_gp::posterior::{CompactPredictor, TrainCovariance};
 use kerrain_gp::stationary::{
     fit_stationary, lml_from_factor, seeded_subset, StationaryFitOptions,
 };
-use kerrain_gp::{Covariance, GpError, NonStationaryCov, SeCov, SolverKind, Tapered};
+use kerrain_gp::{Covariance, GpError, NonStationaryCov, Prediction, SeCov, SolverKind, Tapered};
 use kerrain_interp::{Idw, Interpolator, Nearest, Tin};
 use thiserror::Error;
 
@@ -409,7 +409,15 @@ pub fn predict_reporting(
     }
     let fitted = FittedGp::fit(train, stationary, method, cfg, progress)?;
     progress.message(&format!("{method}: predicting {} points", queries.len()));
-    Ok(fitted.predict(queries))
+    Ok(fitted.predict(queries, Wanted::MeanAndVariance))
+}
+
+/// What [`FittedGp::predict`] is asked for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Wanted {
+    MeanAndVariance,
+    /// The default model's fine GP: TIN through its denoised heights carries the detail.
+    Variance,
 }
 
 /// A GP method fitted to a training set: hyperparameters, kernels and factorisation,
@@ -563,8 +571,9 @@ impl<'t> FittedGp<'t> {
         self.hyper.noise_var
     }
 
-    /// Means and latent variances at absolute `queries`.
-    pub(crate) fn predict(self, queries: &[Xy]) -> ModelOutput {
+    /// Means and latent variances at absolute `queries` (with [`Wanted::Variance`], the
+    /// means may be NaN: not computed where skipping them saves time).
+    pub(crate) fn predict(self, queries: &[Xy], wanted: Wanted) -> ModelOutput {
         let (train, cfg, hyper, field) = (self.train, self.cfg, self.hyper, &self.field);
         let index = &train.index;
         let xy = index.points();
@@ -601,20 +610,36 @@ impl<'t> FittedGp<'t> {
             }
         };
         let pred = match &tapered {
-            Some(tc) if cfg.solver.local_variance() => CompactPredictor {
-                index,
-                radius: tc.radius(),
-                margin: cfg.solver.local_margin * widen(tc.radius()),
-                block: cfg.solver.local_block * widen(tc.radius()),
+            Some(tc) if cfg.solver.local_variance() => {
+                let local_predictor = CompactPredictor {
+                    index,
+                    radius: tc.radius(),
+                    margin: cfg.solver.local_margin * widen(tc.radius()),
+                    block: cfg.solver.local_block * widen(tc.radius()),
+                };
+                let k = |i, j| tc.k(i, j);
+                let train_cov = self
+                    .posterior
+                    .factor()
+                    .assembled()
+                    .map_or(TrainCovariance::Kernel(&k, hyper.noise_var), |lower| {
+                        TrainCovariance::Assembled(lower)
+                    });
+                let prior = |_| hyper.signal_var;
+                match wanted {
+                    Wanted::MeanAndVariance => local_predictor.predict(
+                        self.posterior.alpha(),
+                        &local,
+                        cross,
+                        train_cov,
+                        prior,
+                    ),
+                    Wanted::Variance => Prediction {
+                        mean: vec![f64::NAN; local.len()],
+                        var: local_predictor.variance(&local, cross, train_cov, prior),
+                    },
+                }
             }
-            .predict(
-                self.posterior.alpha(),
-                hyper.noise_var,
-                &local,
-                cross,
-                |i, j| tc.k(i, j),
-                |_| hyper.signal_var,
-            ),
             _ => self.posterior.predict(
                 local.len(),
                 |q, out| {

@@ -37,6 +37,7 @@ use kerrain_interp::{Interpolator, Tin};
 
 use crate::{
     FittedGp, ModelConfig, ModelError, ModelOutput, Progress, Silent, TrainingSet, TwoScaleParts,
+    Wanted,
 };
 
 /// Distance bins (in spacings) of the gap blend.
@@ -73,6 +74,8 @@ const COARSE_RAMP_BLOCKS: f64 = 2.0;
 const COARSE_MARGIN_BLOCKS: f64 = 4.0;
 /// Lattice nodes per coarse length-scale (the shorter one) of [`CoarseField::at_all`].
 const LATTICE_PER_LENGTH: f64 = 8.0;
+/// Side (nodes) of the chunks the lattice is evaluated in.
+const LATTICE_CHUNK: usize = 16;
 
 /// What the default model learns once from the whole map: the coarse trend and the gap
 /// blend. Tiles share it, so they differ only in the fine GP on their own points.
@@ -171,7 +174,7 @@ pub(crate) fn predict(
         .filter(|&i| !cfg.two_scale.gap_variance || fit.blend.uses_data_variance(distance[i]))
         .collect();
     let at: Vec<Xy> = needed.iter().map(|&i| queries[i]).collect();
-    let mut out = fine.predict(&at);
+    let mut out = fine.predict(&at, Wanted::Variance);
     let mut var = vec![f64::NAN; queries.len()];
     for (&i, v) in needed
         .iter()
@@ -367,6 +370,40 @@ impl CoarseTrend {
     fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
         qs.iter().map(|&q| self.at(q)).collect()
     }
+
+    /// The trend at every node `(us[a], vs[b])` of a lattice (local frame), row-major by
+    /// `b`. The squared-exponential kernel factorises over the axes, so the knots' sum is
+    /// `Ex diag(alpha) Eyᵀ`: one exponential per knot and lattice line instead of one per
+    /// knot and node. Every knot counts (no reach: beyond it each adds less than 1.5e-8
+    /// of the signal variance per unit of its weight).
+    fn on_lattice(&self, us: &[f64], vs: &[f64]) -> Vec<f64> {
+        let pts = self.index.points();
+        let [l1, l2] = self.hyper.length_scales;
+        let factors = |ts: &[f64], axis: usize, l: f64, weights: Option<&[f64]>| {
+            let c = -0.5 / (l * l);
+            let mut e = Vec::with_capacity(ts.len() * pts.len());
+            for &t in ts {
+                e.extend(pts.iter().enumerate().map(|(j, p)| {
+                    let w = weights.map_or(1.0, |a| a[j]);
+                    w * kerrain_gp::exp::exp(c * (t - p[axis]).powi(2))
+                }));
+            }
+            e
+        };
+        let n = pts.len();
+        let ex = factors(us, 0, l1, Some(&self.alpha));
+        let ey = factors(vs, 1, l2, None);
+        let mut out = Vec::with_capacity(us.len() * vs.len());
+        for (b, &v) in vs.iter().enumerate() {
+            let row_y = &ey[b * n..(b + 1) * n];
+            for (a, &u) in us.iter().enumerate() {
+                let row_x = &ex[a * n..(a + 1) * n];
+                let sum: f64 = row_x.iter().zip(row_y).map(|(x, y)| x * y).sum();
+                out.push(plane_at(&self.plane, [u, v]) + self.hyper.signal_var * sum);
+            }
+        }
+        out
+    }
 }
 
 /// The least-squares plane through the knots; their mean height when fewer than 3.
@@ -484,29 +521,33 @@ impl CoarseField {
     /// `step` anchored at the lattice corner (the same nodes for every tile, so tiles
     /// agree). The trend is smooth at that scale — interpolation error at most
     /// `step² / 8` times its curvature, about `sd / 512` for the SE kernel — and a tile's
-    /// 10 cm cells then need one exact evaluation per few dozen cells instead of each
-    /// summing a couple of hundred knots (campus: the coarse trend was 20 % of a run).
+    /// 10 cm cells then need one node per few dozen cells. Nodes are evaluated in chunks
+    /// of [`LATTICE_CHUNK`]² ([`CoarseField::fill_chunk`]); a node's value depends on its
+    /// position alone, never on which chunk or tile asked for it.
     fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
-        let (corner, h) = (
-            [
-                self.origin[0] + self.corner[0],
-                self.origin[1] + self.corner[1],
-            ],
-            self.step,
-        );
         let cell = |q: Xy| {
-            let (u, v) = ((q[0] - corner[0]) / h, (q[1] - corner[1]) / h);
+            let (u, v) = (
+                (q[0] - self.origin[0] - self.corner[0]) / self.step,
+                (q[1] - self.origin[1] - self.corner[1]) / self.step,
+            );
             let (i, j) = (u.floor(), v.floor());
             ((i as i64, j as i64), (u - i, v - j))
         };
-        let mut nodes: HashMap<(i64, i64), f64> = HashMap::new();
+        // The bounding box of the nodes each chunk must provide.
+        let chunk_size = LATTICE_CHUNK as i64;
+        let mut chunks: BTreeMap<(i64, i64), [i64; 4]> = BTreeMap::new();
         for &q in qs {
             let ((i, j), _) = cell(q);
-            for key in [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)] {
-                nodes.entry(key).or_insert_with(|| {
-                    self.exact_at([corner[0] + key.0 as f64 * h, corner[1] + key.1 as f64 * h])
-                });
+            for (ni, nj) in [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)] {
+                let b = chunks
+                    .entry((ni.div_euclid(chunk_size), nj.div_euclid(chunk_size)))
+                    .or_insert([ni, ni, nj, nj]);
+                *b = [b[0].min(ni), b[1].max(ni), b[2].min(nj), b[3].max(nj)];
             }
+        }
+        let mut nodes: HashMap<(i64, i64), f64> = HashMap::new();
+        for bounds in chunks.values() {
+            self.fill_chunk(*bounds, &mut nodes);
         }
         qs.iter()
             .map(|&q| {
@@ -518,7 +559,64 @@ impl CoarseField {
             .collect()
     }
 
+    /// The trend at lattice nodes `i0..=i1` x `j0..=j1`: each window that weighs on one of
+    /// them is evaluated on the whole box at once ([`CoarseTrend::on_lattice`]), then
+    /// every node sums its windows by their ramp weights in a fixed order.
+    fn fill_chunk(&self, [i0, i1, j0, j1]: [i64; 4], nodes: &mut HashMap<(i64, i64), f64>) {
+        // Node positions in the knots' frame, relative to the lattice corner.
+        let us: Vec<f64> = (i0..=i1).map(|i| i as f64 * self.step).collect();
+        let vs: Vec<f64> = (j0..=j1).map(|j| j as f64 * self.step).collect();
+        let local = |t: f64, k: usize| self.corner[k] + t;
+        let wx: Vec<_> = us
+            .iter()
+            .map(|&u| ramp_weights(u, self.cols, self.size, self.ramp))
+            .collect();
+        let wy: Vec<_> = vs
+            .iter()
+            .map(|&v| ramp_weights(v, self.rows, self.size, self.ramp))
+            .collect();
+        let mut windows = std::collections::BTreeSet::new();
+        for y in &wy {
+            for x in &wx {
+                for &(r, _) in y.iter().filter(|w| w.1 > 0.0) {
+                    for &(c, _) in x.iter().filter(|w| w.1 > 0.0) {
+                        windows.insert(r * self.cols + c);
+                    }
+                }
+            }
+        }
+        let (lu, lv): (Vec<f64>, Vec<f64>) = (
+            us.iter().map(|&u| local(u, 0)).collect(),
+            vs.iter().map(|&v| local(v, 1)).collect(),
+        );
+        let values: HashMap<usize, Vec<f64>> = windows
+            .into_iter()
+            .map(|w| {
+                let grid = match &self.windows[w] {
+                    Some(trend) => trend.on_lattice(&lu, &lv),
+                    None => lv
+                        .iter()
+                        .flat_map(|&v| lu.iter().map(move |&u| plane_at(&self.plane, [u, v])))
+                        .collect(),
+                };
+                (w, grid)
+            })
+            .collect();
+        for (b, y) in wy.iter().enumerate() {
+            for (a, x) in wx.iter().enumerate() {
+                let mut sum = 0.0;
+                for &(r, vy) in y.iter().filter(|w| w.1 > 0.0) {
+                    for &(c, vx) in x.iter().filter(|w| w.1 > 0.0) {
+                        sum += vx * vy * values[&(r * self.cols + c)][b * us.len() + a];
+                    }
+                }
+                nodes.insert((i0 + a as i64, j0 + b as i64), sum);
+            }
+        }
+    }
+
     /// The trend at absolute `q`, exactly.
+    #[cfg(test)]
     fn exact_at(&self, q: Xy) -> f64 {
         let q = [q[0] - self.origin[0], q[1] - self.origin[1]];
         let wx = ramp_weights(q[0] - self.corner[0], self.cols, self.size, self.ramp);
@@ -1118,6 +1216,24 @@ mod tests {
             .map(|q| (windowed.exact_at(q) - single.at(q)).abs())
             .fold(0.0, f64::max);
         assert!(worst < 0.002, "windowed vs single: {worst}");
+        // At the lattice nodes, across window edges and chunks, the separable evaluation
+        // is the exact sum (up to the knots beyond 6 length-scales that `exact_at`
+        // leaves out); a subset of the queries gets the same bits.
+        let nodes: Vec<Xy> = (0..400)
+            .map(|k| {
+                let (i, j) = ((k % 20) * 7 + 3, (k / 20) * 7 + 1);
+                let at = |t: usize, c: usize| windowed.corner[c] + t as f64 * windowed.step;
+                [at(i, 0), at(j, 1)]
+            })
+            .collect();
+        let lattice = windowed.at_all(&nodes);
+        let worst = nodes
+            .iter()
+            .zip(&lattice)
+            .map(|(&q, v)| (v - windowed.exact_at(q)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "lattice vs exact at the nodes: {worst:e}");
+        assert_eq!(windowed.at_all(&nodes[150..170]), lattice[150..170]);
     }
 
     #[test]
