@@ -516,7 +516,7 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
     let index = GridIndex::new(&xy, train.spacing());
     let supported: Vec<bool> = centres
         .iter()
-        .map(|&c| index.nearest(c).is_some_and(|(_, d)| d <= p.support))
+        .map(|&c| index.any_within(c, p.support))
         .collect();
     let queries: Vec<[f64; 2]> = centres
         .iter()

@@ -122,6 +122,33 @@ impl GridIndex {
         }
     }
 
+    /// Whether any point lies within `radius` of `q` (stops at the first).
+    pub fn any_within(&self, q: Xy, radius: f64) -> bool {
+        if self.points.is_empty() || radius.is_nan() || radius < 0.0 {
+            return false;
+        }
+        let r2 = radius * radius;
+        let x0 = self.cell_range(q[0] - radius, 0, self.nx).max(0);
+        let x1 = self
+            .cell_range(q[0] + radius, 0, self.nx)
+            .min(self.nx as isize - 1);
+        let y0 = self.cell_range(q[1] - radius, 1, self.ny).max(0);
+        let y1 = self
+            .cell_range(q[1] + radius, 1, self.ny)
+            .min(self.ny as isize - 1);
+        (y0..=y1).any(|iy| {
+            (x0..=x1).any(|ix| {
+                let c = iy as usize * self.nx + ix as usize;
+                self.order[self.start[c] as usize..self.start[c + 1] as usize]
+                    .iter()
+                    .any(|&j| {
+                        let p = self.points[j as usize];
+                        (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) <= r2
+                    })
+            })
+        })
+    }
+
     /// The `k` nearest points to `q` as `(index, squared_distance)`, nearest first
     /// (ties broken by index). Fewer when the set is smaller.
     pub fn k_nearest(&self, q: Xy, k: usize, out: &mut Vec<(usize, f64)>) {
@@ -308,6 +335,7 @@ mod tests {
                 index.for_each_within(q, r, |j, _| got.push(j));
                 got.sort();
                 assert_eq!(got, brute(&pts, q, r));
+                assert_eq!(index.any_within(q, r), !got.is_empty());
             }
             let mut knn = Vec::new();
             index.k_nearest(q, 7, &mut knn);

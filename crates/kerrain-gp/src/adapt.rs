@@ -343,6 +343,10 @@ pub fn adapt_kernels(
             .max_std
             .min(10.0 * params.sigma_max)
             .max(params.sigma_max);
+    // Structure tensors sum within 3 kernel standard deviations (up to 3 sigma_max, 15
+    // spacings by default): on cells of a spacing that visits about a thousand cells per
+    // point, on cells of sigma_max about fifty.
+    let tensor_index = GridIndex::new(xy, params.sigma_max);
     let field_solver = FieldSolver::new(xy, solver, taper_radius)?;
     let factorize = |field: &KernelField| field_solver.factorize(xy, field, hyper, y, par);
     let mut posterior = factorize(&field)?;
@@ -356,7 +360,7 @@ pub fn adapt_kernels(
             let df = (-0.5 * (y[i] - loo_mean[i]).powi(2) / loo_var[i]).exp();
             let complexity = det0 / field.sigmas[i].det();
             let eta = params.learning_rate.eta(df, complexity);
-            let est = structure_tensor(index, &grads, i, &field.sigmas[i], cutoff);
+            let est = structure_tensor(&tensor_index, &grads, i, &field.sigmas[i], cutoff);
             let target = apply_rule(&est, params);
             let old = field.sigmas[i];
             let new = target.scale(eta).add(&old.scale(1.0 - eta));

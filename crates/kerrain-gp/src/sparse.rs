@@ -320,15 +320,22 @@ impl SparseFactor {
                     let tnrows = tncols + tpat.len();
                     let col = j - tstart;
                     let zt = &z[ptr[t]..ptr[t + 1]];
+                    // Both patterns are sorted: walk `tpat` along with `pattern[b..]`.
+                    let mut next = 0;
                     for a in b..np {
                         let i = pattern[a];
                         let row = if i < tstart + tncols {
                             i - tstart
                         } else {
-                            tncols
-                                + tpat
-                                    .binary_search(&i)
-                                    .expect("Z_PP lies on the factor's pattern")
+                            while tpat[next] < i {
+                                next += 1;
+                            }
+                            debug_assert_eq!(
+                                tpat.get(next),
+                                Some(&i),
+                                "Z_PP lies on the factor's pattern"
+                            );
+                            tncols + next
                         };
                         let v = zt[col * tnrows + row];
                         zpp[(a, b)] = v;

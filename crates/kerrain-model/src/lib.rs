@@ -59,6 +59,11 @@ pub struct TrainingSet {
 impl TrainingSet {
     /// `points` are absolute `x, y, z`.
     pub fn new(points: &[[f64; 3]]) -> Result<Self, ModelError> {
+        Self::with_spacing(points, None)
+    }
+
+    /// `spacing`: the length unit when known (a part of a larger set), else measured.
+    fn with_spacing(points: &[[f64; 3]], spacing: Option<f64>) -> Result<Self, ModelError> {
         if points.len() < 3 {
             return Err(ModelError::TooFewPoints(points.len()));
         }
@@ -71,7 +76,11 @@ impl TrainingSet {
             .iter()
             .map(|p| [p[0] - origin[0], p[1] - origin[1]])
             .collect();
-        let spacing = median_spacing(&xy).ok_or(ModelError::Degenerate)?;
+        let spacing = match spacing {
+            Some(s) if lo != hi => s,
+            Some(_) => return Err(ModelError::Degenerate),
+            None => median_spacing(&xy).ok_or(ModelError::Degenerate)?,
+        };
         let z: Vec<f64> = points.iter().map(|p| p[2]).collect();
         let mean = z.iter().sum::<f64>() / z.len() as f64;
         Ok(Self {
@@ -88,8 +97,7 @@ impl TrainingSet {
     /// length unit, mean height and extent, so that a model fitted on the part is the one
     /// fitted on the whole, restricted to the part.
     fn part_of(points: &[[f64; 3]], whole: &Frame) -> Result<Self, ModelError> {
-        let mut set = Self::new(points)?;
-        set.spacing = whole.spacing;
+        let mut set = Self::with_spacing(points, Some(whole.spacing))?;
         set.mean = whole.mean;
         set.extent = whole.extent;
         Ok(set)
@@ -611,8 +619,12 @@ impl<'t> FittedGp<'t> {
         };
         let pred = match &tapered {
             Some(tc) if cfg.solver.local_variance() => {
+                // Neighbourhoods span about R: cells of R / 4 rather than of a spacing
+                // (neighbours are sorted, so variances do not depend on the cells; the
+                // means' sums only in their order).
+                let neighbourhoods = GridIndex::new(xy, 0.25 * tc.radius());
                 let local_predictor = CompactPredictor {
-                    index,
+                    index: &neighbourhoods,
                     radius: tc.radius(),
                     margin: cfg.solver.local_margin * widen(tc.radius()),
                     block: cfg.solver.local_block * widen(tc.radius()),
