@@ -6,16 +6,28 @@
 //! `x = k ln 2 + r` with `|r| <= ln 2 / 2`, a degree-13 Taylor polynomial for `e^r`
 //! (truncation below 1e-17 relative) and `2^k` from the exponent bits.
 
-const LOG2_E: f64 = std::f64::consts::LOG2_E;
-/// `ln 2` split in two (fdlibm's): `LN2_HI` has 21 trailing zero bits, so `k * LN2_HI`
-/// is exact for the `k` in range.
-const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
-const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+use std::sync::LazyLock;
+
+/// Table entries per octave: `x = (k + j / N) ln 2 + r` with `|r| <= ln 2 / 2N`.
+const N: usize = 256;
+const N_LOG2_E: f64 = N as f64 * std::f64::consts::LOG2_E;
+/// `ln 2 / N` split in two (fdlibm's `ln 2` split, scaled by the power of two `1 / N`):
+/// `LN2_HI` has 21 trailing zero bits, so `n * LN2_N_HI` is exact for the `n` in range.
+const LN2_N_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000) / N as f64;
+const LN2_N_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76) / N as f64;
 /// Adding and subtracting `1.5 * 2^52` rounds to the nearest integer.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
+/// `2^(j / N)`, `j = 0 .. N`, correctly rounded (from the standard library's `exp2`).
+static TWO_POW: LazyLock<[f64; N]> =
+    LazyLock::new(|| std::array::from_fn(|j| (j as f64 / N as f64).exp2()));
+
 /// `e^x` within a few ulp of `f64::exp`; results below `e^-708` (subnormal) are 0 —
-/// kernel values that small are below any noise variance.
+/// kernel values that small are below any noise variance. `e^r` on `|r| <= ln 2 / 512`
+/// by its degree-5 Taylor polynomial (truncation below 1e-20 relative), times a table
+/// entry and `2^k` from the exponent bits: about half the multiply-adds of a
+/// polynomial over the whole octave (degree 13), which this replaced (campus: `exp`
+/// was a sixth of a run, perf).
 #[inline]
 pub fn exp(x: f64) -> f64 {
     if x.is_nan() {
@@ -27,29 +39,13 @@ pub fn exp(x: f64) -> f64 {
     if x > 709.0 {
         return f64::INFINITY;
     }
-    let k = (x * LOG2_E + ROUND) - ROUND;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
-    // Horner over 1/n!, n = 13 .. 0.
-    let mut p = 1.0 / 6_227_020_800.0;
-    for c in [
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
-        p = p * r + c;
-    }
-    // k is in [-1022, 1023]: 2^k is a normal number.
-    p * f64::from_bits(((k as i64 + 1023) as u64) << 52)
+    let n = (x * N_LOG2_E + ROUND) - ROUND;
+    let r = (x - n * LN2_N_HI) - n * LN2_N_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))));
+    let n = n as i64;
+    let (k, j) = (n.div_euclid(N as i64), n.rem_euclid(N as i64) as usize);
+    // k is in [-1022, 1022]: 2^k is a normal number.
+    p * TWO_POW[j] * f64::from_bits(((k + 1023) as u64) << 52)
 }
 
 #[cfg(test)]
