@@ -39,8 +39,10 @@ pub struct TwoScaleConfig {
     /// `kerrain_gp::adapt::AdaptationParams::bounded_start`).
     pub bounded_start: bool,
     /// The fine GP's adaptation iterations (the paper's methods: `adaptation.max_iterations`).
-    /// 2: on the campus at 1/10 and the six real splits 2 and 5 give the same MSE to 3
-    /// digits (docs/MODEL.md), and each iteration is a factorisation of every tile.
+    /// 1: against 2, the six real splits' ratios moved by at most 0.002, the campus MSE
+    /// against truth by 0.5 %, the paper terrain's MSE fell at low noise and rose a little at
+    /// high noise, and each iteration is a factorisation and a selected inversion of every
+    /// tile (docs/MODEL.md).
     pub iterations: usize,
     /// The fine GP's taper radius in units of `sigma_max` with the sparse solver, unless
     /// `solver.taper_factor` sets one for every method (the paper's methods:
@@ -57,7 +59,7 @@ impl Default for TwoScaleConfig {
             fine: crate::Method::BoundedLinear,
             gap_variance: true,
             bounded_start: true,
-            iterations: 2,
+            iterations: 1,
             taper_factor: 2.0,
         }
     }
