@@ -559,9 +559,9 @@ impl CoarseField {
             .collect()
     }
 
-    /// The trend at lattice nodes `i0..=i1` x `j0..=j1`: each window that weighs on one of
-    /// them is evaluated on the whole box at once ([`CoarseTrend::on_lattice`]), then
-    /// every node sums its windows by their ramp weights in a fixed order.
+    /// The trend at lattice nodes `i0..=i1` x `j0..=j1`: each window that weighs on some of
+    /// them is evaluated on those at once ([`CoarseTrend::on_lattice`]), then every node
+    /// sums its windows by their ramp weights in a fixed order.
     fn fill_chunk(&self, [i0, i1, j0, j1]: [i64; 4], nodes: &mut HashMap<(i64, i64), f64>) {
         // Node positions in the knots' frame, relative to the lattice corner.
         let us: Vec<f64> = (i0..=i1).map(|i| i as f64 * self.step).collect();
@@ -575,39 +575,45 @@ impl CoarseField {
             .iter()
             .map(|&v| ramp_weights(v, self.rows, self.size, self.ramp))
             .collect();
-        let mut windows = std::collections::BTreeSet::new();
-        for y in &wy {
-            for x in &wx {
-                for &(r, _) in y.iter().filter(|w| w.1 > 0.0) {
-                    for &(c, _) in x.iter().filter(|w| w.1 > 0.0) {
-                        windows.insert(r * self.cols + c);
-                    }
+        // Each lattice column (row) of windows weighs on an interval of the box's columns
+        // (rows); a window is evaluated on its own part of the box only.
+        let spans = |weights: &[[(usize, f64); 2]]| {
+            let mut span: BTreeMap<usize, (usize, usize)> = BTreeMap::new();
+            for (a, w) in weights.iter().enumerate() {
+                for &(k, _) in w.iter().filter(|w| w.1 > 0.0) {
+                    let e = span.entry(k).or_insert((a, a));
+                    *e = (e.0.min(a), e.1.max(a));
                 }
             }
-        }
+            span
+        };
+        let (col_spans, row_spans) = (spans(&wx), spans(&wy));
         let (lu, lv): (Vec<f64>, Vec<f64>) = (
             us.iter().map(|&u| local(u, 0)).collect(),
             vs.iter().map(|&v| local(v, 1)).collect(),
         );
-        let values: HashMap<usize, Vec<f64>> = windows
-            .into_iter()
-            .map(|w| {
-                let grid = match &self.windows[w] {
-                    Some(trend) => trend.on_lattice(&lu, &lv),
-                    None => lv
+        // Window -> (first column, first row, width, values row-major).
+        let mut values: HashMap<usize, (usize, usize, usize, Vec<f64>)> = HashMap::new();
+        for (&r, &(b0, b1)) in &row_spans {
+            for (&c, &(a0, a1)) in &col_spans {
+                let (su, sv) = (&lu[a0..=a1], &lv[b0..=b1]);
+                let grid = match &self.windows[r * self.cols + c] {
+                    Some(trend) => trend.on_lattice(su, sv),
+                    None => sv
                         .iter()
-                        .flat_map(|&v| lu.iter().map(move |&u| plane_at(&self.plane, [u, v])))
+                        .flat_map(|&v| su.iter().map(move |&u| plane_at(&self.plane, [u, v])))
                         .collect(),
                 };
-                (w, grid)
-            })
-            .collect();
+                values.insert(r * self.cols + c, (a0, b0, a1 - a0 + 1, grid));
+            }
+        }
         for (b, y) in wy.iter().enumerate() {
             for (a, x) in wx.iter().enumerate() {
                 let mut sum = 0.0;
                 for &(r, vy) in y.iter().filter(|w| w.1 > 0.0) {
                     for &(c, vx) in x.iter().filter(|w| w.1 > 0.0) {
-                        sum += vx * vy * values[&(r * self.cols + c)][b * us.len() + a];
+                        let (a0, b0, width, grid) = &values[&(r * self.cols + c)];
+                        sum += vx * vy * grid[(b - b0) * width + a - a0];
                     }
                 }
                 nodes.insert((i0 + a as i64, j0 + b as i64), sum);
