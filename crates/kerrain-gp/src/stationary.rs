@@ -331,16 +331,14 @@ pub fn fit_stationary(
         s.validate()?;
     }
     // Each start is a sequential optimisation; with `par` they run side by side, and the
-    // best is chosen in start order either way (same result for any thread count). A
-    // single start has the pool to itself for its factorisations.
-    let inner = if starts.len() == 1 { par } else { Par::Seq };
+    // best is chosen in start order either way (same result for any thread count).
     let minima = crate::par_map(par, &starts, |s| {
         let objective = |t: &[f64]| {
             let (mut value, mut grad, mut first) = (0.0, vec![0.0; 4], 0);
             for &b in blocks {
                 let range = first..first + b;
                 let (v, g) =
-                    lml_and_gradient(&sx[range.clone()], &sy[range], t, params, inner).ok()?;
+                    lml_and_gradient(&sx[range.clone()], &sy[range], t, params, Par::Seq).ok()?;
                 value -= v;
                 grad.iter_mut().zip(g).for_each(|(a, d)| *a -= d);
                 first += b;
