@@ -93,25 +93,36 @@ impl GridIndex {
         c.clamp(-1.0, n as f64) as isize
     }
 
+    /// The points of cell `c` (row-major cell number).
+    fn cell_points(&self, c: usize) -> &[u32] {
+        &self.order[self.start[c] as usize..self.start[c + 1] as usize]
+    }
+
+    /// The cells `[x0, x1, y0, y1]` (inclusive) that hold every point within `radius` of
+    /// `q`; `None` when no point can be.
+    fn cells_within(&self, q: Xy, radius: f64) -> Option<[isize; 4]> {
+        if self.points.is_empty() || radius.is_nan() || radius < 0.0 {
+            return None;
+        }
+        let (nx, ny) = (self.nx as isize, self.ny as isize);
+        Some([
+            self.cell_range(q[0] - radius, 0, self.nx).max(0),
+            self.cell_range(q[0] + radius, 0, self.nx).min(nx - 1),
+            self.cell_range(q[1] - radius, 1, self.ny).max(0),
+            self.cell_range(q[1] + radius, 1, self.ny).min(ny - 1),
+        ])
+    }
+
     /// Calls `f(index, squared_distance)` for every point within `radius` of `q`,
     /// in a deterministic order (cell by cell, then by insertion).
     pub fn for_each_within(&self, q: Xy, radius: f64, mut f: impl FnMut(usize, f64)) {
-        if self.points.is_empty() || radius.is_nan() || radius < 0.0 {
+        let Some([x0, x1, y0, y1]) = self.cells_within(q, radius) else {
             return;
-        }
+        };
         let r2 = radius * radius;
-        let x0 = self.cell_range(q[0] - radius, 0, self.nx).max(0);
-        let x1 = self
-            .cell_range(q[0] + radius, 0, self.nx)
-            .min(self.nx as isize - 1);
-        let y0 = self.cell_range(q[1] - radius, 1, self.ny).max(0);
-        let y1 = self
-            .cell_range(q[1] + radius, 1, self.ny)
-            .min(self.ny as isize - 1);
         for iy in y0..=y1 {
             for ix in x0..=x1 {
-                let c = iy as usize * self.nx + ix as usize;
-                for &j in &self.order[self.start[c] as usize..self.start[c + 1] as usize] {
+                for &j in self.cell_points(iy as usize * self.nx + ix as usize) {
                     let p = self.points[j as usize];
                     let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
                     if d2 <= r2 {
@@ -124,22 +135,13 @@ impl GridIndex {
 
     /// Whether any point lies within `radius` of `q` (stops at the first).
     pub fn any_within(&self, q: Xy, radius: f64) -> bool {
-        if self.points.is_empty() || radius.is_nan() || radius < 0.0 {
+        let Some([x0, x1, y0, y1]) = self.cells_within(q, radius) else {
             return false;
-        }
+        };
         let r2 = radius * radius;
-        let x0 = self.cell_range(q[0] - radius, 0, self.nx).max(0);
-        let x1 = self
-            .cell_range(q[0] + radius, 0, self.nx)
-            .min(self.nx as isize - 1);
-        let y0 = self.cell_range(q[1] - radius, 1, self.ny).max(0);
-        let y1 = self
-            .cell_range(q[1] + radius, 1, self.ny)
-            .min(self.ny as isize - 1);
         (y0..=y1).any(|iy| {
             (x0..=x1).any(|ix| {
-                let c = iy as usize * self.nx + ix as usize;
-                self.order[self.start[c] as usize..self.start[c + 1] as usize]
+                self.cell_points(iy as usize * self.nx + ix as usize)
                     .iter()
                     .any(|&j| {
                         let p = self.points[j as usize];
@@ -204,8 +206,7 @@ impl GridIndex {
         let r = ring as isize;
         let (nx, ny) = (self.nx as isize, self.ny as isize);
         let mut cell = |ix: isize, iy: isize| {
-            let c = iy as usize * self.nx + ix as usize;
-            for &j in &self.order[self.start[c] as usize..self.start[c + 1] as usize] {
+            for &j in self.cell_points(iy as usize * self.nx + ix as usize) {
                 let p = self.points[j as usize];
                 f(j as usize, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
             }
