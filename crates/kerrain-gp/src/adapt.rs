@@ -278,6 +278,58 @@ pub fn structure_tensor(
     }
 }
 
+/// [`structure_tensor`] at every point. Where every kernel is the same (the first
+/// iteration, from the stationary kernel) the weights are symmetric, `w_ij = w_ji`, so
+/// each pair is weighed once for both of its points: half the exponentials, the same
+/// tensors up to the order of the sums.
+pub fn structure_tensors(
+    index: &GridIndex,
+    grads: &[[f64; 2]],
+    sigmas: &[Sym2],
+    cutoff: f64,
+) -> Vec<Sym2> {
+    let per_point = || {
+        (0..sigmas.len())
+            .map(|i| structure_tensor(index, grads, i, &sigmas[i], cutoff))
+            .collect()
+    };
+    let Some(&sigma) = sigmas.first() else {
+        return Vec::new();
+    };
+    let Some(inv) = sigma.inverse() else {
+        return per_point();
+    };
+    if sigmas.iter().any(|s| *s != sigma) {
+        return per_point();
+    }
+    let radius = (3.0 * sigma.eigen().lambda1.max(0.0).sqrt()).min(cutoff);
+    let pts = index.points();
+    let outer: Vec<Sym2> = grads.iter().map(|&g| Sym2::outer(g)).collect();
+    // The point itself weighs 1 (q = 0); pairs j > i are added to both ends.
+    let mut sum = outer.clone();
+    let mut wsum = vec![1.0; pts.len()];
+    for (i, &p) in pts.iter().enumerate() {
+        index.for_each_within(p, radius, |j, _| {
+            if j <= i {
+                return;
+            }
+            let q = inv.quad([pts[j][0] - p[0], pts[j][1] - p[1]]);
+            if q > 9.0 {
+                return;
+            }
+            let w = crate::exp::exp(-0.5 * q);
+            sum[i] = sum[i].add(&outer[j].scale(w));
+            sum[j] = sum[j].add(&outer[i].scale(w));
+            wsum[i] += w;
+            wsum[j] += w;
+        });
+    }
+    sum.iter()
+        .zip(&wsum)
+        .map(|(s, w)| s.scale(1.0 / w))
+        .collect()
+}
+
 /// The target kernel `Σ*` a rule derives from a structure tensor.
 pub fn apply_rule(est: &Sym2, params: &AdaptationParams) -> Sym2 {
     let e = est.eigen();
@@ -356,12 +408,12 @@ pub fn adapt_kernels(
         let mut etas = Vec::with_capacity(n);
         let mut next = Vec::with_capacity(n);
         let mut max_change: f64 = 0.0;
-        for i in 0..n {
+        let tensors = structure_tensors(&tensor_index, &grads, &field.sigmas, cutoff);
+        for (i, est) in tensors.iter().enumerate() {
             let df = (-0.5 * (y[i] - loo_mean[i]).powi(2) / loo_var[i]).exp();
             let complexity = det0 / field.sigmas[i].det();
             let eta = params.learning_rate.eta(df, complexity);
-            let est = structure_tensor(&tensor_index, &grads, i, &field.sigmas[i], cutoff);
-            let target = apply_rule(&est, params);
+            let target = apply_rule(est, params);
             let old = field.sigmas[i];
             let new = target.scale(eta).add(&old.scale(1.0 - eta));
             max_change = max_change.max(new.add(&old.scale(-1.0)).norm() / old.norm());
@@ -450,6 +502,49 @@ mod tests {
         assert!(
             e.lambda2 >= p.sigma_min.powi(2) * (1.0 - 1e-12)
                 && e.lambda1 <= p.sigma_max.powi(2) * (1.0 + 1e-12)
+        );
+    }
+
+    /// The pairwise sums of a uniform field give each point's own windowed average.
+    #[test]
+    fn symmetric_tensors_of_a_uniform_field_are_the_per_point_ones() {
+        let pts: Vec<Xy> = (0..900)
+            .map(|i| {
+                let (a, b) = ((i % 30) as f64, (i / 30) as f64);
+                [
+                    0.2 * a + 0.03 * (b * 1.3).sin(),
+                    0.2 * b + 0.03 * (a * 0.7).cos(),
+                ]
+            })
+            .collect();
+        let y: Vec<f64> = pts
+            .iter()
+            .map(|p| (2.0 * p[0]).sin() + (p[0] - 3.0).max(0.0) * p[1])
+            .collect();
+        let grads = local_gradients(&GridIndex::new(&pts, 0.2), &y, 0.5);
+        let index = GridIndex::new(&pts, 1.0);
+        for sigma in [Sym2::diag(0.16, 0.09), Sym2::new(0.3, 0.1, 0.2)] {
+            let field = vec![sigma; pts.len()];
+            // A cutoff below the 3-std radius, to check the cut as well.
+            for cutoff in [10.0, 1.2] {
+                let pairwise = structure_tensors(&index, &grads, &field, cutoff);
+                for (i, t) in pairwise.iter().enumerate() {
+                    let own = structure_tensor(&index, &grads, i, &sigma, cutoff);
+                    let scale = own.norm().max(1e-12);
+                    assert!(
+                        t.add(&own.scale(-1.0)).norm() < 1e-12 * scale,
+                        "{i}: {t:?} vs {own:?}"
+                    );
+                }
+            }
+        }
+        // A non-uniform field takes the per-point path (same values by construction).
+        let mut field = vec![Sym2::diag(0.16, 0.09); pts.len()];
+        field[7] = Sym2::diag(0.01, 0.04);
+        let mixed = structure_tensors(&index, &grads, &field, 10.0);
+        assert_eq!(
+            mixed[7],
+            structure_tensor(&index, &grads, 7, &field[7], 10.0)
         );
     }
 

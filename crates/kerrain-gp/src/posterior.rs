@@ -1,6 +1,8 @@
 //! Predictive mean and variance (the paper's eqs. 3-4) through a [`Factorization`].
 
-use faer::Mat;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use faer::{Mat, MatMut, Par};
 
 use crate::solver::{Factorization, LowerEntries};
 
@@ -105,6 +107,42 @@ impl Posterior {
     }
 }
 
+/// The scratch space of the neighbourhoods' Cholesky factorisations, kept across blocks.
+#[derive(Default)]
+struct LocalCholesky {
+    mem: Option<(usize, MemBuffer)>,
+}
+
+impl LocalCholesky {
+    /// Factorises the lower triangle of `knn` in place and overwrites `rhs` with
+    /// `L⁻¹ rhs`; false (and `rhs` untouched) when `knn` is not numerically SPD.
+    fn solve(&mut self, mut knn: MatMut<'_, f64>, rhs: MatMut<'_, f64>) -> bool {
+        let n = knn.nrows();
+        if self.mem.as_ref().is_none_or(|(size, _)| *size < n) {
+            let req =
+                llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default());
+            self.mem = Some((n, MemBuffer::new(req)));
+        }
+        let (_, mem) = self.mem.as_mut().expect("allocated above");
+        let factored = llt::factor::cholesky_in_place(
+            knn.as_mut(),
+            Default::default(),
+            Par::Seq,
+            MemStack::new(mem),
+            Default::default(),
+        );
+        if factored.is_err() {
+            return false;
+        }
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+            knn.as_ref(),
+            rhs,
+            Par::Seq,
+        );
+        true
+    }
+}
+
 /// Predictions from a compactly supported covariance by local conditioning.
 ///
 /// Means are exact: `k_*` is zero beyond the support radius `R`, so
@@ -184,6 +222,11 @@ impl CompactPredictor<'_> {
         let mut neighbours = Vec::new();
         // slot[j] = 1 + position of training point j in the current neighbourhood, or 0.
         let mut slot = vec![0u32; self.index.len()];
+        // Buffers reused by every block: the neighbourhood's matrix and the block's
+        // cross-covariances (allocating and zeroing them per block was a tenth of this).
+        let mut knn_buf = Vec::new();
+        let mut kc_buf = Vec::new();
+        let mut scratch = LocalCholesky::default();
         for (&(bx, by), qs) in &blocks {
             // Points within margin·R of the block square (a disc around its centre that
             // covers the square grown by margin·R).
@@ -194,7 +237,9 @@ impl CompactPredictor<'_> {
                 .for_each_within(centre, reach, |j, _| neighbours.push(j));
             neighbours.sort_unstable();
             let nb = neighbours.len();
-            let mut kc = Mat::<f64>::zeros(nb, qs.len());
+            kc_buf.clear();
+            kc_buf.resize(nb * qs.len(), 0.0);
+            let mut kc = MatMut::from_column_major_slice_mut(&mut kc_buf, nb, qs.len());
             for (a, &j) in neighbours.iter().enumerate() {
                 slot[j] = a as u32 + 1;
             }
@@ -227,7 +272,10 @@ impl CompactPredictor<'_> {
                 }
                 continue;
             }
-            let mut knn = Mat::<f64>::zeros(nb, nb);
+            // Only the lower triangle is written and read.
+            knn_buf.clear();
+            knn_buf.resize(nb * nb, 0.0);
+            let mut knn = MatMut::from_column_major_slice_mut(&mut knn_buf, nb, nb);
             match train {
                 TrainCovariance::Kernel(k, noise_var) => {
                     for b in 0..nb {
@@ -256,15 +304,17 @@ impl CompactPredictor<'_> {
             for &j in neighbours.iter() {
                 slot[j] = 0;
             }
-            let reduction = match crate::solver::DenseFactor::from_lower(knn, faer::Par::Seq) {
-                Ok(f) => f.inv_quad_forms(kc.as_ref()),
-                // A neighbourhood that is not numerically SPD: fall back to no reduction
-                // (the prior variance), which is conservative.
-                Err(_) => vec![0.0; qs.len()],
-            };
+            // A neighbourhood that is not numerically SPD: no reduction (the prior
+            // variance), which is conservative.
+            let reduced = scratch.solve(knn, kc.as_mut());
             for (c, &q) in qs.iter().enumerate() {
                 let p = prior(q);
-                let mut v = p - reduction[c];
+                let reduction: f64 = if reduced {
+                    kc.as_ref().col(c).iter().map(|v| v * v).sum()
+                } else {
+                    0.0
+                };
+                let mut v = p - reduction;
                 if v < 0.0 && v > -ROUNDOFF * p {
                     v = 0.0;
                 }

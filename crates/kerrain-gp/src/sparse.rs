@@ -16,13 +16,15 @@ use std::time::{Duration, Instant};
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
+use faer::prelude::IntoConst;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Conj, Mat, MatMut, MatRef, Par, Side};
+use faer::{Accum, Conj, MatMut, MatRef, Par, Side};
 use kerrain_geom::{GridIndex, Xy};
 
 use crate::solver::{Covariance, Factorization, LowerEntries};
@@ -116,6 +118,13 @@ impl SparsePattern {
     pub fn nnz_lower(&self) -> usize {
         self.row_idx.len()
     }
+}
+
+/// `buf` as a zeroed `rows x cols` column-major matrix (its allocation kept).
+fn zeroed(buf: &mut Vec<f64>, rows: usize, cols: usize) -> MatMut<'_, f64> {
+    buf.clear();
+    buf.resize(rows * cols, 0.0);
+    MatMut::from_column_major_slice_mut(buf, rows, cols)
 }
 
 /// Supernodal Cholesky factor of a sparse covariance.
@@ -293,6 +302,9 @@ impl SparseFactor {
                 owner[begin[s]..end[s]].fill(s);
             }
             let mut z = vec![0.0; self.values.len()];
+            // Buffers reused by every supernode (most are a few columns wide, where
+            // allocating was a good part of the work).
+            let (mut lss_inv_buf, mut w_buf, mut zpp_buf) = (Vec::new(), Vec::new(), Vec::new());
             for s in (0..ns).rev() {
                 let ncols = end[s] - begin[s];
                 let pattern = sym.supernode(s).pattern();
@@ -300,18 +312,35 @@ impl SparseFactor {
                 let nrows = ncols + np;
                 let l =
                     MatRef::from_column_major_slice(&self.values[ptr[s]..ptr[s + 1]], nrows, ncols);
-                let lss = l.subrows(0, ncols);
                 // L_ss⁻¹ (dense lower-triangular inverse of the diagonal block).
-                let mut lss_inv = Mat::<f64>::identity(ncols, ncols);
+                let mut lss_inv = zeroed(&mut lss_inv_buf, ncols, ncols);
+                for c in 0..ncols {
+                    lss_inv[(c, c)] = 1.0;
+                }
                 faer::linalg::triangular_solve::solve_lower_triangular_in_place(
-                    lss,
+                    l.subrows(0, ncols),
                     lss_inv.as_mut(),
                     Par::Seq,
                 );
+                let lss_inv = lss_inv.into_const();
                 // W = L_Ps L_ss⁻¹.
-                let w = l.subrows(ncols, np) * lss_inv.as_ref();
-                // Gather Z_PP from supernodes already done.
-                let mut zpp = Mat::<f64>::zeros(np, np);
+                let mut w = zeroed(&mut w_buf, np, ncols);
+                triangular::matmul(
+                    w.as_mut(),
+                    BlockStructure::Rectangular,
+                    Accum::Replace,
+                    l.subrows(ncols, np),
+                    BlockStructure::Rectangular,
+                    lss_inv,
+                    BlockStructure::TriangularLower,
+                    1.0,
+                    Par::Seq,
+                );
+                let w = w.into_const();
+                // Supernodes after `s` are done; `s` is written.
+                let (head, done) = z.split_at_mut(ptr[s + 1]);
+                // Gather the lower triangle of Z_PP from them.
+                let mut zpp = zeroed(&mut zpp_buf, np, np);
                 for b in 0..np {
                     let j = pattern[b];
                     let t = owner[j];
@@ -319,7 +348,7 @@ impl SparseFactor {
                     let tpat = sym.supernode(t).pattern();
                     let tnrows = tncols + tpat.len();
                     let col = j - tstart;
-                    let zt = &z[ptr[t]..ptr[t + 1]];
+                    let zt = &done[ptr[t] - ptr[s + 1]..ptr[t + 1] - ptr[s + 1]];
                     // Both patterns are sorted: walk `tpat` along with `pattern[b..]`.
                     let mut next = 0;
                     for a in b..np {
@@ -337,22 +366,59 @@ impl SparseFactor {
                             );
                             tncols + next
                         };
-                        let v = zt[col * tnrows + row];
-                        zpp[(a, b)] = v;
-                        zpp[(b, a)] = v;
+                        zpp[(a, b)] = zt[col * tnrows + row];
                     }
                 }
-                let zps = -(&zpp * &w);
-                let zss = lss_inv.transpose() * lss_inv.as_ref() - zps.transpose() * &w;
-                let out = &mut z[ptr[s]..ptr[s + 1]];
-                for c in 0..ncols {
-                    for r in 0..ncols {
-                        out[c * nrows + r] = zss[(r, c)];
-                    }
-                    for r in 0..np {
-                        out[c * nrows + ncols + r] = zps[(r, c)];
-                    }
-                }
+                let zpp = zpp.into_const();
+                let out = MatMut::from_column_major_slice_mut(&mut head[ptr[s]..], nrows, ncols);
+                let (mut zss, mut zps) = out.split_at_row_mut(ncols);
+                // Z_Ps = -Z_PP W, with the symmetric Z_PP as its lower triangle plus the
+                // transpose of the strict one.
+                triangular::matmul(
+                    zps.as_mut(),
+                    BlockStructure::Rectangular,
+                    Accum::Replace,
+                    zpp,
+                    BlockStructure::TriangularLower,
+                    w,
+                    BlockStructure::Rectangular,
+                    -1.0,
+                    Par::Seq,
+                );
+                triangular::matmul(
+                    zps.as_mut(),
+                    BlockStructure::Rectangular,
+                    Accum::Add,
+                    zpp.transpose(),
+                    BlockStructure::StrictTriangularUpper,
+                    w,
+                    BlockStructure::Rectangular,
+                    -1.0,
+                    Par::Seq,
+                );
+                // Z_ss = L_ss⁻ᵀ L_ss⁻¹ - Z_Psᵀ W.
+                triangular::matmul(
+                    zss.as_mut(),
+                    BlockStructure::Rectangular,
+                    Accum::Replace,
+                    lss_inv.transpose(),
+                    BlockStructure::TriangularUpper,
+                    lss_inv,
+                    BlockStructure::TriangularLower,
+                    1.0,
+                    Par::Seq,
+                );
+                triangular::matmul(
+                    zss.as_mut(),
+                    BlockStructure::Rectangular,
+                    Accum::Add,
+                    zps.as_ref().transpose(),
+                    BlockStructure::Rectangular,
+                    w,
+                    BlockStructure::Rectangular,
+                    -1.0,
+                    Par::Seq,
+                );
             }
             z
         })
