@@ -332,13 +332,18 @@ pub fn fit_stationary(
     }
     // Each start is a sequential optimisation; with `par` they run side by side, and the
     // best is chosen in start order either way (same result for any thread count).
+    let inner = if starts.len() == 1 && par != Par::Seq {
+        Par::rayon(2)
+    } else {
+        Par::Seq
+    };
     let minima = crate::par_map(par, &starts, |s| {
         let objective = |t: &[f64]| {
             let (mut value, mut grad, mut first) = (0.0, vec![0.0; 4], 0);
             for &b in blocks {
                 let range = first..first + b;
                 let (v, g) =
-                    lml_and_gradient(&sx[range.clone()], &sy[range], t, params, Par::Seq).ok()?;
+                    lml_and_gradient(&sx[range.clone()], &sy[range], t, params, inner).ok()?;
                 value -= v;
                 grad.iter_mut().zip(g).for_each(|(a, d)| *a -= d);
                 first += b;

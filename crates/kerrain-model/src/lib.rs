@@ -587,9 +587,6 @@ impl<'t> FittedGp<'t> {
         let xy = index.points();
         let s = train.spacing;
         let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
-        let y = train.centred();
-        let lml = lml_from_factor(self.posterior.factor(), &y).0;
-        let nnz_per_row = self.posterior.factor().nnz_lower() as f64 / xy.len() as f64;
         let averaging = KernelAveraging::new(
             index,
             field,
@@ -662,13 +659,39 @@ impl<'t> FittedGp<'t> {
                 |_| hyper.signal_var,
             ),
         };
-        let field = self.method.adaptation_rule().map(|_| self.field.clone());
+        let mean = pred.mean.iter().map(|m| m + train.mean).collect();
         ModelOutput {
-            mean: pred.mean.iter().map(|m| m + train.mean).collect(),
+            mean,
             var: Some(pred.var),
-            noise_var: Some(hyper.noise_var),
+            ..self.diagnostics()
+        }
+    }
+
+    /// The latent variance at each training point, exact: `sigma_n² (1 - sigma_n² Z_ii)`
+    /// with `Z = (K + sigma_n² I)⁻¹` (from `K Z = I - sigma_n² Z`), `diag(Z)` by selected
+    /// inversion on a sparse factor.
+    pub(crate) fn variance_at_data(&self) -> Vec<f64> {
+        let nv = self.hyper.noise_var;
+        self.posterior
+            .factor()
+            .inverse_diag()
+            .iter()
+            .map(|z| (nv * (1.0 - nv * z)).max(0.0))
+            .collect()
+    }
+
+    /// The fit's diagnostics, without predictions (`mean` empty, `var` `None`).
+    pub(crate) fn diagnostics(self) -> ModelOutput {
+        let y = self.train.centred();
+        let lml = lml_from_factor(self.posterior.factor(), &y).0;
+        let nnz_per_row = self.posterior.factor().nnz_lower() as f64 / self.train.len() as f64;
+        let field = self.method.adaptation_rule().map(|_| self.field);
+        ModelOutput {
+            mean: Vec::new(),
+            var: None,
+            noise_var: Some(self.hyper.noise_var),
             gp: Some(GpDiagnostics {
-                hyper,
+                hyper: self.hyper,
                 lml,
                 trace: self.trace,
                 field,

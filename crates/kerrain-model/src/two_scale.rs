@@ -163,25 +163,24 @@ pub(crate) fn predict(
     let denoised = fine.denoised();
     progress.message(&format!("adaptive: predicting {} points", queries.len()));
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
-    let distance: Vec<f64> = local
+    let nearest: Vec<(usize, f64)> = local
         .iter()
-        .map(|&q| train.index.nearest(q).map_or(0.0, |(_, d)| d))
+        .map(|&q| train.index.nearest(q).unwrap_or((0, 0.0)))
         .collect();
-    // The fine GP's variance is needed only near the data, where the blend uses it
-    // (everywhere without the gap variance); its mean never (TIN carries the detail). On
-    // 10 cm cells between points about 0.3 m apart that skips most cells.
-    let needed: Vec<usize> = (0..queries.len())
-        .filter(|&i| !cfg.two_scale.gap_variance || fit.blend.uses_data_variance(distance[i]))
-        .collect();
-    let at: Vec<Xy> = needed.iter().map(|&i| queries[i]).collect();
-    let mut out = fine.predict(&at, Wanted::Variance);
-    let mut var = vec![f64::NAN; queries.len()];
-    for (&i, v) in needed
-        .iter()
-        .zip(out.var.take().expect("GP methods have variances"))
-    {
-        var[i] = v;
-    }
+    let distance: Vec<f64> = nearest.iter().map(|&(_, d)| d).collect();
+    // The gap blend starts at the data from the fine GP's variance at the nearest training
+    // point (exact, one selected inversion) and grows with the distance to the calibrated
+    // gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
+    // the gap variance the fine GP's own variance at every query.
+    let (mut out, mut var) = if cfg.two_scale.gap_variance {
+        let at_data = fine.variance_at_data();
+        let var = nearest.iter().map(|&(j, _)| at_data[j]).collect();
+        (fine.diagnostics(), var)
+    } else {
+        let mut out = fine.predict(queries, Wanted::Variance);
+        let var = out.var.take().expect("GP methods have variances");
+        (out, var)
+    };
     let tin = Tin::new(&train.index, &denoised).predict(&local);
     let coarse_q = fit.coarse.at_all(queries);
     // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
@@ -207,7 +206,6 @@ pub(crate) fn predict(
         }
         mean.push(m);
         if cfg.two_scale.gap_variance {
-            debug_assert!(!blend.var.is_nan(), "a skipped variance was used");
             var[i] = (blend.var - noise_var).max(0.0);
         }
     }
@@ -970,11 +968,6 @@ impl GapBlend {
         }
     }
 
-    /// Whether [`GapBlend::at`] at distance `d` uses the variance at the data.
-    fn uses_data_variance(&self, d: f64) -> bool {
-        self.distance.len() <= 1 || d < self.distance[1]
-    }
-
     /// Whether any bin blends with the bent TIN (which needs the coarse trend at the data).
     fn bends(&self) -> bool {
         self.weight.iter().any(|w| w[1] > 0.0)
@@ -1098,6 +1091,29 @@ mod tests {
             .count() as f64
             / gap.len() as f64;
         assert!(covered >= 0.8, "2-sigma coverage in the gap {covered:.3}");
+    }
+
+    /// The gap blend's variance at the data, `sigma_n² (1 - sigma_n² Z_ii)` from the sparse
+    /// factor's selected inverse, is the fine GP's exact predictive variance at its
+    /// training points (`k - kᵀ (K + sigma_n² I)⁻¹ k` by solves with the same factor).
+    #[test]
+    fn variances_at_the_data_are_the_exact_posterior_ones() {
+        let (train, _) = curved_with_gap();
+        let set = TrainingSet::new(&train).unwrap();
+        let mut cfg = ModelConfig::default();
+        cfg.solver.variance = crate::config::VarianceMode::Exact;
+        let stationary = crate::learn_stationary(&set, &cfg, Par::Seq).unwrap();
+        let fit = || FittedGp::fit_fine(&set, &stationary, &cfg, &Silent).unwrap();
+        let at_data = fit().variance_at_data();
+        let queries: Vec<Xy> = train.iter().map(|p| [p[0], p[1]]).collect();
+        let exact = fit().predict(&queries, Wanted::Variance).var.unwrap();
+        let noise = stationary.hyper.noise_var;
+        // The solves cancel sigma_f² (3.6e6 times the noise here) down to the variance: 6e-9
+        // of the noise apart.
+        for (i, (a, e)) in at_data.iter().zip(&exact).enumerate() {
+            assert!((a - e).abs() < 1e-6 * noise, "point {i}: {a:e} vs {e:e}");
+        }
+        assert!(at_data.iter().all(|v| *v > 0.0 && *v < noise));
     }
 
     #[test]
