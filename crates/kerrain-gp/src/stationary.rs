@@ -283,6 +283,9 @@ pub fn seeded_subset(n: usize, k: usize, seed: u64) -> Vec<usize> {
     idx
 }
 
+/// The parallel degree of a single start's factorisations (see [`fit_stationary`]).
+const INNER_DEGREE: usize = 2;
+
 /// Learns the hyperparameters by maximising the LML from every start; keeps the best.
 /// `y` must be centred by the caller.
 pub fn fit_stationary(
@@ -331,9 +334,12 @@ pub fn fit_stationary(
         s.validate()?;
     }
     // Each start is a sequential optimisation; with `par` they run side by side, and the
-    // best is chosen in start order either way (same result for any thread count).
+    // best is chosen in start order either way (same result for any thread count). A
+    // single start (the coarse trend's refinement) factorises on the pool instead, at a
+    // fixed degree: faer splits the work by the degree it is given, not by the pool's
+    // threads, so the bits do not depend on the thread count either.
     let inner = if starts.len() == 1 && par != Par::Seq {
-        Par::rayon(2)
+        Par::rayon(INNER_DEGREE)
     } else {
         Par::Seq
     };
