@@ -4,7 +4,7 @@ use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
 use faer::{Mat, MatMut, Par};
 
-use crate::solver::{Factorization, LowerEntries};
+use crate::solver::{zeroed, Factorization, LowerEntries};
 
 /// A factorised training covariance with `alpha = (K + sigma_n² I)^-1 y`.
 pub struct Posterior {
@@ -237,9 +237,7 @@ impl CompactPredictor<'_> {
                 .for_each_within(centre, reach, |j, _| neighbours.push(j));
             neighbours.sort_unstable();
             let nb = neighbours.len();
-            kc_buf.clear();
-            kc_buf.resize(nb * qs.len(), 0.0);
-            let mut kc = MatMut::from_column_major_slice_mut(&mut kc_buf, nb, qs.len());
+            let mut kc = zeroed(&mut kc_buf, nb, qs.len());
             for (a, &j) in neighbours.iter().enumerate() {
                 slot[j] = a as u32 + 1;
             }
@@ -273,9 +271,7 @@ impl CompactPredictor<'_> {
                 continue;
             }
             // Only the lower triangle is written and read.
-            knn_buf.clear();
-            knn_buf.resize(nb * nb, 0.0);
-            let mut knn = MatMut::from_column_major_slice_mut(&mut knn_buf, nb, nb);
+            let mut knn = zeroed(&mut knn_buf, nb, nb);
             match train {
                 TrainCovariance::Kernel(k, noise_var) => {
                     for b in 0..nb {

@@ -9,7 +9,7 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
-use faer::{Mat, MatRef, Par};
+use faer::{Mat, MatMut, MatRef, Par};
 
 use crate::GpError;
 
@@ -66,6 +66,13 @@ pub struct LowerEntries<'a> {
     pub col_ptr: &'a [usize],
     pub row_idx: &'a [usize],
     pub values: &'a [f64],
+}
+
+/// `buf` as a zeroed `rows x cols` column-major matrix (its allocation kept).
+pub(crate) fn zeroed(buf: &mut Vec<f64>, rows: usize, cols: usize) -> MatMut<'_, f64> {
+    buf.clear();
+    buf.resize(rows * cols, 0.0);
+    MatMut::from_column_major_slice_mut(buf, rows, cols)
 }
 
 /// Which factorisation to use.

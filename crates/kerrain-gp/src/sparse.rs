@@ -27,7 +27,7 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Accum, Conj, MatMut, MatRef, Par, Side};
 use kerrain_geom::{GridIndex, Xy};
 
-use crate::solver::{Covariance, Factorization, LowerEntries};
+use crate::solver::{zeroed, Covariance, Factorization, LowerEntries};
 use crate::GpError;
 
 /// Wall time of the stages of [`SparseFactor::new`], for benchmarks.
@@ -118,13 +118,6 @@ impl SparsePattern {
     pub fn nnz_lower(&self) -> usize {
         self.row_idx.len()
     }
-}
-
-/// `buf` as a zeroed `rows x cols` column-major matrix (its allocation kept).
-fn zeroed(buf: &mut Vec<f64>, rows: usize, cols: usize) -> MatMut<'_, f64> {
-    buf.clear();
-    buf.resize(rows * cols, 0.0);
-    MatMut::from_column_major_slice_mut(buf, rows, cols)
 }
 
 /// Supernodal Cholesky factor of a sparse covariance.

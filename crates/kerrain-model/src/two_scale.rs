@@ -167,7 +167,6 @@ pub(crate) fn predict(
         .iter()
         .map(|&q| train.index.nearest(q).unwrap_or((0, 0.0)))
         .collect();
-    let distance: Vec<f64> = nearest.iter().map(|&(_, d)| d).collect();
     // The gap blend starts at the data from the fine GP's variance at the nearest training
     // point (exact, one selected inversion) and grows with the distance to the calibrated
     // gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
@@ -198,7 +197,7 @@ pub(crate) fn predict(
     for i in 0..local.len() {
         let blend = fit
             .blend
-            .at(distance[i], tin[i] - coarse_q[i], var[i] + noise_var);
+            .at(nearest[i].1, tin[i] - coarse_q[i], var[i] + noise_var);
         weight.push(blend.coarse + blend.bent);
         let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
         if let Some(linear) = &linear_coarse {
