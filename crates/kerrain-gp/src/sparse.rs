@@ -298,6 +298,7 @@ impl SparseFactor {
             // Buffers reused by every supernode (most are a few columns wide, where
             // allocating was a good part of the work).
             let (mut lss_inv_buf, mut w_buf, mut zpp_buf) = (Vec::new(), Vec::new(), Vec::new());
+            let mut rows: Vec<usize> = Vec::new();
             for s in (0..ns).rev() {
                 let ncols = end[s] - begin[s];
                 let pattern = sym.supernode(s).pattern();
@@ -332,63 +333,47 @@ impl SparseFactor {
                 let w = w.into_const();
                 // Supernodes after `s` are done; `s` is written.
                 let (head, done) = z.split_at_mut(ptr[s + 1]);
-                // Gather the lower triangle of Z_PP from them.
-                let mut zpp = zeroed(&mut zpp_buf, np, np);
-                for b in 0..np {
-                    let j = pattern[b];
-                    let t = owner[j];
+                // Gather Z_PP from them, one run of pattern columns owned by the same
+                // supernode `t` at a time: the run's rows map to rows of `t`'s block once
+                // (both patterns are sorted), then its columns are copies. Every entry is
+                // written, so the buffer is not cleared.
+                zpp_buf.resize(np * np, 0.0);
+                let mut b0 = 0;
+                while b0 < np {
+                    let t = owner[pattern[b0]];
                     let (tstart, tncols) = (begin[t], end[t] - begin[t]);
                     let tpat = sym.supernode(t).pattern();
                     let tnrows = tncols + tpat.len();
-                    let col = j - tstart;
-                    let zt = &done[ptr[t] - ptr[s + 1]..ptr[t + 1] - ptr[s + 1]];
-                    // Both patterns are sorted: walk `tpat` along with `pattern[b..]`.
+                    let b1 = b0 + pattern[b0..].partition_point(|&j| j < tstart + tncols);
+                    rows.clear();
+                    rows.extend(pattern[b0..b1].iter().map(|&i| i - tstart));
                     let mut next = 0;
-                    for a in b..np {
-                        let i = pattern[a];
-                        let row = if i < tstart + tncols {
-                            i - tstart
-                        } else {
-                            while tpat[next] < i {
-                                next += 1;
-                            }
-                            debug_assert_eq!(
-                                tpat.get(next),
-                                Some(&i),
-                                "Z_PP lies on the factor's pattern"
-                            );
-                            tncols + next
-                        };
-                        zpp[(a, b)] = zt[col * tnrows + row];
+                    for &i in &pattern[b1..] {
+                        while tpat[next] < i {
+                            next += 1;
+                        }
+                        debug_assert_eq!(tpat[next], i, "Z_PP lies on the factor's pattern");
+                        rows.push(tncols + next);
                     }
+                    let zt = &done[ptr[t] - ptr[s + 1]..ptr[t + 1] - ptr[s + 1]];
+                    for b in b0..b1 {
+                        let zcol = &zt[(pattern[b] - tstart) * tnrows..][..tnrows];
+                        // Column b's rows b.. and, mirrored, row b's columns b..: one plain
+                        // product on the whole Z_PP is faster than two triangular ones
+                        // (docs/results/performance.md, session 8).
+                        for (a, &r) in (b..np).zip(&rows[b - b0..]) {
+                            let v = zcol[r];
+                            zpp_buf[b * np + a] = v;
+                            zpp_buf[a * np + b] = v;
+                        }
+                    }
+                    b0 = b1;
                 }
-                let zpp = zpp.into_const();
+                let zpp = MatRef::from_column_major_slice(&zpp_buf[..np * np], np, np);
                 let out = MatMut::from_column_major_slice_mut(&mut head[ptr[s]..], nrows, ncols);
                 let (mut zss, mut zps) = out.split_at_row_mut(ncols);
-                // Z_Ps = -Z_PP W, with the symmetric Z_PP as its lower triangle plus the
-                // transpose of the strict one.
-                triangular::matmul(
-                    zps.as_mut(),
-                    BlockStructure::Rectangular,
-                    Accum::Replace,
-                    zpp,
-                    BlockStructure::TriangularLower,
-                    w,
-                    BlockStructure::Rectangular,
-                    -1.0,
-                    Par::Seq,
-                );
-                triangular::matmul(
-                    zps.as_mut(),
-                    BlockStructure::Rectangular,
-                    Accum::Add,
-                    zpp.transpose(),
-                    BlockStructure::StrictTriangularUpper,
-                    w,
-                    BlockStructure::Rectangular,
-                    -1.0,
-                    Par::Seq,
-                );
+                // Z_Ps = -Z_PP W, one product on the whole symmetric Z_PP.
+                faer::linalg::matmul::matmul(zps.as_mut(), Accum::Replace, zpp, w, -1.0, Par::Seq);
                 // Z_ss = L_ss⁻ᵀ L_ss⁻¹ - Z_Psᵀ W.
                 triangular::matmul(
                     zss.as_mut(),
