@@ -522,34 +522,50 @@ impl CoarseField {
     /// of [`LATTICE_CHUNK`]² ([`CoarseField::fill_chunk`]); a node's value depends on its
     /// position alone, never on which chunk or tile asked for it.
     fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
-        let cell = |q: Xy| {
-            let (u, v) = (
-                (q[0] - self.origin[0] - self.corner[0]) / self.step,
-                (q[1] - self.origin[1] - self.corner[1]) / self.step,
-            );
-            let (i, j) = (u.floor(), v.floor());
-            ((i as i64, j as i64), (u - i, v - j))
-        };
-        // The bounding box of the nodes each chunk must provide.
+        if qs.is_empty() {
+            return Vec::new();
+        }
+        let cells: Vec<((i64, i64), (f64, f64))> = qs
+            .iter()
+            .map(|&q| {
+                let (u, v) = (
+                    (q[0] - self.origin[0] - self.corner[0]) / self.step,
+                    (q[1] - self.origin[1] - self.corner[1]) / self.step,
+                );
+                let (i, j) = (u.floor(), v.floor());
+                ((i as i64, j as i64), (u - i, v - j))
+            })
+            .collect();
+        // Nodes and chunks as dense arrays over the queries' bounding box of nodes (a
+        // tile's: one node per few dozen cells).
+        let (mut i_lo, mut i_hi, mut j_lo, mut j_hi) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
+        for &((i, j), _) in &cells {
+            (i_lo, i_hi, j_lo, j_hi) = (i_lo.min(i), i_hi.max(i + 1), j_lo.min(j), j_hi.max(j + 1));
+        }
+        let node_cols = (i_hi - i_lo + 1) as usize;
+        let node_at = |i: i64, j: i64| (j - j_lo) as usize * node_cols + (i - i_lo) as usize;
         let chunk_size = LATTICE_CHUNK as i64;
-        let mut chunks: BTreeMap<(i64, i64), [i64; 4]> = BTreeMap::new();
-        for &q in qs {
-            let ((i, j), _) = cell(q);
+        let (ci_lo, cj_lo) = (i_lo.div_euclid(chunk_size), j_lo.div_euclid(chunk_size));
+        let chunk_cols = (i_hi.div_euclid(chunk_size) - ci_lo + 1) as usize;
+        let chunk_rows = (j_hi.div_euclid(chunk_size) - cj_lo + 1) as usize;
+        // The bounding box of the nodes each chunk must provide.
+        let mut chunks: Vec<Option<[i64; 4]>> = vec![None; chunk_cols * chunk_rows];
+        for &((i, j), _) in &cells {
             for (ni, nj) in [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)] {
-                let b = chunks
-                    .entry((ni.div_euclid(chunk_size), nj.div_euclid(chunk_size)))
-                    .or_insert([ni, ni, nj, nj]);
+                let c = (nj.div_euclid(chunk_size) - cj_lo) as usize * chunk_cols
+                    + (ni.div_euclid(chunk_size) - ci_lo) as usize;
+                let b = chunks[c].get_or_insert([ni, ni, nj, nj]);
                 *b = [b[0].min(ni), b[1].max(ni), b[2].min(nj), b[3].max(nj)];
             }
         }
-        let mut nodes: HashMap<(i64, i64), f64> = HashMap::new();
-        for bounds in chunks.values() {
-            self.fill_chunk(*bounds, &mut nodes);
+        let mut nodes = vec![f64::NAN; node_cols * (j_hi - j_lo + 1) as usize];
+        for bounds in chunks.iter().flatten() {
+            self.fill_chunk(*bounds, &mut |i, j, value| nodes[node_at(i, j)] = value);
         }
-        qs.iter()
-            .map(|&q| {
-                let ((i, j), (tu, tv)) = cell(q);
-                let n = |a, b| nodes[&(i + a, j + b)];
+        cells
+            .iter()
+            .map(|&((i, j), (tu, tv))| {
+                let n = |a, b| nodes[node_at(i + a, j + b)];
                 (1.0 - tv) * ((1.0 - tu) * n(0, 0) + tu * n(1, 0))
                     + tv * ((1.0 - tu) * n(0, 1) + tu * n(1, 1))
             })
@@ -559,7 +575,7 @@ impl CoarseField {
     /// The trend at lattice nodes `i0..=i1` x `j0..=j1`: each window that weighs on some of
     /// them is evaluated on those at once ([`CoarseTrend::on_lattice`]), then every node
     /// sums its windows by their ramp weights in a fixed order.
-    fn fill_chunk(&self, [i0, i1, j0, j1]: [i64; 4], nodes: &mut HashMap<(i64, i64), f64>) {
+    fn fill_chunk(&self, [i0, i1, j0, j1]: [i64; 4], node: &mut dyn FnMut(i64, i64, f64)) {
         // Node positions in the knots' frame, relative to the lattice corner.
         let us: Vec<f64> = (i0..=i1).map(|i| i as f64 * self.step).collect();
         let vs: Vec<f64> = (j0..=j1).map(|j| j as f64 * self.step).collect();
@@ -613,7 +629,7 @@ impl CoarseField {
                         sum += vx * vy * grid[(b - b0) * width + a - a0];
                     }
                 }
-                nodes.insert((i0 + a as i64, j0 + b as i64), sum);
+                node(i0 + a as i64, j0 + b as i64, sum);
             }
         }
     }
