@@ -10,8 +10,6 @@
 //!
 //! None of them has a predictive variance. Pure math: no I/O.
 
-use std::collections::hash_map::{Entry, HashMap};
-
 use kerrain_geom::{GridIndex, Xy};
 use spade::{DelaunayTriangulation, FloatTriangulation, HasPosition, Point2, Triangulation};
 
@@ -113,32 +111,22 @@ pub struct Tin<'a> {
 
 impl<'a> Tin<'a> {
     pub fn new(index: &'a GridIndex, z: &'a [f64]) -> Self {
-        // Points at the same x, y merged first (z summed in input order), then loaded at
-        // once: spade's bulk load sorts along a space-filling curve, about twice as fast
-        // as inserting one by one with a point location each.
-        let mut merged: Vec<Vertex> = Vec::with_capacity(z.len());
-        let mut seen: HashMap<(u64, u64), usize> = HashMap::with_capacity(z.len());
+        let mut triangulation = DelaunayTriangulation::<Vertex>::new();
         for (p, &zi) in index.points().iter().zip(z) {
-            // + 0.0 makes -0.0 and 0.0 one key.
-            let key = ((p[0] + 0.0).to_bits(), (p[1] + 0.0).to_bits());
-            match seen.entry(key) {
-                Entry::Occupied(e) => {
-                    let v = &mut merged[*e.get()];
-                    v.z += zi;
-                    v.count += 1.0;
-                }
-                Entry::Vacant(e) => {
-                    e.insert(merged.len());
-                    merged.push(Vertex {
-                        pos: Point2::new(p[0], p[1]),
-                        z: zi,
-                        count: 1.0,
-                    });
-                }
+            let pos = Point2::new(p[0], p[1]);
+            if let Some(v) = triangulation.locate_vertex(pos).map(|v| v.fix()) {
+                let d = triangulation.vertex_data_mut(v);
+                d.z += zi;
+                d.count += 1.0;
+            } else {
+                // Finite coordinates are checked by the readers; spade rejects others.
+                let _ = triangulation.insert(Vertex {
+                    pos,
+                    z: zi,
+                    count: 1.0,
+                });
             }
         }
-        // Finite coordinates are checked by the readers; spade rejects others.
-        let triangulation = DelaunayTriangulation::bulk_load(merged).unwrap_or_default();
         Self {
             triangulation,
             nearest: Nearest::new(index, z),
