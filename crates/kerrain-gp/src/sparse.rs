@@ -369,7 +369,7 @@ impl SparseFactor {
                     }
                     b0 = b1;
                 }
-                let zpp = MatRef::from_column_major_slice(&zpp_buf[..np * np], np, np);
+                let zpp = MatRef::from_column_major_slice(&zpp_buf, np, np);
                 let out = MatMut::from_column_major_slice_mut(&mut head[ptr[s]..], nrows, ncols);
                 let (mut zss, mut zps) = out.split_at_row_mut(ncols);
                 // Z_Ps = -Z_PP W, one product on the whole symmetric Z_PP.
