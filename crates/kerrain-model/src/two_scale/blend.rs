@@ -1,0 +1,342 @@
+//! The gap blend: per distance bin, the weight of a trend against TIN and the variance of a
+//! new measurement, fitted on the artificial gaps' errors.
+
+use std::collections::BTreeMap;
+
+use super::gaps::{GapBins, GapError};
+use super::params::*;
+
+/// Blend weights and predictive variance as functions of the distance to the data,
+/// piecewise linear between the fitted bins and constant beyond them.
+pub(super) struct GapBlend {
+    /// Median distance of each fitted bin's points (m), increasing.
+    pub(super) distance: Vec<f64>,
+    /// Weight of the coarse trend and of the bent TIN (at most one non-zero per bin).
+    pub(super) weight: Vec<[f64; 2]>,
+    /// Variance of a new measurement at that distance (non-decreasing).
+    pub(super) var: Vec<f64>,
+    /// Variance per squared disagreement of TIN and coarse trend.
+    pub(super) disagreement: Vec<f64>,
+}
+
+/// The gap blend at one query: `mean = tin + coarse (C - tin) + bent (C - TIN(C))`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct BlendAt {
+    pub(super) coarse: f64,
+    pub(super) bent: f64,
+    /// Variance of a new measurement.
+    pub(super) var: f64,
+}
+
+/// The two trends a distance bin can blend with TIN.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Trend {
+    /// The coarse trend.
+    Coarse,
+    /// `TIN(ŷ) + coarse - TIN(coarse at the data)`.
+    Bent,
+}
+
+impl Trend {
+    pub(super) fn error(self, g: &GapError) -> f64 {
+        match self {
+            Trend::Coarse => g.coarse,
+            Trend::Bent => g.bent,
+        }
+    }
+}
+
+/// One gap group's blend of TIN with a trend at weight `w`: its squared error relative to
+/// TIN's is `1 - 2 w a + w² b` (`a`, `b` from the group's sums).
+#[derive(Clone, Copy)]
+pub(super) struct RelativeError {
+    pub(super) a: f64,
+    pub(super) b: f64,
+}
+
+impl RelativeError {
+    pub(super) fn at(self, w: f64) -> f64 {
+        1.0 - 2.0 * w * self.a + w * w * self.b
+    }
+}
+
+/// The relative error of blending TIN with `trend`, per gap group (round x shape) with at
+/// least `MIN_BIN_POINTS` points in `bin`; the whole bin as one group when none is that
+/// large.
+pub(super) fn relative_errors(bin: &[GapError], trend: Trend) -> Vec<RelativeError> {
+    let sums = |errors: &mut dyn Iterator<Item = &GapError>| {
+        let (mut tin, mut cross, mut apart) = (0.0, 0.0, 0.0);
+        for g in errors {
+            let (et, ep) = (g.tin, trend.error(g));
+            tin += et * et;
+            cross += et * (et - ep);
+            apart += (et - ep).powi(2);
+        }
+        let tin = tin.max(f64::MIN_POSITIVE);
+        RelativeError {
+            a: cross / tin,
+            b: apart / tin,
+        }
+    };
+    let mut groups: BTreeMap<usize, Vec<&GapError>> = BTreeMap::new();
+    for g in bin {
+        groups.entry(g.group).or_default().push(g);
+    }
+    let per_group: Vec<RelativeError> = groups
+        .values()
+        .filter(|members| members.len() >= MIN_BIN_POINTS)
+        .map(|members| sums(&mut members.iter().copied()))
+        .collect();
+    if per_group.is_empty() {
+        vec![sums(&mut bin.iter())]
+    } else {
+        per_group
+    }
+}
+
+/// `trend`'s weight in one distance bin (in `[0, MAX_WEIGHT]`) and the blend's error
+/// relative to TIN's there: the weight minimises the geometric mean over gap groups of the
+/// blend's squared error relative to TIN's — the statistic issue 4 scores across data sets —
+/// so each group counts the same whatever the size of its errors, and a weight that halves
+/// one group's error while doubling another's gains nothing. Pooled least squares is ruled
+/// by the one group with the largest errors (jacksboro: 1.40 times TIN's MSE on the test),
+/// and the median of the groups' own optima ignores what a weight costs where it is wrong
+/// (jacksboro, 6-12 spacings: optima from -0.37 to 3.2, median 0.36, a third worse than
+/// TIN on the test gaps there).
+pub(super) fn balanced_weight(bin: &[GapError], trend: Trend) -> (f64, f64) {
+    let groups = relative_errors(bin, trend);
+    let error = |w: f64| {
+        let logs: f64 = groups.iter().map(|g| g.at(w).max(1e-12).ln()).sum();
+        (logs / groups.len() as f64).exp()
+    };
+    (0..=WEIGHT_STEPS)
+        .map(|k| MAX_WEIGHT * k as f64 / WEIGHT_STEPS as f64)
+        .map(|w| (w, error(w)))
+        .fold(
+            (0.0, f64::INFINITY),
+            |best, c| if c.1 < best.1 { c } else { best },
+        )
+}
+
+impl GapBlend {
+    pub(super) fn fit(bins: &GapBins) -> Self {
+        let mut out = Self::empty();
+        for bin in bins.bins.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
+            // The trend that brings the blend's error furthest below TIN's (the coarse
+            // trend on a tie: nothing to bend).
+            let [coarse, bent] = [Trend::Coarse, Trend::Bent].map(|t| {
+                let (w, error) = balanced_weight(bin, t);
+                (error, w, t)
+            });
+            let (_, w, trend) = if bent.0 < coarse.0 { bent } else { coarse };
+            // e² ≈ a + b δ² by least squares, δ = TIN - coarse: where the data and the
+            // coarse trend disagree, the blend is less sure.
+            let m = bin.len() as f64;
+            let pairs: Vec<(f64, f64)> = bin
+                .iter()
+                .map(|g| {
+                    let e = (1.0 - w) * g.tin + w * trend.error(g);
+                    (e * e, (g.tin - g.coarse).powi(2))
+                })
+                .collect();
+            let (me, md) = (
+                pairs.iter().map(|p| p.0).sum::<f64>() / m,
+                pairs.iter().map(|p| p.1).sum::<f64>() / m,
+            );
+            let cov = pairs.iter().map(|p| (p.0 - me) * (p.1 - md)).sum::<f64>() / m;
+            let vd = pairs.iter().map(|p| (p.1 - md).powi(2)).sum::<f64>() / m;
+            let mut b = if vd > 0.0 { (cov / vd).max(0.0) } else { 0.0 };
+            let mut a = me - b * md;
+            if a < 0.0 {
+                a = 0.0;
+                let d4 = pairs.iter().map(|p| p.1 * p.1).sum::<f64>();
+                b = if d4 > 0.0 {
+                    pairs.iter().map(|p| p.0 * p.1).sum::<f64>() / d4
+                } else {
+                    0.0
+                };
+            }
+            // Least squares matches the mean squared error, but gap errors are a mixture
+            // of small and large ones, and at the right mean 2-sigma intervals covered only
+            // 0.88 of autzen's test gaps: `a` and `b` are scaled so that 2 standard
+            // deviations cover `COVERED` of this bin's gap errors.
+            let mut spread: Vec<f64> = pairs
+                .iter()
+                .filter(|p| a + b * p.1 > 0.0)
+                .map(|p| p.0 / (a + b * p.1))
+                .collect();
+            if !spread.is_empty() {
+                spread.sort_by(f64::total_cmp);
+                let q = spread[((COVERED * spread.len() as f64) as usize).min(spread.len() - 1)];
+                a *= q / 4.0;
+                b *= q / 4.0;
+            }
+            let mut ds: Vec<f64> = bin.iter().map(|g| g.distance).collect();
+            ds.sort_by(f64::total_cmp);
+            out.distance.push(ds[ds.len() / 2]);
+            out.weight.push(match trend {
+                Trend::Coarse => [w, 0.0],
+                Trend::Bent => [0.0, w],
+            });
+            out.var.push(a);
+            out.disagreement.push(b);
+        }
+        out
+    }
+
+    /// Only the anchor at the data: a training point is predicted by its denoised
+    /// height (weight 0) with the residual GP's variance (gap variance 0).
+    pub(super) fn empty() -> Self {
+        Self {
+            distance: vec![0.0],
+            weight: vec![[0.0; 2]],
+            var: vec![0.0],
+            disagreement: vec![0.0],
+        }
+    }
+
+    /// Whether any bin blends with the bent TIN (which needs the coarse trend at the data).
+    pub(super) fn bends(&self) -> bool {
+        self.weight.iter().any(|w| w[1] > 0.0)
+    }
+
+    /// Blend weights and variance of a new measurement at distance `d` from the data,
+    /// where TIN and the coarse trend differ by `delta`. `at_data` is the variance at a
+    /// training point (the fine GP's, with noise): the GP's variance is used at the data
+    /// and the measured gap errors from the first fitted distance on, linearly in between;
+    /// beyond the largest artificial gap the last segment's growth continues.
+    pub(super) fn at(&self, d: f64, delta: f64, at_data: f64) -> BlendAt {
+        let n = self.distance.len();
+        let blend = |w: [f64; 2], var: f64| BlendAt {
+            coarse: w[0],
+            bent: w[1],
+            var,
+        };
+        if n <= 1 {
+            return blend([0.0; 2], at_data);
+        }
+        // At the data the fine GP's own variance: capping it by the errors measured one
+        // spacing away made noisy data over-confident (paper terrain, sigma 0.5: 2-sigma
+        // coverage 0.30), because those errors are mostly the noise itself.
+        let var = |k: usize| {
+            if k == 0 {
+                at_data
+            } else {
+                self.var[k] + self.disagreement[k] * delta * delta
+            }
+        };
+        let k = self.distance.partition_point(|&x| x <= d);
+        if k == n {
+            let slope =
+                (self.var[n - 1] - self.var[n - 2]) / (self.distance[n - 1] - self.distance[n - 2]);
+            let extra = if n > 2 { slope.max(0.0) } else { 0.0 } * (d - self.distance[n - 1]);
+            return blend(self.weight[n - 1], var(n - 1) + extra);
+        }
+        let t = (d - self.distance[k - 1]) / (self.distance[k] - self.distance[k - 1]);
+        let (w0, w1) = (self.weight[k - 1], self.weight[k]);
+        blend(
+            [0, 1].map(|j| w0[j] + t * (w1[j] - w0[j])),
+            var(k - 1) + t * (var(k) - var(k - 1)),
+        )
+    }
+
+    pub(super) fn describe(&self, spacing: f64) -> String {
+        let parts: Vec<String> = (1..self.distance.len())
+            .map(|i| {
+                let [coarse, bent] = self.weight[i];
+                let w = if bent > 0.0 {
+                    format!("w {bent:.2} bent")
+                } else {
+                    format!("w {coarse:.2}")
+                };
+                format!(
+                    "d {:.1} s: {w}, var {:.3} + {:.2} delta²",
+                    self.distance[i] / spacing,
+                    self.var[i],
+                    self.disagreement[i]
+                )
+            })
+            .collect();
+        format!("gap blend [{}]", parts.join("; "))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gap_blend_starts_at_the_data_and_keeps_growing_past_the_last_bin() {
+        let blend = GapBlend {
+            distance: vec![0.0, 1.0, 3.0],
+            weight: vec![[0.0; 2], [0.2, 0.0], [0.0, 0.5]],
+            var: vec![0.0, 0.1, 0.3],
+            disagreement: vec![0.0, 0.0, 1.0],
+        };
+        let at = |coarse, bent, var| BlendAt { coarse, bent, var };
+        let close = |a: BlendAt, b: BlendAt| {
+            (a.coarse - b.coarse).abs() < 1e-12
+                && (a.bent - b.bent).abs() < 1e-12
+                && (a.var - b.var).abs() < 1e-12
+        };
+        assert_eq!(blend.at(0.0, 0.0, 0.05), at(0.0, 0.0, 0.05));
+        assert_eq!(blend.at(0.0, 0.0, 0.5), at(0.0, 0.0, 0.5));
+        assert!(close(blend.at(0.5, 0.0, 0.05), at(0.1, 0.0, 0.075)));
+        // Between a coarse bin and a bent one both weights ramp.
+        assert!(close(blend.at(2.0, 0.5, 0.05), at(0.1, 0.25, 0.2 + 0.125)));
+        assert!(close(blend.at(5.0, 0.0, 0.05), at(0.0, 0.5, 0.5)));
+        assert!(blend.bends());
+        assert_eq!(GapBlend::empty().at(3.0, 1.0, 0.2), at(0.0, 0.0, 0.2));
+        assert!(!GapBlend::empty().bends());
+    }
+
+    #[test]
+    fn every_gap_group_counts_the_same_in_the_weight() {
+        // Groups 0-2: TIN nearly exact, the trend off (optimum 0); group 3: huge errors
+        // that the trend fixes (optimum 1), which would rule a pooled fit.
+        let mut bin = Vec::new();
+        for group in 0..4 {
+            for k in 0..30 {
+                let wiggle = if k % 2 == 0 { 1.0 } else { -1.0 };
+                let (tin, coarse) = if group < 3 {
+                    (0.01 * wiggle, 0.5 * wiggle)
+                } else {
+                    (50.0 * wiggle, 0.0)
+                };
+                bin.push(GapError {
+                    distance: 1.0,
+                    tin,
+                    coarse,
+                    bent: tin,
+                    group,
+                });
+            }
+        }
+        let (w, error) = balanced_weight(&bin, Trend::Coarse);
+        assert!(w < 0.05, "{w}");
+        assert!((error - 1.0).abs() < 0.05, "{error}");
+        // The bent TIN equal to TIN changes nothing.
+        assert_eq!(balanced_weight(&bin, Trend::Bent), (0.0, 1.0));
+        // Too few points per group: the pooled optimum (ruled by group 3), capped.
+        let few: Vec<GapError> = bin.iter().step_by(4).copied().collect();
+        assert_eq!(balanced_weight(&few, Trend::Coarse).0, MAX_WEIGHT);
+        // Groups where the trend is TIN do not dilute the weight of one that it fixes.
+        let fixes = |group| GapError {
+            distance: 1.0,
+            tin: 1.0,
+            coarse: 0.0,
+            bent: 1.0,
+            group,
+        };
+        let mut bin: Vec<GapError> = (0..30).map(|_| fixes(0)).collect();
+        for group in 1..4 {
+            bin.extend((0..30).map(|_| GapError {
+                coarse: 1.0,
+                ..fixes(group)
+            }));
+        }
+        let (w, error) = balanced_weight(&bin, Trend::Coarse);
+        assert_eq!(w, MAX_WEIGHT);
+        assert!((error - 0.25f64.powf(0.25)).abs() < 1e-12, "{error}");
+    }
+}

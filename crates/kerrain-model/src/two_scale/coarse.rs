@@ -1,0 +1,502 @@
+//! The coarse trend: a plane plus a stationary GP on the knots' plane residuals
+//! ([`CoarseTrend`]), conditioned per window on large maps and evaluated on a lattice
+//! ([`CoarseField`]).
+
+use std::collections::{BTreeMap, HashMap};
+
+use faer::Par;
+use kerrain_geom::{GridIndex, Xy};
+use kerrain_gp::stationary::{fit_stationary, StationaryFitOptions};
+use kerrain_gp::{Posterior, SeCov, SeHyper, SolverKind};
+
+use super::knots::{fit_plane, knot_plane, plane_at};
+use super::params::*;
+use crate::ModelError;
+
+/// A plane plus a stationary GP conditioned on the knots.
+pub(super) struct CoarseTrend {
+    pub(super) index: GridIndex,
+    pub(super) plane: [f64; 3],
+    pub(super) hyper: SeHyper,
+    pub(super) alpha: Vec<f64>,
+    pub(super) reach: f64,
+}
+
+impl CoarseTrend {
+    /// Hyperparameters of the GP on the knots' plane residuals, and how many likelihood
+    /// evaluations learning them took.
+    pub(super) fn learn(
+        knots: &[Xy],
+        z: &[f64],
+        block: f64,
+        par: Par,
+    ) -> Result<(SeHyper, usize), ModelError> {
+        if knots.len() < 3 {
+            let flat = SeHyper {
+                signal_var: 1e-12,
+                length_scales: [block, block],
+                noise_var: 1e-12,
+            };
+            return Ok((flat, 0));
+        }
+        let plane = fit_plane(knots, z);
+        let r: Vec<f64> = knots
+            .iter()
+            .zip(z)
+            .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
+            .collect();
+        // Every start on a scouting subset, then only the best one on the full subset:
+        // each likelihood evaluation costs the cube of the points, and most evaluations
+        // of a multi-start search are spent in basins that lose (campus: 187 evaluations
+        // on 1000 knots took 16 s of a 93 s run).
+        let scout = StationaryFitOptions {
+            max_points: COARSE_SCOUT_KNOTS,
+            ..Default::default()
+        };
+        let first = fit_stationary(knots, &r, block, &scout, par)?;
+        if knots.len() <= COARSE_SCOUT_KNOTS {
+            return Ok((first.hyper, first.evaluations));
+        }
+        // The scouting subset is the first part of this one (the same seeded shuffle).
+        let refine = StationaryFitOptions {
+            starts: vec![first.hyper],
+            ..Default::default()
+        };
+        let fit = fit_stationary(knots, &r, block, &refine, par)?;
+        Ok((fit.hyper, first.evaluations + fit.evaluations))
+    }
+
+    /// The plane through the knots plus the GP conditioned on their plane residuals.
+    pub(super) fn condition(knots: &[Xy], z: &[f64], hyper: SeHyper) -> Result<Self, ModelError> {
+        Self::condition_on_plane(knots, z, hyper, knot_plane(knots, z))
+    }
+
+    pub(super) fn condition_on_plane(
+        knots: &[Xy],
+        z: &[f64],
+        hyper: SeHyper,
+        plane: [f64; 3],
+    ) -> Result<Self, ModelError> {
+        let r: Vec<f64> = knots
+            .iter()
+            .zip(z)
+            .map(|(p, v)| v - plane_at(&plane, *p))
+            .collect();
+        let factor = SolverKind::Dense.factorize(&SeCov { xy: knots, hyper }, Par::Seq)?;
+        let alpha = Posterior::new(factor, &r).alpha().to_vec();
+        // exp(-½ 6²) ≈ 1.5e-8 of the signal: beyond 6 length-scales a knot is ignored.
+        let reach = 6.0 * hyper.length_scales[0].max(hyper.length_scales[1]);
+        let cell = reach.max(1e-9);
+        Ok(Self {
+            index: GridIndex::new(knots, cell),
+            plane,
+            hyper,
+            alpha,
+            reach,
+        })
+    }
+
+    pub(super) fn at(&self, q: Xy) -> f64 {
+        let pts = self.index.points();
+        let mut gp = 0.0;
+        self.index.for_each_within(q, self.reach, |j, _| {
+            gp += self.hyper.k([q[0] - pts[j][0], q[1] - pts[j][1]]) * self.alpha[j];
+        });
+        plane_at(&self.plane, q) + gp
+    }
+
+    pub(super) fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
+        qs.iter().map(|&q| self.at(q)).collect()
+    }
+
+    /// The trend at every node `(us[a], vs[b])` of a lattice (local frame), row-major by
+    /// `b`. The squared-exponential kernel factorises over the axes, so the knots' sum is
+    /// `Ex diag(alpha) Eyᵀ`: one exponential per knot and lattice line instead of one per
+    /// knot and node. Every knot counts (no reach: beyond it each adds less than 1.5e-8
+    /// of the signal variance per unit of its weight).
+    pub(super) fn on_lattice(&self, us: &[f64], vs: &[f64]) -> Vec<f64> {
+        let pts = self.index.points();
+        let [l1, l2] = self.hyper.length_scales;
+        let factors = |ts: &[f64], axis: usize, l: f64, weights: Option<&[f64]>| {
+            let c = -0.5 / (l * l);
+            let mut e = Vec::with_capacity(ts.len() * pts.len());
+            for &t in ts {
+                e.extend(pts.iter().enumerate().map(|(j, p)| {
+                    let w = weights.map_or(1.0, |a| a[j]);
+                    w * kerrain_gp::exp::exp(c * (t - p[axis]).powi(2))
+                }));
+            }
+            e
+        };
+        let n = pts.len();
+        let ex = factors(us, 0, l1, Some(&self.alpha));
+        let ey = factors(vs, 1, l2, None);
+        let mut out = Vec::with_capacity(us.len() * vs.len());
+        for (b, &v) in vs.iter().enumerate() {
+            let row_y = &ey[b * n..(b + 1) * n];
+            for (a, &u) in us.iter().enumerate() {
+                let row_x = &ex[a * n..(a + 1) * n];
+                let sum: f64 = row_x.iter().zip(row_y).map(|(x, y)| x * y).sum();
+                out.push(plane_at(&self.plane, [u, v]) + self.hyper.signal_var * sum);
+            }
+        }
+        out
+    }
+}
+
+
+/// The coarse trend of a whole map: one plane through all knots, and the GP on its
+/// residuals conditioned on all knots at once up to [`COARSE_KNOTS`]; beyond that, on a
+/// lattice of square windows, each conditioned on the knots within a margin of it and
+/// blended with its neighbours by weights that ramp linearly across a band around the
+/// window edges (a partition of unity). The lattice follows the knots, never a tiling,
+/// so every tile of a run sees the same trend.
+pub(super) struct CoarseField {
+    /// Absolute position of the knots' frame origin.
+    pub(super) origin: Xy,
+    /// Lower-left corner of the lattice, window side and ramp half-width (m).
+    pub(super) corner: Xy,
+    pub(super) size: f64,
+    pub(super) ramp: f64,
+    pub(super) cols: usize,
+    pub(super) rows: usize,
+    pub(super) plane: [f64; 3],
+    /// Row-major; `None` where no knot is near (the plane alone).
+    pub(super) windows: Vec<Option<CoarseTrend>>,
+    /// Spacing of the lattice the trend is interpolated from (m), see [`CoarseField::at_all`].
+    pub(super) step: f64,
+}
+
+impl CoarseField {
+    pub(super) fn condition(
+        origin: Xy,
+        knots: &[Xy],
+        z: &[f64],
+        hyper: SeHyper,
+        block: f64,
+        par: Par,
+    ) -> Result<Self, ModelError> {
+        let plane = knot_plane(knots, z);
+        let (lo, hi) = kerrain_geom::bounds(knots);
+        let step = hyper.length_scales[0].min(hyper.length_scales[1]) / LATTICE_PER_LENGTH;
+        if knots.len() <= COARSE_KNOTS {
+            return Ok(Self {
+                origin,
+                corner: lo,
+                size: f64::INFINITY,
+                ramp: 0.0,
+                cols: 1,
+                rows: 1,
+                plane,
+                windows: vec![Some(CoarseTrend::condition_on_plane(
+                    knots, z, hyper, plane,
+                )?)],
+                step,
+            });
+        }
+        let size = COARSE_WINDOW_BLOCKS * block;
+        let (ramp, margin) = (COARSE_RAMP_BLOCKS * block, COARSE_MARGIN_BLOCKS * block);
+        let cols = (((hi[0] - lo[0]) / size).ceil() as usize).max(1);
+        let rows = (((hi[1] - lo[1]) / size).ceil() as usize).max(1);
+        let index = GridIndex::new(knots, size);
+        let cells: Vec<(usize, usize)> = (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| (r, c)))
+            .collect();
+        let windows = kerrain_gp::par_map(par, &cells, |&(r, c)| {
+            let (x0, y0) = (lo[0] + c as f64 * size, lo[1] + r as f64 * size);
+            let reach = ramp + margin;
+            let centre = [x0 + 0.5 * size, y0 + 0.5 * size];
+            let mut members = Vec::new();
+            index.for_each_within(
+                centre,
+                (0.5 * size + reach) * std::f64::consts::SQRT_2,
+                |j, _| {
+                    let p = knots[j];
+                    if p[0] >= x0 - reach
+                        && p[0] <= x0 + size + reach
+                        && p[1] >= y0 - reach
+                        && p[1] <= y0 + size + reach
+                    {
+                        members.push(j);
+                    }
+                },
+            );
+            members.sort_unstable();
+            if members.is_empty() {
+                return Ok(None);
+            }
+            let (wk, wz): (Vec<Xy>, Vec<f64>) = members.iter().map(|&j| (knots[j], z[j])).unzip();
+            CoarseTrend::condition_on_plane(&wk, &wz, hyper, plane).map(Some)
+        })
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            origin,
+            corner: lo,
+            size,
+            ramp,
+            cols,
+            rows,
+            plane,
+            windows,
+            step,
+        })
+    }
+
+    /// The trend at absolute `qs`: bilinear between its values on a lattice of spacing
+    /// `step` anchored at the lattice corner (the same nodes for every tile, so tiles
+    /// agree). The trend is smooth at that scale — interpolation error at most
+    /// `step² / 8` times its curvature, about `sd / 512` for the SE kernel — and a tile's
+    /// 10 cm cells then need one node per few dozen cells. Nodes are evaluated in chunks
+    /// of [`LATTICE_CHUNK`]² ([`CoarseField::fill_chunk`]); a node's value depends on its
+    /// position alone, never on which chunk or tile asked for it.
+    pub(super) fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
+        if qs.is_empty() {
+            return Vec::new();
+        }
+        let cells: Vec<((i64, i64), (f64, f64))> = qs
+            .iter()
+            .map(|&q| {
+                let (u, v) = (
+                    (q[0] - self.origin[0] - self.corner[0]) / self.step,
+                    (q[1] - self.origin[1] - self.corner[1]) / self.step,
+                );
+                let (i, j) = (u.floor(), v.floor());
+                ((i as i64, j as i64), (u - i, v - j))
+            })
+            .collect();
+        // Nodes and chunks as dense arrays over the queries' bounding box of nodes (a
+        // tile's: one node per few dozen cells).
+        let (mut i_lo, mut i_hi, mut j_lo, mut j_hi) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
+        for &((i, j), _) in &cells {
+            (i_lo, i_hi, j_lo, j_hi) = (i_lo.min(i), i_hi.max(i + 1), j_lo.min(j), j_hi.max(j + 1));
+        }
+        let node_cols = (i_hi - i_lo + 1) as usize;
+        let node_at = |i: i64, j: i64| (j - j_lo) as usize * node_cols + (i - i_lo) as usize;
+        let chunk_size = LATTICE_CHUNK as i64;
+        let (ci_lo, cj_lo) = (i_lo.div_euclid(chunk_size), j_lo.div_euclid(chunk_size));
+        let chunk_cols = (i_hi.div_euclid(chunk_size) - ci_lo + 1) as usize;
+        let chunk_rows = (j_hi.div_euclid(chunk_size) - cj_lo + 1) as usize;
+        // The bounding box of the nodes each chunk must provide.
+        let mut chunks: Vec<Option<[i64; 4]>> = vec![None; chunk_cols * chunk_rows];
+        for &((i, j), _) in &cells {
+            for (ni, nj) in [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)] {
+                let c = (nj.div_euclid(chunk_size) - cj_lo) as usize * chunk_cols
+                    + (ni.div_euclid(chunk_size) - ci_lo) as usize;
+                let b = chunks[c].get_or_insert([ni, ni, nj, nj]);
+                *b = [b[0].min(ni), b[1].max(ni), b[2].min(nj), b[3].max(nj)];
+            }
+        }
+        let mut nodes = vec![f64::NAN; node_cols * (j_hi - j_lo + 1) as usize];
+        for bounds in chunks.iter().flatten() {
+            self.fill_chunk(*bounds, &mut |i, j, value| nodes[node_at(i, j)] = value);
+        }
+        cells
+            .iter()
+            .map(|&((i, j), (tu, tv))| {
+                let n = |a, b| nodes[node_at(i + a, j + b)];
+                (1.0 - tv) * ((1.0 - tu) * n(0, 0) + tu * n(1, 0))
+                    + tv * ((1.0 - tu) * n(0, 1) + tu * n(1, 1))
+            })
+            .collect()
+    }
+
+    /// The trend at lattice nodes `i0..=i1` x `j0..=j1`: each window that weighs on some of
+    /// them is evaluated on those at once ([`CoarseTrend::on_lattice`]), then every node
+    /// sums its windows by their ramp weights in a fixed order.
+    pub(super) fn fill_chunk(&self, [i0, i1, j0, j1]: [i64; 4], node: &mut dyn FnMut(i64, i64, f64)) {
+        // Node positions in the knots' frame, relative to the lattice corner.
+        let us: Vec<f64> = (i0..=i1).map(|i| i as f64 * self.step).collect();
+        let vs: Vec<f64> = (j0..=j1).map(|j| j as f64 * self.step).collect();
+        let local = |t: f64, k: usize| self.corner[k] + t;
+        let wx: Vec<_> = us
+            .iter()
+            .map(|&u| ramp_weights(u, self.cols, self.size, self.ramp))
+            .collect();
+        let wy: Vec<_> = vs
+            .iter()
+            .map(|&v| ramp_weights(v, self.rows, self.size, self.ramp))
+            .collect();
+        // Each lattice column (row) of windows weighs on an interval of the box's columns
+        // (rows); a window is evaluated on its own part of the box only.
+        let spans = |weights: &[[(usize, f64); 2]]| {
+            let mut span: BTreeMap<usize, (usize, usize)> = BTreeMap::new();
+            for (a, w) in weights.iter().enumerate() {
+                for &(k, _) in w.iter().filter(|w| w.1 > 0.0) {
+                    let e = span.entry(k).or_insert((a, a));
+                    *e = (e.0.min(a), e.1.max(a));
+                }
+            }
+            span
+        };
+        let (col_spans, row_spans) = (spans(&wx), spans(&wy));
+        let (lu, lv): (Vec<f64>, Vec<f64>) = (
+            us.iter().map(|&u| local(u, 0)).collect(),
+            vs.iter().map(|&v| local(v, 1)).collect(),
+        );
+        // Window -> (first column, first row, width, values row-major).
+        let mut values: HashMap<usize, (usize, usize, usize, Vec<f64>)> = HashMap::new();
+        for (&r, &(b0, b1)) in &row_spans {
+            for (&c, &(a0, a1)) in &col_spans {
+                let (su, sv) = (&lu[a0..=a1], &lv[b0..=b1]);
+                let grid = match &self.windows[r * self.cols + c] {
+                    Some(trend) => trend.on_lattice(su, sv),
+                    None => sv
+                        .iter()
+                        .flat_map(|&v| su.iter().map(move |&u| plane_at(&self.plane, [u, v])))
+                        .collect(),
+                };
+                values.insert(r * self.cols + c, (a0, b0, a1 - a0 + 1, grid));
+            }
+        }
+        for (b, y) in wy.iter().enumerate() {
+            for (a, x) in wx.iter().enumerate() {
+                let mut sum = 0.0;
+                for &(r, vy) in y.iter().filter(|w| w.1 > 0.0) {
+                    for &(c, vx) in x.iter().filter(|w| w.1 > 0.0) {
+                        let (a0, b0, width, grid) = &values[&(r * self.cols + c)];
+                        sum += vx * vy * grid[(b - b0) * width + a - a0];
+                    }
+                }
+                node(i0 + a as i64, j0 + b as i64, sum);
+            }
+        }
+    }
+
+    /// The trend at absolute `q`, exactly.
+    #[cfg(test)]
+    pub(super) fn exact_at(&self, q: Xy) -> f64 {
+        let q = [q[0] - self.origin[0], q[1] - self.origin[1]];
+        let wx = ramp_weights(q[0] - self.corner[0], self.cols, self.size, self.ramp);
+        let wy = ramp_weights(q[1] - self.corner[1], self.rows, self.size, self.ramp);
+        let mut sum = 0.0;
+        for &(r, vy) in wy.iter().filter(|w| w.1 > 0.0) {
+            for &(c, vx) in wx.iter().filter(|w| w.1 > 0.0) {
+                sum += vx
+                    * vy
+                    * self.windows[r * self.cols + c]
+                        .as_ref()
+                        .map_or_else(|| plane_at(&self.plane, q), |w| w.at(q));
+            }
+        }
+        sum
+    }
+}
+
+/// The windows (index, weight) covering coordinate `t` (from the lattice corner) along
+/// one axis of `n` windows of side `size`: weight 1 inside a window, ramping linearly
+/// from 1 to ½ over the `ramp` before each inner edge, so the weights always sum to 1.
+pub(super) fn ramp_weights(t: f64, n: usize, size: f64, ramp: f64) -> [(usize, f64); 2] {
+    if n == 1 {
+        return [(0, 1.0), (0, 0.0)];
+    }
+    let k = ((t / size).floor().max(0.0) as usize).min(n - 1);
+    let f = t - k as f64 * size;
+    if f < ramp && k > 0 {
+        let w = 0.5 + 0.5 * f / ramp;
+        [(k, w), (k - 1, 1.0 - w)]
+    } else if f > size - ramp && k + 1 < n {
+        let w = 0.5 + 0.5 * (size - f) / ramp;
+        [(k, w), (k + 1, 1.0 - w)]
+    } else {
+        [(k, 1.0), (k, 0.0)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ramp_weights_are_a_partition_of_unity() {
+        for i in 0..400 {
+            let t = -5.0 + 0.1 * i as f64;
+            let w = ramp_weights(t, 3, 10.0, 2.0);
+            assert!((w[0].1 + w[1].1 - 1.0).abs() < 1e-12, "t {t}: {w:?}");
+            assert!(w.iter().all(|&(k, v)| k < 3 && (0.0..=1.0).contains(&v)));
+        }
+        // Continuous across an edge: just left and just right of t = 10 both give ½ / ½.
+        let (l, r) = (
+            ramp_weights(10.0 - 1e-9, 3, 10.0, 2.0),
+            ramp_weights(10.0 + 1e-9, 3, 10.0, 2.0),
+        );
+        assert!((l[0].1 - 0.5).abs() < 1e-6 && (r[0].1 - 0.5).abs() < 1e-6);
+    }
+
+    /// Knots on the integer grid `side x side` with heights `height(x, y)`.
+    fn knot_grid(side: usize, height: impl Fn(f64, f64) -> f64) -> (Vec<Xy>, Vec<f64>) {
+        (0..side * side)
+            .map(|k| {
+                let (x, y) = ((k / side) as f64, (k % side) as f64);
+                ([x, y], height(x, y))
+            })
+            .unzip()
+    }
+
+    #[test]
+    fn a_windowed_coarse_trend_follows_the_single_one() {
+        // 3,136 knots (over COARSE_KNOTS) on a smooth surface: the windowed field must stay
+        // close to the field conditioned on all knots at once.
+        let (knots, z) = knot_grid(56, |x, y| {
+            2.0 * (x / 15.0).sin() + (y / 11.0).cos() + 0.01 * x
+        });
+        let hyper = SeHyper {
+            signal_var: 1.0,
+            length_scales: [6.0, 6.0],
+            noise_var: 1e-4,
+        };
+        let windowed =
+            CoarseField::condition([0.0, 0.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
+        assert!(windowed.windows.len() > 1);
+        let single = CoarseTrend::condition(&knots, &z, hyper).unwrap();
+        let worst = (0..200)
+            .map(|k| [3.0 + 0.25 * k as f64, 5.0 + 0.23 * k as f64])
+            .map(|q| (windowed.exact_at(q) - single.at(q)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.002, "windowed vs single: {worst}");
+        // At the lattice nodes, across window edges and chunks, the separable evaluation
+        // is the exact sum (up to the knots beyond 6 length-scales that `exact_at`
+        // leaves out); a subset of the queries gets the same bits.
+        let nodes: Vec<Xy> = (0..400)
+            .map(|k| {
+                let (i, j) = ((k % 20) * 7 + 3, (k / 20) * 7 + 1);
+                let at = |t: usize, c: usize| windowed.corner[c] + t as f64 * windowed.step;
+                [at(i, 0), at(j, 1)]
+            })
+            .collect();
+        let lattice = windowed.at_all(&nodes);
+        let worst = nodes
+            .iter()
+            .zip(&lattice)
+            .map(|(&q, v)| (v - windowed.exact_at(q)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "lattice vs exact at the nodes: {worst:e}");
+        assert_eq!(windowed.at_all(&nodes[150..170]), lattice[150..170]);
+    }
+
+    #[test]
+    fn the_interpolated_trend_is_close_and_does_not_depend_on_the_query_set() {
+        let (knots, z) = knot_grid(30, |x, y| 2.0 * (x / 5.0).sin() + (y / 4.0).cos());
+        let hyper = SeHyper {
+            signal_var: 1.0,
+            length_scales: [3.0, 3.0],
+            noise_var: 1e-4,
+        };
+        let field = CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
+        let qs: Vec<Xy> = (0..500)
+            .map(|k| [12.0 + 0.051 * k as f64, 21.0 + 0.047 * k as f64])
+            .collect();
+        let all = field.at_all(&qs);
+        let worst = qs
+            .iter()
+            .zip(&all)
+            .map(|(&q, v)| (v - field.exact_at(q)).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst > 0.0 && worst < 1.0 / 512.0,
+            "interpolation error {worst}"
+        );
+        // A tile asks for a subset: the same values, bit for bit.
+        assert_eq!(field.at_all(&qs[100..140]), all[100..140]);
+    }
+}

@@ -1,0 +1,132 @@
+//! Artificial gaps cut into a training set, and the errors of TIN, the coarse trend and
+//! the bent TIN at the removed points, by distance bin.
+
+use kerrain_geom::{GridIndex, Xy};
+use kerrain_gp::stationary::seeded_subset;
+use kerrain_gp::SeHyper;
+use kerrain_interp::{Interpolator, Tin};
+
+use super::coarse::CoarseTrend;
+use super::knots::block_knots;
+use super::params::*;
+use crate::{ModelError, TrainingSet};
+
+/// One removed point of an artificial gap: its distance to the kept points, the errors of
+/// TIN, of the coarse trend and of the bent TIN there, and its group — which round of which
+/// window, and which shape (random, disc or strip) removed it.
+#[derive(Clone, Copy)]
+pub(super) struct GapError {
+    pub(super) distance: f64,
+    pub(super) tin: f64,
+    pub(super) coarse: f64,
+    pub(super) bent: f64,
+    pub(super) group: usize,
+}
+
+/// Artificial-gap errors by distance bin.
+pub(super) struct GapBins {
+    pub(super) bins: Vec<Vec<GapError>>,
+    /// Rounds collected so far (each with its own group ids).
+    pub(super) rounds: usize,
+}
+
+impl GapBins {
+    /// Adds `other`'s errors after this one's, its groups renumbered after this one's.
+    pub(super) fn append(&mut self, other: GapBins) {
+        let offset = 3 * self.rounds;
+        for (mine, theirs) in self.bins.iter_mut().zip(other.bins) {
+            mine.extend(theirs.into_iter().map(|g| GapError {
+                group: g.group + offset,
+                ..g
+            }));
+        }
+        self.rounds += other.rounds;
+    }
+
+    pub(super) fn new() -> Self {
+        Self {
+            bins: vec![Vec::new(); BIN_EDGES.len() - 1],
+            rounds: 0,
+        }
+    }
+
+    /// Cuts the artificial gaps into `train` and records the errors of TIN through the
+    /// remaining `denoised` heights and of the coarse trend re-conditioned on the
+    /// remaining knots (hyperparameters `hyper`).
+    pub(super) fn collect(
+        &mut self,
+        train: &TrainingSet,
+        denoised: &[f64],
+        block: f64,
+        hyper: &SeHyper,
+    ) -> Result<(), ModelError> {
+        let xy = train.index.points();
+        let n = xy.len();
+        let s = train.spacing;
+        // The largest gap follows this set's own size (a window's, not the map's).
+        let (lo, hi) = kerrain_geom::bounds(xy);
+        let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
+        let (r0, r1) = (2.0 * s, (0.06 * extent).max(2.0 * s));
+        for round in 0..GAP_ROUNDS {
+            let seed = GAP_SEED + 2 * round as u64;
+            // 0: kept, 1: removed at random, 2: in a disc, 3: in a strip.
+            let mut removed = vec![0u8; n];
+            for i in seeded_subset(n, n / 10, seed) {
+                removed[i] = 1;
+            }
+            // `seeded_subset` is sorted (file order, often spatial order): the radii are
+            // permuted so that size and position are unrelated. Every other gap is a
+            // strip 4 r long and r wide at a scattered heading, the shape of a scan shadow.
+            for (k, &c) in seeded_subset(n, GAP_DISCS.min(n), seed + 1)
+                .iter()
+                .enumerate()
+            {
+                let step = (7 * k + round) % GAP_DISCS;
+                let radius = r0 * (r1 / r0).powf(step as f64 / (GAP_DISCS - 1) as f64);
+                let heading =
+                    std::f64::consts::PI * ((k as f64 * 0.618_034 + round as f64 * 0.37) % 1.0);
+                let (cos, sin) = (heading.cos(), heading.sin());
+                let strip = k % 2 == 1;
+                let reach = if strip { 2.1 * radius } else { radius };
+                let centre = xy[c];
+                train.index.for_each_within(centre, reach, |j, _| {
+                    let (dx, dy) = (xy[j][0] - centre[0], xy[j][1] - centre[1]);
+                    let inside = !strip
+                        || ((dx * cos + dy * sin).abs() <= 2.0 * radius
+                            && (dy * cos - dx * sin).abs() <= 0.5 * radius);
+                    if inside {
+                        removed[j] = if strip { 3 } else { 2 };
+                    }
+                });
+            }
+            let kept: Vec<usize> = (0..n).filter(|&i| removed[i] == 0).collect();
+            let gone: Vec<usize> = (0..n).filter(|&i| removed[i] != 0).collect();
+            if kept.len() < 3 || gone.is_empty() {
+                continue;
+            }
+            let kxy: Vec<Xy> = kept.iter().map(|&i| xy[i]).collect();
+            let kz: Vec<f64> = kept.iter().map(|&i| train.z[i]).collect();
+            let kdenoised: Vec<f64> = kept.iter().map(|&i| denoised[i]).collect();
+            let kindex = GridIndex::new(&kxy, s);
+            let qxy: Vec<Xy> = gone.iter().map(|&i| xy[i]).collect();
+            let tin = Tin::new(&kindex, &kdenoised).predict(&qxy);
+            let (knots, knot_z) = block_knots(&kxy, &kz, block);
+            let trend = CoarseTrend::condition(&knots, &knot_z, *hyper)?;
+            let coarse = trend.at_all(&qxy);
+            let linear_coarse = Tin::new(&kindex, &trend.at_all(&kxy)).predict(&qxy);
+            for (k, &i) in gone.iter().enumerate() {
+                let d = kindex.nearest(xy[i]).map_or(0.0, |(_, d)| d);
+                let b = (BIN_EDGES.partition_point(|&e| e <= d / s) - 1).min(BIN_EDGES.len() - 2);
+                self.bins[b].push(GapError {
+                    distance: d,
+                    tin: tin[k] - train.z[i],
+                    coarse: coarse[k] - train.z[i],
+                    bent: tin[k] + coarse[k] - linear_coarse[k] - train.z[i],
+                    group: 3 * self.rounds + removed[i] as usize - 1,
+                });
+            }
+            self.rounds += 1;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,38 @@
+//! The two-scale model's tuning constants, in one place.
+
+/// Distance bins (in spacings) of the gap blend.
+pub(super) const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INFINITY];
+/// Fewest artificial-gap points a bin needs to be fitted.
+pub(super) const MIN_BIN_POINTS: usize = 20;
+pub(super) const GAP_DISCS: usize = 16;
+/// Independent rounds of artificial gaps (different seeds), pooled.
+pub(super) const GAP_ROUNDS: usize = 4;
+pub(super) const GAP_SEED: u64 = 0x6761_7073;
+pub(super) const MAX_WEIGHT: f64 = 0.5;
+/// Weights tried in `[0, MAX_WEIGHT]` ([`balanced_weight`]).
+pub(super) const WEIGHT_STEPS: usize = 50;
+/// Fraction of a distance bin's artificial-gap errors within 2 predicted standard deviations.
+pub(super) const COVERED: f64 = 0.95;
+/// The gap blend is calibrated on all training points up to this many (where the fine GP
+/// fitted on all of them is reused for prediction), else on `CALIBRATION_WINDOWS` windows of
+/// the `CALIBRATION_WINDOW_POINTS` points nearest to seeded centres: the fine GP's factor is
+/// nearly dense within its taper radius, so its cost grows with the cube of a window's
+/// points (campus at 1/10, `scripts/bench-campus.sh 0.1`: 4 windows of 10,000 took 274 s, 8 of
+/// 2,500 take 8 s, from the progress lines' timestamps).
+pub(super) const CALIBRATION_POINTS: usize = 40_000;
+pub(super) const CALIBRATION_WINDOWS: usize = 8;
+pub(super) const CALIBRATION_WINDOW_POINTS: usize = 2_500;
+/// Knots up to which the coarse GP is conditioned on all of them at once; beyond, on
+/// windows of `COARSE_WINDOW_BLOCKS` blocks, blended over `COARSE_RAMP_BLOCKS` either side
+/// of their edges and conditioned on the knots within a further `COARSE_MARGIN_BLOCKS`.
+pub(super) const COARSE_KNOTS: usize = 3_000;
+/// Knots the coarse hyperparameters' multi-start search runs on before the best start
+/// is refined on the stationary learner's `max_points` ([`CoarseTrend::learn`]).
+pub(super) const COARSE_SCOUT_KNOTS: usize = 250;
+pub(super) const COARSE_WINDOW_BLOCKS: f64 = 16.0;
+pub(super) const COARSE_RAMP_BLOCKS: f64 = 2.0;
+pub(super) const COARSE_MARGIN_BLOCKS: f64 = 4.0;
+/// Lattice nodes per coarse length-scale (the shorter one) of [`CoarseField::at_all`].
+pub(super) const LATTICE_PER_LENGTH: f64 = 8.0;
+/// Side (nodes) of the chunks the lattice is evaluated in.
+pub(super) const LATTICE_CHUNK: usize = 16;
