@@ -15,10 +15,10 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use kerrain_geom::{median_spacing, GridIndex, RasterGrid};
+use kerrain_geom::{median_spacing, ConvexHull, GridIndex, RasterGrid};
 use kerrain_io::geotiff::{self, Epsg};
 use kerrain_io::mcap::{McapOptions, Rigid};
-use kerrain_model::{predict, AdaptationConfig, GlobalFit, Method, ModelConfig, TrainingSet};
+use kerrain_model::{predict, GlobalFit, Method, ModelConfig, TrainingSet};
 use kerrain_tiles::{Stitcher, Tile, Tiling};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -100,6 +100,10 @@ pub struct OutputSection {
     pub extent: Option<[f64; 4]>,
     #[serde(default = "default_nodata")]
     pub nodata: f32,
+    /// Metres: cells farther than this from every point are NoData. Default: none, every
+    /// cell inside the points' convex hull (or within the support radius of a point) gets
+    /// a value.
+    pub max_gap: Option<f64>,
 }
 
 fn default_nodata() -> f32 {
@@ -233,7 +237,7 @@ fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
     };
     let method: Method = match &job.model.method {
         Some(m) => m.parse().map_err(|e: String| err("model", "method", e))?,
-        None => Method::Adaptive,
+        None => Method::TwoScale,
     };
     let input = here.join(&job.input.path);
     if !input.is_file() {
@@ -318,6 +322,8 @@ struct Plan {
     tiling: Tiling,
     members: Vec<Vec<usize>>,
     support: f64,
+    /// The map's footprint: cells inside it get a value however far the nearest point.
+    footprint: ConvexHull,
     fingerprint: u64,
     ingest_s: f64,
 }
@@ -357,18 +363,10 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
     });
     let grid = RasterGrid::covering(extent, res);
-    // The support radius: the taper radius of the kernels the model may use.
     let xy: Vec<[f64; 2]> = points.iter().map(|p| [p[0], p[1]]).collect();
     let spacing = median_spacing(&xy).unwrap_or(res);
-    let sigma_max = loaded
-        .model
-        .adaptation
-        .sigma_max
-        .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * spacing);
-    let support = loaded
-        .model
-        .taper_radius(loaded.method, sigma_max)
-        .unwrap_or(kerrain_model::SolverConfig::TAPER_FACTOR * sigma_max);
+    let support = loaded.model.support_radius(loaded.method, spacing);
+    let footprint = ConvexHull::of(xy);
     let buffer = match j.tiling.buffer {
         Some(b) if b < support => bail!(
             "{}:{}: tiling.buffer: {b} m is below the support radius {support:.3} m (the model's taper radius)",
@@ -403,6 +401,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         tiling,
         members,
         support,
+        footprint,
         fingerprint,
         ingest_s,
     })
@@ -496,7 +495,7 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
     let window = tile.window_grid(&p.grid);
     let cells = window.len();
     let member = &p.members[tile.id];
-    let nan = || TileResult {
+    let mut result = TileResult {
         id: tile.id as u32,
         fingerprint: p.fingerprint,
         points: member.len() as u32,
@@ -504,46 +503,61 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
         var: vec![f32::NAN; cells],
     };
     let pts: Vec<[f64; 3]> = member.iter().map(|&i| p.points[i]).collect();
-    let Ok(train) = global.part(&pts) else {
-        return Ok(nan());
-    };
     let centres: Vec<[f64; 2]> = (0..window.rows)
         .flat_map(|r| (0..window.cols).map(move |c| (r, c)))
         .map(|(r, c)| window.centre(r, c))
         .collect();
-    // Cells farther than the support radius from every point: nothing can be said.
+    // Cells within the support radius of a point, and (for methods that fill gaps) every
+    // cell of the footprint; `output.max_gap` masks those farther from the data.
+    let fills_gaps = p.loaded.method == Method::TwoScale;
     let xy: Vec<[f64; 2]> = pts.iter().map(|q| [q[0], q[1]]).collect();
-    let index = GridIndex::new(&xy, train.spacing());
-    let supported: Vec<bool> = centres
+    let index = GridIndex::new(&xy, p.support / 4.0);
+    let max_gap = p.loaded.job.output.max_gap.unwrap_or(f64::INFINITY);
+    let wanted: Vec<bool> = centres
         .iter()
-        .map(|&c| index.any_within(c, p.support))
+        .map(|&c| {
+            let near = index.any_within(c, p.support.min(max_gap));
+            near || (fills_gaps && max_gap > p.support && p.footprint.contains(c))
+        })
         .collect();
     let queries: Vec<[f64; 2]> = centres
         .iter()
-        .zip(&supported)
-        .filter(|(_, s)| **s)
+        .zip(&wanted)
+        .filter(|(_, w)| **w)
         .map(|(c, _)| *c)
         .collect();
     if queries.is_empty() {
-        return Ok(nan());
+        return Ok(result);
     }
-    let out = predict(
-        &train,
-        Some(global),
-        &queries,
-        p.loaded.method,
-        &p.loaded.model,
-    )
-    .with_context(|| format!("tile {}", tile.id))?;
-    let mut result = nan();
+    let out = match global.part(&pts) {
+        Ok(train) => Some(
+            predict(
+                &train,
+                Some(global),
+                &queries,
+                p.loaded.method,
+                &p.loaded.model,
+            )
+            .with_context(|| format!("tile {}", tile.id))?,
+        ),
+        Err(_) => global.predict_without_points(&pts, &queries),
+    };
+    let Some(out) = out else {
+        return Ok(result);
+    };
     let var = out.var.unwrap_or_else(|| vec![f64::NAN; queries.len()]);
-    let mut k = 0;
-    for (cell, s) in supported.iter().enumerate() {
-        if *s {
-            result.mean[cell] = out.mean[k] as f32;
-            result.var[cell] = var[k] as f32;
-            k += 1;
+    let distance = out.parts.map(|parts| parts.distance);
+    let cells_wanted = wanted
+        .iter()
+        .enumerate()
+        .filter(|(_, w)| **w)
+        .map(|(cell, _)| cell);
+    for (k, cell) in cells_wanted.enumerate() {
+        if distance.as_ref().is_some_and(|d| d[k] > max_gap) {
+            continue;
         }
+        result.mean[cell] = out.mean[k] as f32;
+        result.var[cell] = var[k] as f32;
     }
     Ok(result)
 }
@@ -591,7 +605,11 @@ pub fn run(a: &RunArgs) -> Result<()> {
         Some(t) => {
             let path = p.loaded.path.parent().unwrap_or(Path::new(".")).join(t);
             let pts = kerrain_io::xyz::read_points(&path)?;
-            Some(TestScore::new(path, &pts, &p.grid))
+            let noise_var = global
+                .as_ref()
+                .and_then(|g| g.noise_var())
+                .unwrap_or(f64::NAN);
+            Some(TestScore::new(path, &pts, &p.grid, &p.footprint, noise_var))
         }
     };
     let mut output = RasterOutput::create(&p, test)?;
@@ -668,6 +686,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         "buffer_m": p.tiling.buffer,
         "overlap_cells": p.tiling.overlap,
         "max_overlap_disagreement_m": disagreement,
+        "p99_overlap_disagreement_m": stitcher.disagreement_quantile(0.99),
         "method": p.loaded.method.name(),
         "test": written.test,
         "peak_rss_mb": peak_rss_mb(),
@@ -799,22 +818,35 @@ impl RasterOutput {
 struct TestScore {
     path: PathBuf,
     points: usize,
-    /// `(row, col, z)` of the points inside the grid, by row.
-    cells: Vec<(usize, usize, f64)>,
+    /// `(row, col, z, inside the footprint)` of the points inside the grid, by row.
+    cells: Vec<(usize, usize, f64, bool)>,
     next: usize,
     scored: usize,
     sum: f64,
+    /// Noise variance of the model (NaN when unknown): a held-out point is a new
+    /// measurement, its variance the raster's plus the noise.
+    noise_var: f64,
+    covered: usize,
+    in_footprint: usize,
+    nodata_in_footprint: usize,
 }
 
 impl TestScore {
-    fn new(path: PathBuf, pts: &[[f64; 3]], g: &RasterGrid) -> Self {
-        let mut cells: Vec<(usize, usize, f64)> = pts
+    fn new(
+        path: PathBuf,
+        pts: &[[f64; 3]],
+        g: &RasterGrid,
+        footprint: &ConvexHull,
+        noise_var: f64,
+    ) -> Self {
+        let mut cells: Vec<(usize, usize, f64, bool)> = pts
             .iter()
             .filter_map(|q| {
                 let col = ((q[0] - g.left) / g.resolution).floor();
                 let row = ((g.top - q[1]) / g.resolution).floor();
                 let inside = col >= 0.0 && row >= 0.0 && col < g.cols as f64 && row < g.rows as f64;
-                inside.then_some((row as usize, col as usize, q[2]))
+                let hull = footprint.contains([q[0], q[1]]);
+                inside.then_some((row as usize, col as usize, q[2], hull))
             })
             .collect();
         // Stable: points of one row keep their file order, so the sum is reproducible.
@@ -826,15 +858,26 @@ impl TestScore {
             next: 0,
             scored: 0,
             sum: 0.0,
+            noise_var,
+            covered: 0,
+            in_footprint: 0,
+            nodata_in_footprint: 0,
         }
     }
 
     fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
-        while let Some(&(_, pc, z)) = self.cells.get(self.next).filter(|c| c.0 == r) {
-            if let Some((m, _)) = row[pc] {
-                // The raster stores f32: score what a reader of the file gets.
-                self.sum += (m as f32 as f64 - z).powi(2);
-                self.scored += 1;
+        while let Some(&(_, pc, z, hull)) = self.cells.get(self.next).filter(|c| c.0 == r) {
+            self.in_footprint += hull as usize;
+            match row[pc] {
+                Some((m, v)) => {
+                    // The raster stores f32: score what a reader of the file gets.
+                    let e2 = (m as f32 as f64 - z).powi(2);
+                    let var = v as f32 as f64 + self.noise_var;
+                    self.sum += e2;
+                    self.covered += (e2 <= 4.0 * var) as usize;
+                    self.scored += 1;
+                }
+                None => self.nodata_in_footprint += hull as usize,
             }
             self.next += 1;
         }
@@ -842,8 +885,12 @@ impl TestScore {
 
     fn report(self) -> serde_json::Value {
         let n = self.scored;
+        let per = |k: usize| if n > 0 { k as f64 / n as f64 } else { f64::NAN };
         serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
-                           "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN }})
+                           "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN },
+                           "coverage_2sd_with_noise": if self.noise_var.is_nan() { f64::NAN } else { per(self.covered) },
+                           "in_footprint": self.in_footprint,
+                           "nodata_in_footprint": self.nodata_in_footprint})
     }
 }
 

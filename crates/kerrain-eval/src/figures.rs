@@ -96,7 +96,7 @@ pub fn adaptive_parts(
             ]
         })
         .collect();
-    let out = predict(&train, None, &queries, Method::Adaptive, cfg)?;
+    let out = predict(&train, None, &queries, Method::TwoScale, cfg)?;
     let parts = out
         .parts
         .as_ref()

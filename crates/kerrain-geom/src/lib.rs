@@ -18,11 +18,13 @@
 //! assert!((s.det() - 4.0).abs() < 1e-12);
 //! ```
 
+mod hull;
 mod index;
 mod mls;
 mod raster;
 mod sym2;
 
+pub use hull::ConvexHull;
 pub use index::{bounds, median_spacing, GridIndex};
 pub use mls::MlsReducer;
 pub use raster::RasterGrid;

@@ -265,7 +265,7 @@ impl ModelConfig {
     /// solver's rule, except the default model's fine GP with the sparse solver and no
     /// `solver.taper_factor`, which takes `two_scale.taper_factor`.
     pub fn taper_radius(&self, method: crate::Method, sigma_max: f64) -> Option<f64> {
-        let fine_default = method == crate::Method::Adaptive
+        let fine_default = method == crate::Method::TwoScale
             && self.solver.kind == SolverChoice::Sparse
             && self.solver.taper_factor.is_none();
         if fine_default {
@@ -273,6 +273,19 @@ impl ModelConfig {
         } else {
             self.solver.taper_radius(sigma_max)
         }
+    }
+
+    /// The support radius of `method` on points of median spacing `spacing`: the taper
+    /// radius of its kernels, beyond which no point weighs on a prediction (the buffer a
+    /// tile needs around its window). Untapered kernels count as tapered at
+    /// [`SolverConfig::TAPER_FACTOR`] `sigma_max`.
+    pub fn support_radius(&self, method: crate::Method, spacing: f64) -> f64 {
+        let sigma_max = self
+            .adaptation
+            .sigma_max
+            .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * spacing);
+        self.taper_radius(method, sigma_max)
+            .unwrap_or(SolverConfig::TAPER_FACTOR * sigma_max)
     }
 
     /// Checks values the TOML types allow but the model cannot use.
@@ -360,7 +373,7 @@ impl ModelConfig {
                 format!("must be positive, got {}", t.taper_factor),
             );
         }
-        if t.fine == crate::Method::Adaptive || !t.fine.is_gp() {
+        if t.fine == crate::Method::TwoScale || !t.fine.is_gp() {
             return err(
                 "two_scale.fine",
                 format!("must be a GP method of the paper, got {}", t.fine.name()),

@@ -54,6 +54,9 @@ pub struct TrainingSet {
     mean: f64,
     spacing: f64,
     extent: f64,
+    /// Whether this is a part of a larger set (a tile), whose gaps may be wider than the
+    /// part can see.
+    part: bool,
 }
 
 impl TrainingSet {
@@ -90,6 +93,7 @@ impl TrainingSet {
             mean,
             spacing,
             extent: (hi[0] - lo[0]).hypot(hi[1] - lo[1]),
+            part: false,
         })
     }
 
@@ -100,6 +104,7 @@ impl TrainingSet {
         let mut set = Self::with_spacing(points, Some(whole.spacing))?;
         set.mean = whole.mean;
         set.extent = whole.extent;
+        set.part = true;
         Ok(set)
     }
 
@@ -217,7 +222,7 @@ impl GlobalFit {
             ));
             self.stationary = Some(learn_stationary(train, cfg, par)?);
         }
-        if method != Method::Adaptive || self.two_scale.is_some() {
+        if method != Method::TwoScale || self.two_scale.is_some() {
             return Ok(None);
         }
         let stationary = self.stationary.as_ref().expect("learned above");
@@ -230,6 +235,30 @@ impl GlobalFit {
     /// map's frame.
     pub fn part(&self, points: &[[f64; 3]]) -> Result<TrainingSet, ModelError> {
         TrainingSet::part_of(points, &self.frame)
+    }
+
+    /// The learned measurement-noise variance (m²), for the GP methods.
+    pub fn noise_var(&self) -> Option<f64> {
+        self.stationary.as_ref().map(|s| s.hyper.noise_var)
+    }
+
+    /// The default model at absolute `queries` of a part of the map whose `points` are too
+    /// few for a training set of their own ([`GlobalFit::part`] fails): the map's coarse
+    /// trend, gap blend and knots carry it. `None` for other methods, which need points.
+    pub fn predict_without_points(
+        &self,
+        points: &[[f64; 3]],
+        queries: &[Xy],
+    ) -> Option<ModelOutput> {
+        let fit = self.two_scale.as_ref()?;
+        let noise_var = self.stationary.as_ref().map_or(0.0, |s| s.hyper.noise_var);
+        Some(two_scale::predict_without_fine(
+            fit,
+            points,
+            queries,
+            noise_var,
+            self.frame.extent,
+        ))
     }
 }
 
@@ -270,6 +299,8 @@ pub struct TwoScaleParts {
     pub tin: Vec<f64>,
     /// Blend weight of the trend (fitted on artificial gaps, by distance to data).
     pub weight: Vec<f64>,
+    /// Distance to the data (m) the blend used.
+    pub distance: Vec<f64>,
 }
 
 /// Learns the stationary hyperparameters (or takes the configured fixed ones).
@@ -394,7 +425,7 @@ pub fn predict_reporting(
     };
     let (global, fine) = match global {
         Some(g)
-            if g.stationary.is_some() && (method != Method::Adaptive || g.two_scale.is_some()) =>
+            if g.stationary.is_some() && (method != Method::TwoScale || g.two_scale.is_some()) =>
         {
             (g, None)
         }
@@ -407,7 +438,7 @@ pub fn predict_reporting(
         .stationary
         .as_ref()
         .expect("GP methods learn it above");
-    if method == Method::Adaptive {
+    if method == Method::TwoScale {
         let fit = global.two_scale.as_ref().expect("completed above");
         let fine = match fine {
             Some(f) => f,
@@ -492,7 +523,7 @@ impl<'t> FittedGp<'t> {
         // The default model's fine GP has a taper of its own.
         let taper = cfg.taper_radius(
             if fine.is_some() {
-                Method::Adaptive
+                Method::TwoScale
             } else {
                 method
             },

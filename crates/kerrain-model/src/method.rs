@@ -15,9 +15,10 @@ pub enum Method {
     Tin,
     Idw,
     Nearest,
-    /// The default: coarse GP trend blended with TIN through the Bounded-Linear-denoised
-    /// points, weights and variances fitted on artificial gaps (`two_scale.rs`).
-    Adaptive,
+    /// The default, the two-scale model (command-line name `adaptive`): a coarse GP trend
+    /// blended with TIN through the Bounded-Linear-denoised points, weights and variances
+    /// fitted on artificial gaps (module `two_scale`).
+    TwoScale,
 }
 
 impl Method {
@@ -29,7 +30,7 @@ impl Method {
         Method::Tin,
         Method::Idw,
         Method::Nearest,
-        Method::Adaptive,
+        Method::TwoScale,
     ];
 
     pub fn name(self) -> &'static str {
@@ -41,7 +42,7 @@ impl Method {
             Method::Tin => "tin",
             Method::Idw => "idw",
             Method::Nearest => "nearest",
-            Method::Adaptive => "adaptive",
+            Method::TwoScale => "adaptive",
         }
     }
 
@@ -57,7 +58,7 @@ impl Method {
 
     /// Whether the method is a GP (and so has a variance).
     pub fn is_gp(self) -> bool {
-        matches!(self, Method::Standard | Method::Adaptive) || self.adaptation_rule().is_some()
+        matches!(self, Method::Standard | Method::TwoScale) || self.adaptation_rule().is_some()
     }
 }
 

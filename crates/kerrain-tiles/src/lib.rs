@@ -142,6 +142,21 @@ pub struct Stitcher {
     first: Vec<f64>,
     /// Largest |mean difference| between two tiles at one cell, before blending.
     disagreement: f64,
+    /// Those differences, counted in bins of [`DISAGREEMENT_BINS_PER_OCTAVE`] per octave
+    /// from [`DISAGREEMENT_SMALLEST`] m (bin 0: anything smaller).
+    disagreements: Vec<u64>,
+}
+
+/// Resolution of [`Stitcher::disagreement_quantile`]: 16 bins per octave, 4.4 % wide.
+const DISAGREEMENT_BINS_PER_OCTAVE: f64 = 16.0;
+const DISAGREEMENT_SMALLEST: f64 = 1e-6;
+
+fn disagreement_bin(d: f64) -> usize {
+    if d <= DISAGREEMENT_SMALLEST {
+        0
+    } else {
+        1 + (DISAGREEMENT_BINS_PER_OCTAVE * (d / DISAGREEMENT_SMALLEST).log2()).min(4096.0) as usize
+    }
 }
 
 impl Stitcher {
@@ -155,6 +170,7 @@ impl Stitcher {
             second: Vec::new(),
             first: Vec::new(),
             disagreement: 0.0,
+            disagreements: Vec::new(),
         }
     }
 
@@ -207,7 +223,13 @@ impl Stitcher {
                 let w = self.weight(tile, r, c);
                 let g = (r0 + r - self.base) * self.grid.cols + c0 + c;
                 if self.first[g].is_finite() {
-                    self.disagreement = self.disagreement.max((self.first[g] - m).abs());
+                    let d = (self.first[g] - m).abs();
+                    self.disagreement = self.disagreement.max(d);
+                    let bin = disagreement_bin(d);
+                    if self.disagreements.len() <= bin {
+                        self.disagreements.resize(bin + 1, 0);
+                    }
+                    self.disagreements[bin] += 1;
                 } else {
                     self.first[g] = m;
                 }
@@ -221,6 +243,24 @@ impl Stitcher {
     /// Largest absolute difference of two tiles' means at one cell, before blending (m).
     pub fn disagreement(&self) -> f64 {
         self.disagreement
+    }
+
+    /// The `q` quantile of the tiles' mean differences at overlap cells, before blending
+    /// (m): the upper edge of the histogram bin it falls in (at most 4.4 % above it), never
+    /// above the largest difference; 0 without overlaps.
+    pub fn disagreement_quantile(&self, q: f64) -> f64 {
+        let total: u64 = self.disagreements.iter().sum();
+        let target = (q * total as f64).ceil() as u64;
+        let mut seen = 0;
+        for (bin, &count) in self.disagreements.iter().enumerate() {
+            seen += count;
+            if seen >= target.max(1) {
+                let edge =
+                    DISAGREEMENT_SMALLEST * (bin as f64 / DISAGREEMENT_BINS_PER_OCTAVE).exp2();
+                return edge.min(self.disagreement);
+            }
+        }
+        0.0
     }
 
     /// `(mean, variance)` per cell of the rows from the first not yet taken up to `end`,

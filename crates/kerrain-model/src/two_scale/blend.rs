@@ -7,16 +7,20 @@ use super::gaps::{GapBins, GapError};
 use super::params::*;
 
 /// Blend weights and predictive variance as functions of the distance to the data,
-/// piecewise linear between the fitted bins and constant beyond them.
+/// piecewise linear between the fitted bins; beyond the last one the weights stay and the
+/// variance keeps growing.
 pub(super) struct GapBlend {
     /// Median distance of each fitted bin's points (m), increasing.
     pub(super) distance: Vec<f64>,
     /// Weight of the coarse trend and of the bent TIN (at most one non-zero per bin).
     pub(super) weight: Vec<[f64; 2]>,
-    /// Variance of a new measurement at that distance (non-decreasing).
-    pub(super) var: Vec<f64>,
-    /// Variance per squared disagreement of TIN and coarse trend.
-    pub(super) disagreement: Vec<f64>,
+    /// Variance of a new measurement in each fitted bin as `(δ², variance)` points,
+    /// `δ` the disagreement of TIN and the coarse trend ([`calibrated_by_disagreement`]);
+    /// empty for the anchor at the data.
+    pub(super) var: Vec<Vec<(f64, f64)>>,
+    /// `[a, b]` of the variance `a + b δ²` fitted to all of each bin's errors
+    /// ([`pooled_line`]); the bin's variance is the larger of the two.
+    pub(super) pooled: Vec<[f64; 2]>,
 }
 
 /// The gap blend at one query: `mean = tin + coarse (C - tin) + bent (C - TIN(C))`.
@@ -129,48 +133,15 @@ impl GapBlend {
                 (error, w, t)
             });
             let (_, w, trend) = if bent.0 < coarse.0 { bent } else { coarse };
-            // e² ≈ a + b δ² by least squares, δ = TIN - coarse: where the data and the
-            // coarse trend disagree, the blend is less sure.
-            let m = bin.len() as f64;
-            let pairs: Vec<(f64, f64)> = bin
+            // (δ², e²) per gap point, δ = TIN - coarse: where the data and the coarse trend
+            // disagree the blend is less sure.
+            let mut pairs: Vec<(f64, f64)> = bin
                 .iter()
                 .map(|g| {
                     let e = (1.0 - w) * g.tin + w * trend.error(g);
-                    (e * e, (g.tin - g.coarse).powi(2))
+                    ((g.tin - g.coarse).powi(2), e * e)
                 })
                 .collect();
-            let (me, md) = (
-                pairs.iter().map(|p| p.0).sum::<f64>() / m,
-                pairs.iter().map(|p| p.1).sum::<f64>() / m,
-            );
-            let cov = pairs.iter().map(|p| (p.0 - me) * (p.1 - md)).sum::<f64>() / m;
-            let vd = pairs.iter().map(|p| (p.1 - md).powi(2)).sum::<f64>() / m;
-            let mut b = if vd > 0.0 { (cov / vd).max(0.0) } else { 0.0 };
-            let mut a = me - b * md;
-            if a < 0.0 {
-                a = 0.0;
-                let d4 = pairs.iter().map(|p| p.1 * p.1).sum::<f64>();
-                b = if d4 > 0.0 {
-                    pairs.iter().map(|p| p.0 * p.1).sum::<f64>() / d4
-                } else {
-                    0.0
-                };
-            }
-            // Least squares matches the mean squared error, but gap errors are a mixture
-            // of small and large ones, and at the right mean 2-sigma intervals covered only
-            // 0.88 of autzen's test gaps: `a` and `b` are scaled so that 2 standard
-            // deviations cover `COVERED` of this bin's gap errors.
-            let mut spread: Vec<f64> = pairs
-                .iter()
-                .filter(|p| a + b * p.1 > 0.0)
-                .map(|p| p.0 / (a + b * p.1))
-                .collect();
-            if !spread.is_empty() {
-                spread.sort_by(f64::total_cmp);
-                let q = spread[((COVERED * spread.len() as f64) as usize).min(spread.len() - 1)];
-                a *= q / 4.0;
-                b *= q / 4.0;
-            }
             let mut ds: Vec<f64> = bin.iter().map(|g| g.distance).collect();
             ds.sort_by(f64::total_cmp);
             out.distance.push(ds[ds.len() / 2]);
@@ -178,20 +149,20 @@ impl GapBlend {
                 Trend::Coarse => [w, 0.0],
                 Trend::Bent => [0.0, w],
             });
-            out.var.push(a);
-            out.disagreement.push(b);
+            out.pooled.push(pooled_line(&pairs));
+            out.var.push(calibrated_by_disagreement(&mut pairs));
         }
         out
     }
 
     /// Only the anchor at the data: a training point is predicted by its denoised
-    /// height (weight 0) with the residual GP's variance (gap variance 0).
+    /// height (weight 0) with the fine GP's variance.
     pub(super) fn empty() -> Self {
         Self {
             distance: vec![0.0],
             weight: vec![[0.0; 2]],
-            var: vec![0.0],
-            disagreement: vec![0.0],
+            var: vec![Vec::new()],
+            pooled: vec![[0.0; 2]],
         }
     }
 
@@ -200,11 +171,24 @@ impl GapBlend {
         self.weight.iter().any(|w| w[1] > 0.0)
     }
 
+    /// Whether any distance bin was fitted (too few points or no gaps: none).
+    pub(super) fn is_fitted(&self) -> bool {
+        self.distance.len() > 1
+    }
+
+    /// The variance of a new measurement in fitted bin `k` (from 1) at disagreement `delta`.
+    fn var_in(&self, k: usize, delta: f64) -> f64 {
+        let [a, b] = self.pooled[k];
+        interpolate(&self.var[k], delta * delta).max(a + b * delta * delta)
+    }
+
     /// Blend weights and variance of a new measurement at distance `d` from the data,
     /// where TIN and the coarse trend differ by `delta`. `at_data` is the variance at a
     /// training point (the fine GP's, with noise): the GP's variance is used at the data
-    /// and the measured gap errors from the first fitted distance on, linearly in between;
-    /// beyond the largest artificial gap the last segment's growth continues.
+    /// and the measured gap errors from the first fitted distance on, linearly in between.
+    /// Beyond the largest artificial gap the variance keeps growing, at least linearly
+    /// through the origin (`var(d) / d` never falls below its value at the last bin): a
+    /// gap twice as wide as any measured is never more certain than the widest one.
     pub(super) fn at(&self, d: f64, delta: f64, at_data: f64) -> BlendAt {
         let n = self.distance.len();
         let blend = |w: [f64; 2], var: f64| BlendAt {
@@ -222,15 +206,16 @@ impl GapBlend {
             if k == 0 {
                 at_data
             } else {
-                self.var[k] + self.disagreement[k] * delta * delta
+                self.var_in(k, delta)
             }
         };
         let k = self.distance.partition_point(|&x| x <= d);
         if k == n {
-            let slope =
-                (self.var[n - 1] - self.var[n - 2]) / (self.distance[n - 1] - self.distance[n - 2]);
-            let extra = if n > 2 { slope.max(0.0) } else { 0.0 } * (d - self.distance[n - 1]);
-            return blend(self.weight[n - 1], var(n - 1) + extra);
+            let last = var(n - 1);
+            let (d_last, d_prev) = (self.distance[n - 1], self.distance[n - 2]);
+            let segment = (last - var(n - 2)) / (d_last - d_prev);
+            let slope = segment.max(last / d_last);
+            return blend(self.weight[n - 1], last + slope * (d - d_last));
         }
         let t = (d - self.distance[k - 1]) / (self.distance[k] - self.distance[k - 1]);
         let (w0, w1) = (self.weight[k - 1], self.weight[k]);
@@ -238,6 +223,12 @@ impl GapBlend {
             [0, 1].map(|j| w0[j] + t * (w1[j] - w0[j])),
             var(k - 1) + t * (var(k) - var(k - 1)),
         )
+    }
+
+    /// The variance of a new measurement in the first fitted bin where TIN and the coarse
+    /// trend agree: what a point near the data but without a fine GP of its own gets.
+    pub(super) fn near_data_var(&self) -> Option<f64> {
+        self.is_fitted().then(|| self.var_in(1, 0.0))
     }
 
     pub(super) fn describe(&self, spacing: f64) -> String {
@@ -249,15 +240,105 @@ impl GapBlend {
                 } else {
                     format!("w {coarse:.2}")
                 };
+                let vars: Vec<String> = self.var[i]
+                    .iter()
+                    .map(|(d2, v)| format!("{v:.3} at delta {:.2}", d2.sqrt()))
+                    .collect();
                 format!(
-                    "d {:.1} s: {w}, var {:.3} + {:.2} delta²",
+                    "d {:.1} s: {w}, var {}",
                     self.distance[i] / spacing,
-                    self.var[i],
-                    self.disagreement[i]
+                    vars.join(" / ")
                 )
             })
             .collect();
         format!("gap blend [{}]", parts.join("; "))
+    }
+}
+
+/// `[a, b]` of `e² ≈ a + b δ²` by least squares over a bin's `(δ², e²)` pairs (`a, b >= 0`),
+/// then both scaled so that 2 standard deviations cover [`COVERED`] of the bin's errors:
+/// gap errors mix many small and a few large ones, and at the least-squares variance
+/// 2-sigma intervals covered 0.88 of autzen's test points.
+fn pooled_line(pairs: &[(f64, f64)]) -> [f64; 2] {
+    let m = pairs.len() as f64;
+    let (md, me) = (
+        pairs.iter().map(|p| p.0).sum::<f64>() / m,
+        pairs.iter().map(|p| p.1).sum::<f64>() / m,
+    );
+    let cov = pairs.iter().map(|p| (p.1 - me) * (p.0 - md)).sum::<f64>() / m;
+    let vd = pairs.iter().map(|p| (p.0 - md).powi(2)).sum::<f64>() / m;
+    let mut b = if vd > 0.0 { (cov / vd).max(0.0) } else { 0.0 };
+    let mut a = me - b * md;
+    if a < 0.0 {
+        a = 0.0;
+        let d4 = pairs.iter().map(|p| p.0 * p.0).sum::<f64>();
+        b = if d4 > 0.0 {
+            pairs.iter().map(|p| p.1 * p.0).sum::<f64>() / d4
+        } else {
+            0.0
+        };
+    }
+    let mut spread: Vec<f64> = pairs
+        .iter()
+        .filter(|p| a + b * p.0 > 0.0)
+        .map(|p| p.1 / (a + b * p.0))
+        .collect();
+    if !spread.is_empty() {
+        spread.sort_by(f64::total_cmp);
+        let q = spread[((COVERED * spread.len() as f64) as usize).min(spread.len() - 1)];
+        let scale = q / (COVERED_SDS * COVERED_SDS);
+        a *= scale;
+        b *= scale;
+    }
+    [a, b]
+}
+
+/// A bin's variance of a new measurement as a function of the squared disagreement `δ²`:
+/// the bin's `(δ², e²)` pairs in [`DISAGREEMENT_GROUPS`] groups of equal size by `δ²`
+/// (fewer when the bin is small, each at least [`MIN_BIN_POINTS`]); in each group the
+/// variance at which 2 standard deviations cover [`COVERED`] of its errors, at the group's
+/// median `δ²`, made non-decreasing in `δ²`. Calibrating each group on its own keeps the
+/// intervals honest where the disagreement is small (flat ground near the data) as well as
+/// where it is large; one least-squares line through all of a bin's errors put most of
+/// the variance on the disagreement and left flat ground with almost none (the bin's
+/// variance is the larger of this and [`pooled_line`], which holds where test gaps differ
+/// from the artificial ones as a whole, as autzen's river-bank shadows do). No variance is
+/// below [`MIN_VARIANCE_FRACTION`] of the bin's mean squared error.
+fn calibrated_by_disagreement(pairs: &mut [(f64, f64)]) -> Vec<(f64, f64)> {
+    // Stable: pairs of equal disagreement keep their (seeded, deterministic) order, so a
+    // group is not biased towards small or large errors.
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let groups = (pairs.len() / MIN_BIN_POINTS).clamp(1, DISAGREEMENT_GROUPS);
+    let mse = pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64;
+    let floor = (MIN_VARIANCE_FRACTION * mse).max(f64::MIN_POSITIVE);
+    let mut out: Vec<(f64, f64)> = Vec::with_capacity(groups);
+    for g in 0..groups {
+        let group = &pairs[g * pairs.len() / groups..(g + 1) * pairs.len() / groups];
+        let mut e2: Vec<f64> = group.iter().map(|p| p.1).collect();
+        e2.sort_by(f64::total_cmp);
+        let q = e2[((COVERED * e2.len() as f64) as usize).min(e2.len() - 1)];
+        let v = (q / (COVERED_SDS * COVERED_SDS)).max(floor);
+        let v = out.last().map_or(v, |&(_, prev)| v.max(prev));
+        out.push((group[group.len() / 2].0, v));
+    }
+    out
+}
+
+/// Piecewise-linear interpolation through `(x, y)` points sorted by `x`, constant beyond
+/// the ends.
+fn interpolate(points: &[(f64, f64)], x: f64) -> f64 {
+    let k = points.partition_point(|p| p.0 <= x);
+    if k == 0 {
+        return points[0].1;
+    }
+    if k == points.len() {
+        return points[k - 1].1;
+    }
+    let ((x0, y0), (x1, y1)) = (points[k - 1], points[k]);
+    if x1 > x0 {
+        y0 + (x - x0) / (x1 - x0) * (y1 - y0)
+    } else {
+        y1
     }
 }
 
@@ -270,8 +351,8 @@ mod tests {
         let blend = GapBlend {
             distance: vec![0.0, 1.0, 3.0],
             weight: vec![[0.0; 2], [0.2, 0.0], [0.0, 0.5]],
-            var: vec![0.0, 0.1, 0.3],
-            disagreement: vec![0.0, 0.0, 1.0],
+            var: vec![vec![], vec![(0.0, 0.1)], vec![(0.0, 0.3), (1.0, 1.3)]],
+            pooled: vec![[0.0; 2]; 3],
         };
         let at = |coarse, bent, var| BlendAt { coarse, bent, var };
         let close = |a: BlendAt, b: BlendAt| {
@@ -285,9 +366,53 @@ mod tests {
         // Between a coarse bin and a bent one both weights ramp.
         assert!(close(blend.at(2.0, 0.5, 0.05), at(0.1, 0.25, 0.2 + 0.125)));
         assert!(close(blend.at(5.0, 0.0, 0.05), at(0.0, 0.5, 0.5)));
+        // A last bin below the one before still grows, at least linearly through 0.
+        let falling = GapBlend {
+            var: vec![vec![], vec![(0.0, 0.4)], vec![(0.0, 0.3)]],
+            ..GapBlend::empty()
+        };
+        let falling = GapBlend {
+            distance: vec![0.0, 1.0, 3.0],
+            weight: vec![[0.0; 2]; 3],
+            pooled: vec![[0.0; 2]; 3],
+            ..falling
+        };
+        assert!(close(falling.at(6.0, 0.0, 0.05), at(0.0, 0.0, 0.6)));
+        assert!(falling.at(60.0, 0.0, 0.05).var > falling.at(30.0, 0.0, 0.05).var);
         assert!(blend.bends());
         assert_eq!(GapBlend::empty().at(3.0, 1.0, 0.2), at(0.0, 0.0, 0.2));
         assert!(!GapBlend::empty().bends());
+    }
+
+    #[test]
+    fn each_disagreement_group_is_calibrated_on_its_own() {
+        // Small errors where TIN and the trend agree, large ones where they disagree: a
+        // single line through all of them would leave the first group with almost no
+        // variance.
+        let mut pairs: Vec<(f64, f64)> = (0..400)
+            .map(|k| {
+                let delta2 = if k < 200 { 0.0 } else { 4.0 };
+                let e = if k < 200 { 0.01 } else { 1.0 } * ((k % 20) as f64 - 9.5) / 9.5;
+                (delta2, e * e)
+            })
+            .collect();
+        let var = calibrated_by_disagreement(&mut pairs);
+        assert_eq!(var.len(), DISAGREEMENT_GROUPS);
+        assert!(var.windows(2).all(|w| w[0].1 <= w[1].1));
+        for &(delta2, v) in &var {
+            let group: Vec<f64> = pairs
+                .iter()
+                .filter(|p| p.0 == delta2)
+                .map(|p| p.1)
+                .collect();
+            let inside = group.iter().filter(|&&e2| e2 <= 4.0 * v).count() as f64;
+            assert!(
+                inside / group.len() as f64 >= COVERED,
+                "delta² {delta2}: v {v}"
+            );
+        }
+        assert!(var[0].1 < 0.01 && var[3].1 > 0.1, "{var:?}");
+        assert!((interpolate(&var, -1.0) - var[0].1).abs() < 1e-15);
     }
 
     #[test]

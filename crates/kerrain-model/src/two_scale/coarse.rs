@@ -144,7 +144,6 @@ impl CoarseTrend {
     }
 }
 
-
 /// The coarse trend of a whole map: one plane through all knots, and the GP on its
 /// residuals conditioned on all knots at once up to [`COARSE_KNOTS`]; beyond that, on a
 /// lattice of square windows, each conditioned on the knots within a margin of it and
@@ -304,7 +303,11 @@ impl CoarseField {
     /// The trend at lattice nodes `i0..=i1` x `j0..=j1`: each window that weighs on some of
     /// them is evaluated on those at once ([`CoarseTrend::on_lattice`]), then every node
     /// sums its windows by their ramp weights in a fixed order.
-    pub(super) fn fill_chunk(&self, [i0, i1, j0, j1]: [i64; 4], node: &mut dyn FnMut(i64, i64, f64)) {
+    pub(super) fn fill_chunk(
+        &self,
+        [i0, i1, j0, j1]: [i64; 4],
+        node: &mut dyn FnMut(i64, i64, f64),
+    ) {
         // Node positions in the knots' frame, relative to the lattice corner.
         let us: Vec<f64> = (i0..=i1).map(|i| i as f64 * self.step).collect();
         let vs: Vec<f64> = (j0..=j1).map(|j| j as f64 * self.step).collect();

@@ -34,7 +34,7 @@ mod knots;
 mod params;
 
 use faer::Par;
-use kerrain_geom::Xy;
+use kerrain_geom::{GridIndex, Xy};
 use kerrain_gp::stationary::StationaryFit;
 use kerrain_interp::{Interpolator, Tin};
 
@@ -54,6 +54,9 @@ use crate::{
 pub(crate) struct TwoScaleFit {
     coarse: CoarseField,
     blend: GapBlend,
+    /// The coarse trend's knots (absolute `x, y` and block-median height): the data a tile
+    /// reaches across a gap wider than its own buffer.
+    knots: Vec<[f64; 3]>,
 }
 
 /// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is
@@ -118,11 +121,30 @@ pub(crate) fn learn<'t>(
         coarse.windows.len(),
         blend.describe(train.spacing)
     ));
-    Ok((TwoScaleFit { coarse, blend }, whole))
+    let knots = knots
+        .iter()
+        .zip(&knot_z)
+        .map(|(p, z)| [p[0] + train.origin[0], p[1] + train.origin[1], *z])
+        .collect();
+    Ok((
+        TwoScaleFit {
+            coarse,
+            blend,
+            knots,
+        },
+        whole,
+    ))
 }
 
 /// The default model at `queries` (absolute): the fine GP `fine` (fitted on `train`)
 /// blended with the map's coarse trend by `fit`'s gap blend.
+///
+/// When `train` is a part of the map (a tile), a query farther than the support radius
+/// from every point of the part lies in a gap wider than the part can see: the part's
+/// points are then joined by the map's knots outside the part's bounding box (block
+/// medians, [`TwoScaleFit::knots`]), so that TIN spans the gap from its far side, and the
+/// distance to the data there is measured to those knots too (an overestimate by at most
+/// a block's diagonal, in gaps wider than the support radius).
 pub(crate) fn predict(
     train: &TrainingSet,
     fit: &TwoScaleFit,
@@ -135,59 +157,254 @@ pub(crate) fn predict(
     let denoised = fine.denoised();
     progress.message(&format!("adaptive: predicting {} points", queries.len()));
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
+    let reach = cfg.support_radius(crate::Method::TwoScale, train.spacing);
+    let deep: Vec<bool> = local
+        .iter()
+        .map(|&q| train.part && !train.index.any_within(q, reach))
+        .collect();
     let nearest: Vec<(usize, f64)> = local
         .iter()
-        .map(|&q| train.index.nearest(q).unwrap_or((0, 0.0)))
+        .zip(&deep)
+        .map(|(&q, &deep)| {
+            if deep {
+                (usize::MAX, f64::INFINITY)
+            } else {
+                train
+                    .index
+                    .nearest(q)
+                    .unwrap_or((usize::MAX, f64::INFINITY))
+            }
+        })
         .collect();
     // The gap blend starts at the data from the fine GP's variance at the nearest training
     // point (exact, one selected inversion) and grows with the distance to the calibrated
     // gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
     // the gap variance the fine GP's own variance at every query.
-    let (mut out, mut var) = if cfg.two_scale.gap_variance {
-        let at_data = fine.variance_at_data();
-        let var = nearest.iter().map(|&(j, _)| at_data[j]).collect();
-        (fine.diagnostics(), var)
+    let at_data = fine.variance_at_data();
+    let (mut out, gp_var) = if cfg.two_scale.gap_variance {
+        (fine.diagnostics(), None)
     } else {
         let mut out = fine.predict(queries, Wanted::Variance);
         let var = out.var.take().expect("GP methods have variances");
-        (out, var)
+        (out, Some(var))
     };
-    let tin = Tin::new(&train.index, &denoised).predict(&local);
-    let coarse_q = fit.coarse.at_all(queries);
-    // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
-    let linear_coarse = fit.blend.bends().then(|| {
-        let at_data: Vec<Xy> = (0..train.len())
-            .map(|i| {
-                let [x, y, _] = train.absolute(i);
-                [x, y]
-            })
-            .collect();
-        Tin::new(&train.index, &fit.coarse.at_all(&at_data)).predict(&local)
-    });
-    let mut mean = Vec::with_capacity(local.len());
-    let mut weight = Vec::with_capacity(local.len());
-    for i in 0..local.len() {
-        let blend = fit
-            .blend
-            .at(nearest[i].1, tin[i] - coarse_q[i], var[i] + noise_var);
-        weight.push(blend.coarse + blend.bent);
-        let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
-        if let Some(linear) = &linear_coarse {
-            m += blend.bent * (coarse_q[i] - linear[i]);
+    let points: Vec<[f64; 3]> = (0..train.len())
+        .map(|i| {
+            let [x, y, _] = train.absolute(i);
+            [x, y, denoised[i]]
+        })
+        .collect();
+    let deep_queries: Vec<Xy> = queries
+        .iter()
+        .zip(&deep)
+        .filter(|(_, &d)| d)
+        .map(|(q, _)| *q)
+        .collect();
+    let vertices = Vertices::of(
+        fit,
+        &points,
+        &at_data,
+        &deep_queries,
+        train.part.then_some(reach),
+        Some((train.origin, train.spacing)),
+    );
+    let mut blended = fit.blend_at(&vertices, queries, &nearest, noise_var, train.extent);
+    if let Some(var) = gp_var {
+        blended.var = var;
+    }
+    out.mean = blended.mean;
+    out.var = Some(blended.var);
+    out.parts = Some(blended.parts);
+    Ok(out)
+}
+
+/// The default model where a part of the map has too few points for a fine GP of its own
+/// (fewer than 3, or all at one spot): the map's knots and the part's own points carry the
+/// blend, each point with the first distance bin's variance.
+pub(crate) fn predict_without_fine(
+    fit: &TwoScaleFit,
+    points: &[[f64; 3]],
+    queries: &[Xy],
+    noise_var: f64,
+    extent: f64,
+) -> ModelOutput {
+    let at_data = vec![
+        fit.blend
+            .near_data_var()
+            .map_or(noise_var, |v| (v - noise_var).max(0.0));
+        points.len()
+    ];
+    let vertices = Vertices::of(fit, points, &at_data, &[], None, None);
+    let nearest = vec![(usize::MAX, f64::INFINITY); queries.len()];
+    let blended = fit.blend_at(&vertices, queries, &nearest, noise_var, extent);
+    ModelOutput {
+        mean: blended.mean,
+        var: Some(blended.var),
+        noise_var: Some(noise_var),
+        gp: None,
+        parts: Some(blended.parts),
+    }
+}
+
+/// What TIN interpolates between: the part's points (absolute `x, y` and denoised height)
+/// with their latent variance, and, when some query lies in a gap wider than the part can
+/// see, the map's knots outside the part's bounding box after them.
+struct Vertices {
+    xyz: Vec<[f64; 3]>,
+    /// Latent variance at each point (the knots have none: they are reached only in gaps).
+    at_data: Vec<f64>,
+    /// Local origin and index cell: the part's own when no knot joined it, so that TIN
+    /// sees the same coordinates as the part's fine GP.
+    frame: Option<(Xy, f64)>,
+}
+
+impl Vertices {
+    /// `points` and, for a part of the map (`reach`: its support radius), the map's knots
+    /// outside the points' bounding box within a margin of it: twice the support radius,
+    /// widened until every query in `deep` (farther than `reach` from the points) has its
+    /// nearest knot within half the margin, so that TIN reaches across the gap. Without
+    /// `reach`, every knot.
+    fn of(
+        fit: &TwoScaleFit,
+        points: &[[f64; 3]],
+        at_data: &[f64],
+        deep: &[Xy],
+        reach: Option<f64>,
+        frame: Option<(Xy, f64)>,
+    ) -> Self {
+        let mut xyz = points.to_vec();
+        let knots = &fit.knots;
+        match reach {
+            _ if knots.is_empty() => {}
+            None => xyz.extend(knots),
+            Some(reach) => {
+                let (lo, hi) = if points.is_empty() {
+                    ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2])
+                } else {
+                    kerrain_geom::bounds(points)
+                };
+                let within = |k: &[f64; 3], m: f64| {
+                    k[0] >= lo[0] - m && k[0] <= hi[0] + m && k[1] >= lo[1] - m && k[1] <= hi[1] + m
+                };
+                let mut margin = KNOT_MARGIN_REACHES * reach;
+                let chosen = loop {
+                    let chosen: Vec<[f64; 3]> = knots
+                        .iter()
+                        .filter(|k| !within(k, 0.0) && within(k, margin))
+                        .copied()
+                        .collect();
+                    if deep.is_empty() || chosen.len() == knots.len() {
+                        break chosen;
+                    }
+                    let xy: Vec<Xy> = chosen.iter().map(|k| [k[0], k[1]]).collect();
+                    let index = GridIndex::new(&xy, 0.125 * margin);
+                    let farthest = deep
+                        .iter()
+                        .map(|&q| index.nearest(q).map_or(f64::INFINITY, |(_, d)| d))
+                        .fold(0.0, f64::max);
+                    if 2.0 * farthest <= margin
+                        || chosen.len() == knots.iter().filter(|k| !within(k, 0.0)).count()
+                    {
+                        break chosen;
+                    }
+                    margin = (2.0 * farthest + reach).min(2.0 * margin.max(farthest));
+                };
+                xyz.extend(chosen);
+            }
         }
-        mean.push(m);
-        if cfg.two_scale.gap_variance {
-            var[i] = (blend.var - noise_var).max(0.0);
+        let frame = frame.filter(|_| xyz.len() == points.len());
+        Self {
+            xyz,
+            at_data: at_data.to_vec(),
+            frame,
         }
     }
-    out.mean = mean;
-    out.var = Some(var);
-    out.parts = Some(TwoScaleParts {
-        coarse: coarse_q,
-        tin,
-        weight,
-    });
-    Ok(out)
+}
+
+/// The blend's output at a set of queries.
+struct Blended {
+    mean: Vec<f64>,
+    var: Vec<f64>,
+    parts: TwoScaleParts,
+}
+
+impl TwoScaleFit {
+    /// The blend at absolute `queries` over `vertices`. `nearest`: the nearest training
+    /// point and its distance per query, `(usize::MAX, inf)` where it must be looked up
+    /// among all vertices (gaps). `extent`: the map's bounding-box diagonal, the length
+    /// over which an uncalibrated variance grows by the heights' variance.
+    fn blend_at(
+        &self,
+        vertices: &Vertices,
+        queries: &[Xy],
+        nearest: &[(usize, f64)],
+        noise_var: f64,
+        extent: f64,
+    ) -> Blended {
+        let n = vertices.xyz.len();
+        let (origin, cell) = vertices.frame.unwrap_or_else(|| {
+            let (lo, hi) = kerrain_geom::bounds(&vertices.xyz);
+            // About one vertex per cell of the index.
+            let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
+            let cell = (area / n.max(1) as f64).sqrt().max(1e-6);
+            ([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])], cell)
+        });
+        let local = |p: &[f64]| [p[0] - origin[0], p[1] - origin[1]];
+        let xy: Vec<Xy> = vertices.xyz.iter().map(|p| local(p)).collect();
+        let z: Vec<f64> = vertices.xyz.iter().map(|p| p[2]).collect();
+        let index = GridIndex::new(&xy, cell);
+        let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
+        let tin = Tin::new(&index, &z).predict(&qs);
+        let coarse_q = self.coarse.at_all(queries);
+        // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
+        let linear_coarse = self.blend.bends().then(|| {
+            let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
+            Tin::new(&index, &self.coarse.at_all(&at)).predict(&qs)
+        });
+        let spread = {
+            let m = z.iter().sum::<f64>() / n.max(1) as f64;
+            z.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n.max(1) as f64
+        };
+        let mut mean = Vec::with_capacity(qs.len());
+        let mut var = Vec::with_capacity(qs.len());
+        let mut weight = Vec::with_capacity(qs.len());
+        let mut distance = Vec::with_capacity(qs.len());
+        for (i, &q) in qs.iter().enumerate() {
+            let (j, d) = match nearest[i] {
+                (usize::MAX, _) => index.nearest(q).unwrap_or((usize::MAX, f64::INFINITY)),
+                found => found,
+            };
+            let data_var = vertices.at_data.get(j).copied().unwrap_or(0.0);
+            let blend = self.blend.at(d, tin[i] - coarse_q[i], data_var + noise_var);
+            weight.push(blend.coarse + blend.bent);
+            let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
+            if let Some(linear) = &linear_coarse {
+                m += blend.bent * (coarse_q[i] - linear[i]);
+            }
+            mean.push(m);
+            // Too few points to calibrate on artificial gaps: the heights' own variance,
+            // reached at the map's extent, linearly in the distance.
+            let uncalibrated = if self.blend.is_fitted() {
+                0.0
+            } else {
+                spread.max(noise_var) * d / extent.max(f64::MIN_POSITIVE)
+            };
+            // Never below the fine GP's latent variance at the nearest point, nor zero.
+            let floor = data_var.max(MIN_LATENT_VARIANCE * noise_var.max(spread));
+            var.push((blend.var - noise_var + uncalibrated).max(floor));
+            distance.push(d);
+        }
+        Blended {
+            mean,
+            var,
+            parts: TwoScaleParts {
+                coarse: coarse_q,
+                tin,
+                weight,
+                distance,
+            },
+        }
+    }
 }
 
 #[cfg(test)]
@@ -229,7 +446,7 @@ mod tests {
                 / gap.len() as f64
         };
         let tin = predict(&set, None, &queries, Method::Tin, &cfg).unwrap();
-        let ours = predict(&set, None, &queries, Method::Adaptive, &cfg).unwrap();
+        let ours = predict(&set, None, &queries, Method::TwoScale, &cfg).unwrap();
         let (mse_tin, mse_ours) = (mse(&tin.mean), mse(&ours.mean));
         assert!(
             mse_ours < 0.8 * mse_tin,

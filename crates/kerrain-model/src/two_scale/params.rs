@@ -11,8 +11,15 @@ pub(super) const GAP_SEED: u64 = 0x6761_7073;
 pub(super) const MAX_WEIGHT: f64 = 0.5;
 /// Weights tried in `[0, MAX_WEIGHT]` ([`balanced_weight`]).
 pub(super) const WEIGHT_STEPS: usize = 50;
-/// Fraction of a distance bin's artificial-gap errors within 2 predicted standard deviations.
+/// Fraction of a distance bin's artificial-gap errors within `COVERED_SDS` predicted
+/// standard deviations.
 pub(super) const COVERED: f64 = 0.95;
+pub(super) const COVERED_SDS: f64 = 2.0;
+/// Groups of a distance bin's gap errors by the disagreement of TIN and the coarse trend,
+/// each calibrated on its own (`blend::calibrated_by_disagreement`).
+pub(super) const DISAGREEMENT_GROUPS: usize = 4;
+/// No calibrated variance below this fraction of its bin's mean squared gap error.
+pub(super) const MIN_VARIANCE_FRACTION: f64 = 0.01;
 /// The gap blend is calibrated on all training points up to this many (where the fine GP
 /// fitted on all of them is reused for prediction), else on `CALIBRATION_WINDOWS` windows of
 /// the `CALIBRATION_WINDOW_POINTS` points nearest to seeded centres: the fine GP's factor is
@@ -36,3 +43,9 @@ pub(super) const COARSE_MARGIN_BLOCKS: f64 = 4.0;
 pub(super) const LATTICE_PER_LENGTH: f64 = 8.0;
 /// Side (nodes) of the chunks the lattice is evaluated in.
 pub(super) const LATTICE_CHUNK: usize = 16;
+/// Floor of the latent variance, as a fraction of the noise variance (or of the heights'
+/// variance when that is larger): no cell with a value is certain.
+pub(super) const MIN_LATENT_VARIANCE: f64 = 1e-6;
+/// A tile's TIN reaches the map's knots within this many support radii of its points'
+/// bounding box, farther where a gap needs it (`Vertices::of`).
+pub(super) const KNOT_MARGIN_REACHES: f64 = 2.0;
