@@ -32,7 +32,7 @@ fn bounded_linear_and_adaptive_beat_the_stationary_gp_by_15_percent() {
                 noises[ni],
                 0.0,
                 dataset_seed(ni, 0, seed),
-                &[Method::Standard, Method::BoundedLinear, Method::Adaptive],
+                &[Method::Standard, Method::BoundedLinear, Method::TwoScale],
                 &cfg,
             )
             .unwrap()

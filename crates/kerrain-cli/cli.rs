@@ -75,9 +75,12 @@ pub struct ReduceArgs {
     #[arg(long, default_value_t = 0.1)]
     pub cell: f64,
     /// Split a cell's points into levels where the vertical gap exceeds this (m); without
-    /// it, the lowest point of each cell is kept.
+    /// it, a cell is one level.
     #[arg(long)]
     pub level_gap: Option<f64>,
+    /// What a cell's lowest level reduces to.
+    #[arg(long, value_enum, default_value_t = Statistic::Mean)]
+    pub statistic: Statistic,
     /// Keep only these ASPRS classes (comma-separated), e.g. `2` for ground.
     #[arg(long, value_delimiter = ',')]
     pub classes: Vec<u8>,
@@ -259,4 +262,27 @@ pub struct SynthArgs {
     /// points.xyz and truth.tif (ground at 0.1 m, NoData inside buildings, EPSG:32632).
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// What the multi-level surface reduction keeps of a cell's lowest level (`mls.statistic`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Statistic {
+    /// The mean position and height of its points.
+    #[default]
+    Mean,
+    /// The median height at the mean position.
+    Median,
+    /// Its lowest point.
+    Lowest,
+}
+
+impl From<Statistic> for kerrain_geom::MlsStatistic {
+    fn from(s: Statistic) -> Self {
+        match s {
+            Statistic::Mean => Self::Mean,
+            Statistic::Median => Self::Median,
+            Statistic::Lowest => Self::Lowest,
+        }
+    }
 }

@@ -78,6 +78,7 @@ pub struct IngestOptions {
     pub mcap: McapOptions,
     pub cell: f64,
     pub level_gap: Option<f64>,
+    pub statistic: kerrain_geom::MlsStatistic,
     pub chunk: usize,
 }
 
@@ -109,7 +110,7 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
     let origin = reader
         .declared_bounds()
         .map_or([0.0, 0.0], |b| [snap(b[0]), snap(b[1])]);
-    let mut mls = MlsReducer::new(o.cell, origin, o.level_gap);
+    let mut mls = MlsReducer::new(o.cell, origin, o.level_gap, o.statistic);
     let mut counts = IngestCounts::default();
     while let Some(chunk) = reader.next_chunk(o.chunk.max(1))? {
         counts.read += chunk.len() as u64;
@@ -156,6 +157,7 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
         },
         cell: a.cell,
         level_gap: a.level_gap,
+        statistic: a.statistic.into(),
         chunk: a.chunk,
     };
     let (out, IngestCounts { read, kept, cells }) = ingest(&a.file, &options)?;

@@ -77,6 +77,8 @@ fn default_drop_classes() -> Vec<u8> {
 pub struct MlsSection {
     pub cell: f64,
     pub level_gap: Option<f64>,
+    /// `mean` (default), `median` or `lowest`: what a cell's lowest level reduces to.
+    pub statistic: crate::cli::Statistic,
 }
 
 impl Default for MlsSection {
@@ -84,6 +86,7 @@ impl Default for MlsSection {
         Self {
             cell: 0.1,
             level_gap: None,
+            statistic: crate::cli::Statistic::Mean,
         }
     }
 }
@@ -346,6 +349,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         },
         cell: j.mls.cell,
         level_gap: j.mls.level_gap,
+        statistic: j.mls.statistic.into(),
         chunk: 1 << 20,
     };
     let (points, counts) = ingest(&loaded.input, &options)?;

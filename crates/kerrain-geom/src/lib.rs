@@ -26,7 +26,7 @@ mod sym2;
 
 pub use hull::ConvexHull;
 pub use index::{bounds, median_spacing, GridIndex};
-pub use mls::MlsReducer;
+pub use mls::{MlsReducer, MlsStatistic};
 pub use raster::RasterGrid;
 pub use sym2::{Eigen2, Sym2};
 

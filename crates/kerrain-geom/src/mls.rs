@@ -4,33 +4,104 @@
 //! Streaming: points arrive in chunks ([`MlsReducer::push`]); memory is one small list of
 //! levels per occupied cell, whatever the input size. Within a cell the points split into
 //! levels wherever the vertical gap between consecutive heights exceeds `level_gap`; the
-//! output is the lowest point of the lowest level (a real measurement, not a cell centre).
-//! Without `level_gap` the lowest point of the cell is kept.
+//! output is one point per cell from its lowest level: the mean of its points (default),
+//! their median height, or its lowest point ([`MlsStatistic`]). Without `level_gap` the
+//! whole cell is one level.
 
 use std::collections::HashMap;
 
-/// A vertical run of points in one cell: `[bottom, top]` and its lowest point.
-#[derive(Clone, Copy, Debug)]
+/// What a cell's lowest level reduces to.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MlsStatistic {
+    /// The mean position and height of the level's points: the surface patch of a
+    /// multi-level surface map (Triebel et al.), unbiased under symmetric noise.
+    #[default]
+    Mean,
+    /// The median height at the level's mean position (robust to a few outliers).
+    Median,
+    /// The level's lowest point, a real measurement; biased low by about
+    /// `sigma_noise * E[min of k standard normals]` where a cell holds `k` noisy points.
+    Lowest,
+}
+
+/// A vertical run of points in one cell: `[bottom, top]`, its lowest point, and the sums
+/// its mean needs (heights too for the median).
+#[derive(Clone, Debug)]
 struct Level {
     bottom: f64,
     top: f64,
     lowest: [f64; 3],
+    count: u64,
+    sum: [f64; 3],
+    heights: Vec<f64>,
+}
+
+impl Level {
+    fn of(p: [f64; 3], statistic: MlsStatistic) -> Self {
+        Self {
+            bottom: p[2],
+            top: p[2],
+            lowest: p,
+            count: 1,
+            sum: p,
+            heights: if statistic == MlsStatistic::Median {
+                vec![p[2]]
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    fn absorb(&mut self, other: Level) {
+        self.bottom = self.bottom.min(other.bottom);
+        self.top = self.top.max(other.top);
+        if other.lowest[2] < self.lowest[2] {
+            self.lowest = other.lowest;
+        }
+        self.count += other.count;
+        for k in 0..3 {
+            self.sum[k] += other.sum[k];
+        }
+        self.heights.extend(other.heights);
+    }
+
+    fn reduced(mut self, statistic: MlsStatistic) -> [f64; 3] {
+        let n = self.count as f64;
+        let mean = [self.sum[0] / n, self.sum[1] / n, self.sum[2] / n];
+        match statistic {
+            MlsStatistic::Lowest => self.lowest,
+            MlsStatistic::Mean => mean,
+            MlsStatistic::Median => {
+                self.heights.sort_by(f64::total_cmp);
+                let m = self.heights.len();
+                let z = if m % 2 == 1 {
+                    self.heights[m / 2]
+                } else {
+                    0.5 * (self.heights[m / 2 - 1] + self.heights[m / 2])
+                };
+                [mean[0], mean[1], z]
+            }
+        }
+    }
 }
 
 pub struct MlsReducer {
     cell: f64,
     origin: [f64; 2],
     level_gap: Option<f64>,
+    statistic: MlsStatistic,
     cells: HashMap<(i64, i64), Vec<Level>>,
 }
 
 impl MlsReducer {
-    /// Cells of side `cell` aligned to `origin`.
-    pub fn new(cell: f64, origin: [f64; 2], level_gap: Option<f64>) -> Self {
+    /// Cells of side `cell` aligned to `origin`, each reduced to `statistic` of its lowest
+    /// level.
+    pub fn new(cell: f64, origin: [f64; 2], level_gap: Option<f64>, statistic: MlsStatistic) -> Self {
         Self {
             cell,
             origin,
             level_gap,
+            statistic,
             cells: HashMap::new(),
         }
     }
@@ -42,37 +113,27 @@ impl MlsReducer {
                 ((p[1] - self.origin[1]) / self.cell).floor() as i64,
             );
             let levels = self.cells.entry(key).or_default();
+            let point = Level::of(p, self.statistic);
             let Some(gap) = self.level_gap else {
                 match levels.first_mut() {
-                    Some(l) if l.lowest[2] <= p[2] => {}
-                    Some(l) => l.lowest = p,
-                    None => levels.push(Level {
-                        bottom: p[2],
-                        top: p[2],
-                        lowest: p,
-                    }),
+                    Some(l) => l.absorb(point),
+                    None => levels.push(point),
                 }
                 continue;
             };
             // Merge the point into every level it touches within `gap`; levels it
             // bridges become one.
-            let mut merged = Level {
-                bottom: p[2],
-                top: p[2],
-                lowest: p,
-            };
-            levels.retain(|l| {
-                let touches = p[2] >= l.bottom - gap && p[2] <= l.top + gap;
-                if touches {
-                    merged.bottom = merged.bottom.min(l.bottom);
-                    merged.top = merged.top.max(l.top);
-                    if l.lowest[2] < merged.lowest[2] {
-                        merged.lowest = l.lowest;
-                    }
+            let mut merged = point;
+            let mut kept = Vec::with_capacity(levels.len());
+            for l in levels.drain(..) {
+                if p[2] >= l.bottom - gap && p[2] <= l.top + gap {
+                    merged.absorb(l);
+                } else {
+                    kept.push(l);
                 }
-                !touches
-            });
-            levels.push(merged);
+            }
+            kept.push(merged);
+            *levels = kept;
         }
     }
 
@@ -80,18 +141,19 @@ impl MlsReducer {
         self.cells.len()
     }
 
-    /// The lowest point of each cell's lowest level, ordered by cell (row-major from the
+    /// The statistic of each cell's lowest level, ordered by cell (row-major from the
     /// origin) so that the output does not depend on the input order of the chunks.
     pub fn finish(self) -> Vec<[f64; 3]> {
+        let statistic = self.statistic;
         let mut out: Vec<((i64, i64), [f64; 3])> = self
             .cells
             .into_iter()
             .map(|(k, levels)| {
                 let lowest = levels
-                    .iter()
+                    .into_iter()
                     .min_by(|a, b| a.bottom.total_cmp(&b.bottom))
                     .expect("a cell has a level");
-                ((k.1, k.0), lowest.lowest)
+                ((k.1, k.0), lowest.reduced(statistic))
             })
             .collect();
         out.sort_by_key(|e| e.0);
@@ -114,7 +176,7 @@ mod tests {
             [0.05, 0.05, 3.0],
             [0.15, 0.05, 1.0],
         ];
-        let mut r = MlsReducer::new(0.1, [0.0, 0.0], Some(0.5));
+        let mut r = MlsReducer::new(0.1, [0.0, 0.0], Some(0.5), MlsStatistic::Lowest);
         r.push(&pts[..3]);
         r.push(&pts[3..]);
         assert_eq!(r.cells(), 2);
@@ -122,13 +184,27 @@ mod tests {
     }
 
     #[test]
+    fn the_mean_and_the_median_of_the_lowest_level() {
+        let pts = [[0.0, 0.0, 0.0], [0.2, 0.0, 0.1], [0.4, 0.0, 0.5], [0.1, 0.1, 3.0]];
+        let reduce = |statistic| {
+            let mut r = MlsReducer::new(1.0, [0.0, 0.0], Some(1.0), statistic);
+            r.push(&pts);
+            r.finish()
+        };
+        let mean = reduce(MlsStatistic::Mean)[0];
+        assert!((mean[0] - 0.2).abs() < 1e-12 && (mean[2] - 0.2).abs() < 1e-12, "{mean:?}");
+        assert!((reduce(MlsStatistic::Median)[0][2] - 0.1).abs() < 1e-12);
+        assert_eq!(reduce(MlsStatistic::Lowest), vec![[0.0, 0.0, 0.0]]);
+    }
+
+    #[test]
     fn a_bridging_point_merges_levels_and_no_gap_keeps_the_lowest_point() {
-        let mut r = MlsReducer::new(1.0, [0.0, 0.0], Some(0.5));
+        let mut r = MlsReducer::new(1.0, [0.0, 0.0], Some(0.5), MlsStatistic::Lowest);
         // 2.0 and 1.0 start as two levels; 1.5 bridges them; -1.0 is a level below.
         r.push(&[[0.5, 0.5, 2.0], [0.5, 0.5, 1.0], [0.5, 0.5, 1.5]]);
         r.push(&[[0.5, 0.5, -1.0]]);
         assert_eq!(r.finish(), vec![[0.5, 0.5, -1.0]]);
-        let mut r = MlsReducer::new(1.0, [0.0, 0.0], None);
+        let mut r = MlsReducer::new(1.0, [0.0, 0.0], None, MlsStatistic::Lowest);
         r.push(&[[0.5, 0.5, 2.0], [0.6, 0.5, 1.0], [0.7, 0.5, 1.5]]);
         assert_eq!(r.finish(), vec![[0.6, 0.5, 1.0]]);
     }

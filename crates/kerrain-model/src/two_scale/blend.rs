@@ -231,6 +231,10 @@ impl GapBlend {
         self.is_fitted().then(|| self.var_in(1, 0.0))
     }
 
+    pub(super) fn first_bin_var(&self, delta: f64) -> Option<f64> {
+        self.is_fitted().then(|| self.var_in(1, delta))
+    }
+
     pub(super) fn describe(&self, spacing: f64) -> String {
         let parts: Vec<String> = (1..self.distance.len())
             .map(|i| {

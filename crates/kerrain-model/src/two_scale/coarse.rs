@@ -249,21 +249,64 @@ impl CoarseField {
     /// 10 cm cells then need one node per few dozen cells. Nodes are evaluated in chunks
     /// of [`LATTICE_CHUNK`]² ([`CoarseField::fill_chunk`]); a node's value depends on its
     /// position alone, never on which chunk or tile asked for it.
+    ///
+    /// Queries spread far wider than their number needs (a few far from the rest) are
+    /// evaluated chunk by chunk instead of over one box holding them all.
     pub(super) fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
         if qs.is_empty() {
             return Vec::new();
         }
+        // Lattice coordinates, clamped to a range no map reaches (the plane continues).
+        let bound = LATTICE_MAX_COORDINATE;
         let cells: Vec<((i64, i64), (f64, f64))> = qs
             .iter()
             .map(|&q| {
                 let (u, v) = (
-                    (q[0] - self.origin[0] - self.corner[0]) / self.step,
-                    (q[1] - self.origin[1] - self.corner[1]) / self.step,
+                    ((q[0] - self.origin[0] - self.corner[0]) / self.step).clamp(-bound, bound),
+                    ((q[1] - self.origin[1] - self.corner[1]) / self.step).clamp(-bound, bound),
                 );
+                let (u, v) = (if u.is_nan() { 0.0 } else { u }, if v.is_nan() { 0.0 } else { v });
                 let (i, j) = (u.floor(), v.floor());
                 ((i as i64, j as i64), (u - i, v - j))
             })
             .collect();
+        let (mut i_lo, mut i_hi, mut j_lo, mut j_hi) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
+        for &((i, j), _) in &cells {
+            (i_lo, i_hi, j_lo, j_hi) = (i_lo.min(i), i_hi.max(i + 1), j_lo.min(j), j_hi.max(j + 1));
+        }
+        let box_nodes = (i_hi - i_lo + 1) as f64 * (j_hi - j_lo + 1) as f64;
+        if box_nodes > (LATTICE_NODES_PER_QUERY * qs.len()).max(LATTICE_MIN_BOX) as f64 {
+            let chunk = LATTICE_CHUNK as i64;
+            let mut groups: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
+            for (k, &((i, j), _)) in cells.iter().enumerate() {
+                groups
+                    .entry((j.div_euclid(chunk), i.div_euclid(chunk)))
+                    .or_default()
+                    .push(k);
+            }
+            let mut out = vec![0.0; qs.len()];
+            for members in groups.values() {
+                let group: Vec<Xy> = members.iter().map(|&k| qs[k]).collect();
+                for (&k, v) in members.iter().zip(self.at_all_in_box(&group, &cells, members)) {
+                    out[k] = v;
+                }
+            }
+            return out;
+        }
+        let all: Vec<usize> = (0..qs.len()).collect();
+        self.at_all_in_box(qs, &cells, &all)
+    }
+
+    /// [`CoarseField::at_all`] for the queries `members` of `cells`, over the bounding box
+    /// of their lattice nodes (`qs`: the same queries, for their count only).
+    fn at_all_in_box(
+        &self,
+        qs: &[Xy],
+        all_cells: &[((i64, i64), (f64, f64))],
+        members: &[usize],
+    ) -> Vec<f64> {
+        debug_assert_eq!(qs.len(), members.len());
+        let cells: Vec<((i64, i64), (f64, f64))> = members.iter().map(|&k| all_cells[k]).collect();
         // Nodes and chunks as dense arrays over the queries' bounding box of nodes (a
         // tile's: one node per few dozen cells).
         let (mut i_lo, mut i_hi, mut j_lo, mut j_hi) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);

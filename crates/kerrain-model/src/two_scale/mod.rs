@@ -113,7 +113,9 @@ pub(crate) fn learn<'t>(
     }
     let blend = GapBlend::fit(&bins);
     progress.message(&format!(
-        "adaptive: coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
+        "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
+        stationary.hyper.signal_var.sqrt(),
+        stationary.hyper.noise_var.sqrt(),
         hyper.signal_var.sqrt(),
         hyper.length_scales[0],
         hyper.length_scales[1],
@@ -375,7 +377,15 @@ impl TwoScaleFit {
                 found => found,
             };
             let data_var = vertices.at_data.get(j).copied().unwrap_or(0.0);
-            let blend = self.blend.at(d, tin[i] - coarse_q[i], data_var + noise_var);
+            let exp = std::env::var("KEXP").unwrap_or_default();
+            let (noise_eff, at0) = if exp == "1" {
+                let near = self.blend.near_data_var().unwrap_or(f64::INFINITY);
+                let cap = self.blend.first_bin_var(tin[i] - coarse_q[i]).unwrap_or(f64::INFINITY);
+                (noise_var.min(near), (data_var + noise_var).min(cap))
+            } else {
+                (noise_var, data_var + noise_var)
+            };
+            let blend = self.blend.at(d, tin[i] - coarse_q[i], at0);
             weight.push(blend.coarse + blend.bent);
             let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
             if let Some(linear) = &linear_coarse {
@@ -390,8 +400,8 @@ impl TwoScaleFit {
                 spread.max(noise_var) * d / extent.max(f64::MIN_POSITIVE)
             };
             // Never below the fine GP's latent variance at the nearest point, nor zero.
-            let floor = data_var.max(MIN_LATENT_VARIANCE * noise_var.max(spread));
-            var.push((blend.var - noise_var + uncalibrated).max(floor));
+            let floor = if exp == "1" { MIN_LATENT_VARIANCE * noise_var.max(spread) } else { data_var.max(MIN_LATENT_VARIANCE * noise_var.max(spread)) };
+            var.push((blend.var - noise_eff + uncalibrated).max(floor));
             distance.push(d);
         }
         Blended {

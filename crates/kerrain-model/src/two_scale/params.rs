@@ -43,6 +43,13 @@ pub(super) const COARSE_MARGIN_BLOCKS: f64 = 4.0;
 pub(super) const LATTICE_PER_LENGTH: f64 = 8.0;
 /// Side (nodes) of the chunks the lattice is evaluated in.
 pub(super) const LATTICE_CHUNK: usize = 16;
+/// Queries whose bounding box holds more lattice nodes than this many per query (and more
+/// than `LATTICE_MIN_BOX`) are evaluated chunk by chunk: a few far queries must not size
+/// a lattice over the space between them.
+pub(super) const LATTICE_NODES_PER_QUERY: usize = 64;
+pub(super) const LATTICE_MIN_BOX: usize = 1 << 16;
+/// Lattice coordinates (in nodes) are clamped to this magnitude (2^40).
+pub(super) const LATTICE_MAX_COORDINATE: f64 = 1_099_511_627_776.0;
 /// Floor of the latent variance, as a fraction of the noise variance (or of the heights'
 /// variance when that is larger): no cell with a value is certain.
 pub(super) const MIN_LATENT_VARIANCE: f64 = 1e-6;
