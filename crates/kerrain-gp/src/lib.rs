@@ -21,7 +21,6 @@
 pub mod adapt;
 mod error;
 pub mod exp;
-pub mod lowrank;
 pub mod nonstationary;
 pub mod optimize;
 pub mod posterior;
@@ -32,7 +31,6 @@ pub mod taper;
 
 pub use adapt::{AdaptationParams, AdaptationRule, AdaptationTrace, LearningRate};
 pub use error::GpError;
-pub use lowrank::LowRankSparseFactor;
 pub use nonstationary::{KernelAveraging, KernelField, NonStationaryCov};
 pub use posterior::{Posterior, Prediction};
 pub use solver::{Covariance, DenseFactor, Factorization, LowerEntries, SolverKind};

@@ -243,11 +243,6 @@ impl SparseFactor {
         self.selected_inverse();
     }
 
-    /// Stored entries of the factor `L`.
-    pub fn nnz_factor(&self) -> usize {
-        self.values.len()
-    }
-
     fn supernodal(
         &self,
     ) -> &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize> {

@@ -5,7 +5,9 @@
 //!   and a *buffered extent* (window plus `buffer` metres: the points it learns from).
 //!   Tiles are addressed by id (row-major), independent of each other.
 //! * [`Stitcher`]: blends tile windows with weights that ramp linearly from the window edge
-//!   over `overlap` cells, normalised per cell — a partition of unity across every overlap.
+//!   over `2 * overlap` cells (the width of the band two neighbouring windows share, so each
+//!   weight is about 1/2 on the core edge), normalised per cell — a partition of unity
+//!   across every overlap.
 //!   Mean: the weighted mean. Variance: the variance of the weighted mixture,
 //!   `Σ w (var + (mean - blended)²)`, so disagreement between tiles raises the variance;
 //!   NaN where a tile had no variance (the interpolation baselines).
@@ -158,9 +160,10 @@ impl Stitcher {
         }
     }
 
-    /// The blend weight of window cell `(r, c)` (window coordinates) of a window of
-    /// `rows x cols`: ramps from the window edge over `overlap` cells, except along the
-    /// grid's own border, where no neighbour takes over.
+    /// The blend weight of window cell `(r, c)` (window coordinates) of `tile`'s window:
+    /// ramps linearly from the window edge over `2 * overlap` cells (the band it shares with
+    /// its neighbour's window), except along the grid's own border, where no neighbour
+    /// takes over.
     fn weight(&self, tile: &Tile, r: usize, c: usize) -> f64 {
         let ramp = |i: usize, n: usize, at_low_border: bool, at_high_border: bool| {
             if self.overlap == 0 {
@@ -253,11 +256,6 @@ impl Stitcher {
         self.base = end;
         out
     }
-
-    /// All rows not taken yet.
-    pub fn finish(mut self) -> Vec<Option<(f64, f64)>> {
-        self.take_rows(self.grid.rows)
-    }
 }
 
 #[cfg(test)]
@@ -303,7 +301,7 @@ mod tests {
             s.add(t, &vec![2.5; n], &vec![0.25; n]);
         }
         assert_eq!(s.disagreement(), 0.0);
-        for v in s.finish() {
+        for v in s.take_rows(grid.rows) {
             let (m, var) = v.unwrap();
             assert!((m - 2.5).abs() < 1e-12 && (var - 0.25).abs() < 1e-12);
         }
@@ -315,11 +313,11 @@ mod tests {
             s.add(t, &vec![k as f32; n], &vec![0.0; n]);
         }
         assert_eq!(s.disagreement(), 1.0);
-        let out = s.finish();
+        let out = s.take_rows(tiling.grid.rows);
         assert!(out.iter().any(|v| v.unwrap().1 > 0.0));
     }
 
-    /// Rows taken as soon as no later tile reaches them equal the rows of one finish.
+    /// Rows taken as soon as no later tile reaches them equal the rows taken all at once.
     #[test]
     fn rows_taken_band_by_band_equal_the_whole() {
         let grid = RasterGrid::covering([0.0, 0.0, 11.0, 10.0], 1.0);
@@ -334,7 +332,7 @@ mod tests {
             let (m, v) = value(t);
             whole.add(t, &m, &v);
         }
-        let whole = whole.finish();
+        let whole = whole.take_rows(grid.rows);
         let mut banded = Stitcher::new(grid, 1);
         let mut rows = Vec::new();
         let per_row = grid.cols.div_ceil(3);
