@@ -14,8 +14,7 @@ out=docs/results/lone-star-sparse.md
   echo
   echo "Made by \`scripts/lone-star-sparse.sh\`: \`kerrain predict --train $split/train.xyz --at $split/test.xyz --method M\`"
   echo "(default: sparse solver, taper R = 3 sigma_max, local-conditioning variances), timed by GNU time."
-  echo "MSE at all 15,701 test points. These are the paper's methods with its defaults on real lidar; the"
-  echo "accuracy work is issue 4."
+  echo "MSE at all 15,701 test points. These are the paper's methods with its defaults on real lidar."
   echo
   echo "| method | wall (s) | peak RSS (MB) | test MSE (m²) | taper radius (m) | nnz/row |"
   echo "|---|---|---|---|---|---|"

@@ -43,7 +43,7 @@ done
   python3 scripts/real-summary.py docs/results "${splits[@]%%|*}"
   echo
   echo "Ratio = the default model's MSE / the best of TIN, IDW and the stationary GP on that split"
-  echo "(issue 4's target: geometric mean <= 1.0, no split above 1.2). Jacksboro is the hard one: an"
+  echo "(the target: geometric mean <= 1.0, no split above 1.2). Jacksboro is the hard one: an"
   echo "SRTM DEM (75 m cells, ridges), where the coarse trend's 6-spacing (450 m) block medians flatten"
   echo "the relief, and the best coarse weight differs widely between groups of artificial gaps (from"
   echo "-0.37 to 3.2 in one distance bin): the pooled least-squares weight gave 1.40 here, the median"

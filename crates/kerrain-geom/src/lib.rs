@@ -3,9 +3,14 @@
 //! * [`Sym2`]: a symmetric 2x2 matrix — the per-point kernel matrices Sigma_i of the
 //!   non-stationary GP and the elevation structure tensors — with closed-form eigen
 //!   decomposition that never produces NaN on degenerate input.
-//! * [`GridIndex`]: a uniform-grid spatial hash for radius and nearest-neighbour queries
-//!   (measured faster than k-d trees for this workload, DESIGN-NOTES §3).
-//! * [`median_spacing`]: the typical point spacing, from which scale-free defaults derive.
+//! * [`GridIndex`]: a uniform-grid spatial hash for radius and nearest-neighbour queries.
+//!   Terrain points are spread fairly evenly and the queries' radii are a few point
+//!   spacings, so a query visits a handful of cells and there is no tree to walk.
+//! * [`median_spacing`]: the typical point spacing, from which scale-free defaults derive;
+//!   [`bounds`]: the bounding box of a point set.
+//! * [`RasterGrid`]: the output raster's north-up, pixel-is-area grid.
+//! * [`MlsReducer`]: the multi-level surface reduction (per cell, the lowest point of the
+//!   lowest level), fed in chunks.
 //!
 //! This crate does no I/O and allocates only in constructors.
 //!

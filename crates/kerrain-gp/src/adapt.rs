@@ -1,8 +1,9 @@
 //! Local kernel adaptation: the paper's Section III-C and Algorithm 1.
 //!
 //! 1. Gradients `∇y` at every training point from a least-squares plane through the raw
-//!    samples within `gradient_radius` (a wide window, ~2.5 spacings, beat a 4-neighbour
-//!    one: DESIGN-NOTES §1.4). They are computed once.
+//!    samples within `gradient_radius` (a wide window, about 2.5 spacings, so that the
+//!    plane averages out the measurement noise that a fit to the 4 nearest neighbours
+//!    would follow). They are computed once.
 //! 2. `EST(x_i)`: the average of `∇y ∇yᵀ` over neighbours weighted by the current kernel
 //!    `Σ_i` (eq. 6).
 //! 3. A rule maps the tensor to a target kernel `Σ_i*` (Direct Inverse, Bounded Linear,
@@ -85,9 +86,9 @@ pub struct AdaptationParams {
     pub max_std: f64,
     /// Start from the stationary kernel with its axes clamped to `[sigma_min, sigma_max]`
     /// (bounded rules), not from the stationary kernel itself. The paper starts from the
-    /// latter; a learned length-scale far beyond `sigma_max` (20 m against 0.7 m on the
-    /// campus) is cut by the taper anyway, and while it shrinks over the iterations every
-    /// structure tensor averages over metres of neighbours.
+    /// latter; a learned length-scale far beyond `sigma_max` (tens of metres against a
+    /// `sigma_max` under one) is cut by the taper anyway, and while it shrinks over the
+    /// iterations every structure tensor averages over metres of neighbours.
     pub bounded_start: bool,
 }
 
@@ -261,9 +262,9 @@ pub fn structure_tensor(
         let d = [index.points()[j][0] - p[0], index.points()[j][1] - p[1]];
         let q = inv.quad(d);
         // The radius cuts at 3 standard deviations along the kernel's long axis; cut at 3
-        // in every direction too (weights below e^-4.5). A long thin kernel — a learned
-        // length-scale of 20 m by 8 cm on the campus — otherwise sums thousands of
-        // negligible weights, and this loop was 72 % of a campus run (perf).
+        // in every direction too (weights below e^-4.5). A long thin kernel (a length-scale
+        // of metres by centimetres) otherwise sums thousands of negligible weights, and
+        // this loop dominates the run time.
         if q > 9.0 {
             return;
         }

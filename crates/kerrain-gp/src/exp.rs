@@ -1,10 +1,9 @@
 //! `e^x` inlined for the kernels' inner loops.
 //!
-//! Every covariance entry, structure-tensor weight and cross-covariance is one `exp`;
-//! through libm's out-of-line call they were a third of a campus run (perf, scale 0.1:
-//! `__ieee754_exp_fma` 21 %, its `exp` wrapper 16 %). This one inlines into the loops:
-//! `x = k ln 2 + r` with `|r| <= ln 2 / 2`, a degree-13 Taylor polynomial for `e^r`
-//! (truncation below 1e-17 relative) and `2^k` from the exponent bits.
+//! Every covariance entry, structure-tensor weight and cross-covariance is one `exp`, so
+//! libm's out-of-line call would be a large share of a run. This one inlines into the
+//! loops: `x = (k + j / 256) ln 2 + r` with `|r| <= ln 2 / 512`, a degree-5 Taylor
+//! polynomial for `e^r`, a table entry for `2^(j / 256)` and `2^k` from the exponent bits.
 
 use std::sync::LazyLock;
 
@@ -26,8 +25,7 @@ static TWO_POW: LazyLock<[f64; N]> =
 /// kernel values that small are below any noise variance. `e^r` on `|r| <= ln 2 / 512`
 /// by its degree-5 Taylor polynomial (truncation below 1e-20 relative), times a table
 /// entry and `2^k` from the exponent bits: about half the multiply-adds of a
-/// polynomial over the whole octave (degree 13), which this replaced (campus: `exp`
-/// was a sixth of a run, perf).
+/// polynomial over the whole octave (which needs degree 13 for the same accuracy).
 #[inline]
 pub fn exp(x: f64) -> f64 {
     if x.is_nan() {

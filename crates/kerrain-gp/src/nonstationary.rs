@@ -3,7 +3,7 @@
 //! `k(x_i, x_j) = sf² |S_i|^¼ |S_j|^¼ |S|^-½ exp(-½ dᵀ S⁻¹ d)`, `S = (S_i + S_j)/2`,
 //! `d = x_i - x_j`. The paper prints no ½ in the exponent; with it, equal kernels
 //! `S_i = S_j = diag(l1², l2²)` give the stationary SE exactly, so `S_i` is a covariance
-//! in m² and sigma_min / sigma_max are standard deviations in metres (DESIGN-NOTES §1.3).
+//! in m² and sigma_min / sigma_max are standard deviations in metres.
 
 use kerrain_geom::{GridIndex, Sym2, Xy};
 
@@ -103,8 +103,9 @@ impl Covariance for NonStationaryCov<'_> {
 /// Kernels at prediction points: a query on a training location takes that point's own
 /// kernel (the average of all points at that location); elsewhere a Gaussian-weighted
 /// average (isotropic, std `std`) of the kernels within `3 std`, or the nearest
-/// training point's kernel when none is that close. Narrow averaging keeps the thin
-/// kernels along edges thin (DESIGN-NOTES §1.7).
+/// training point's kernel when none is that close. The averaging is narrow so that the
+/// thin kernels along edges stay thin: a wide average would mix in the round kernels of
+/// the flat ground on either side.
 pub struct KernelAveraging<'a> {
     index: &'a GridIndex,
     field: &'a KernelField,

@@ -166,8 +166,7 @@ pub enum TrainCovariance<'a> {
     /// `k(i, j)` (without noise) evaluated pair by pair, and the noise variance.
     Kernel(&'a dyn Fn(usize, usize) -> f64, f64),
     /// The entries of the matrix a sparse factor was computed from: the same values,
-    /// without evaluating the kernel again (on the campus the neighbourhoods' kernel
-    /// evaluations were a tenth of a run, perf).
+    /// without evaluating the kernel again for every neighbourhood.
     Assembled(LowerEntries<'a>),
 }
 
@@ -223,7 +222,7 @@ impl CompactPredictor<'_> {
         // slot[j] = 1 + position of training point j in the current neighbourhood, or 0.
         let mut slot = vec![0u32; self.index.len()];
         // Buffers reused by every block: the neighbourhood's matrix and the block's
-        // cross-covariances (allocating and zeroing them per block was a tenth of this).
+        // cross-covariances, allocated once rather than per block.
         let mut knn_buf = Vec::new();
         let mut kc_buf = Vec::new();
         let mut scratch = LocalCholesky::default();

@@ -41,8 +41,8 @@ pub struct FactorTimings {
 /// Which pairs of points a compactly supported covariance couples (the lower triangle,
 /// column by column, rows sorted) and the symbolic Cholesky of that pattern: AMD
 /// ordering and supernodes. It depends only on the points and the support radius, so
-/// the adaptation iterations — same points, same taper, new kernels — share one (the AMD
-/// ordering alone was 8 % of a campus run, perf).
+/// the adaptation iterations — same points, same taper, new kernels — share one rather
+/// than recomputing the AMD ordering, a sizeable part of each factorisation.
 pub struct SparsePattern {
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
@@ -82,8 +82,8 @@ impl SparsePattern {
         let symbolic =
             factorize_symbolic_cholesky(structure, Side::Lower, SymmetricOrdering::Amd, params)
                 .map_err(|e| GpError::Learning(format!("symbolic factorisation failed: {e:?}")))?;
-        // faer keeps some patterns simplicial whatever the threshold (seen on a tile of a
-        // few isolated points); the selected inversion needs supernodes.
+        // faer keeps some patterns simplicial whatever the threshold (a few isolated
+        // points, for one); the selected inversion needs supernodes.
         if matches!(symbolic.raw(), SymbolicCholeskyRaw::Simplicial(_)) {
             return Err(GpError::NotSupernodal);
         }
@@ -290,8 +290,8 @@ impl SparseFactor {
                 owner[begin[s]..end[s]].fill(s);
             }
             let mut z = vec![0.0; self.values.len()];
-            // Buffers reused by every supernode (most are a few columns wide, where
-            // allocating was a good part of the work).
+            // Buffers reused by every supernode: most are a few columns wide, and allocating
+            // per supernode would cost as much as the arithmetic.
             let (mut lss_inv_buf, mut w_buf, mut zpp_buf) = (Vec::new(), Vec::new(), Vec::new());
             let mut rows: Vec<usize> = Vec::new();
             for s in (0..ns).rev() {
@@ -355,7 +355,7 @@ impl SparseFactor {
                         let zcol = &zt[(pattern[b] - tstart) * tnrows..][..tnrows];
                         // Column b's rows b.. and, mirrored, row b's columns b..: one plain
                         // product on the whole Z_PP is faster than two triangular ones
-                        // (docs/results/performance.md, session 8).
+                        // (docs/results/performance.md).
                         for (a, &r) in (b..np).zip(&rows[b - b0..]) {
                             let v = zcol[r];
                             zpp_buf[b * np + a] = v;

@@ -227,8 +227,8 @@ pub struct StationaryFit {
 }
 
 /// Starting points from the data: a mid-range isotropic start, a short and a long one,
-/// and the two anisotropic ones (short-x/long-y, long-x/short-y) — the LML has several
-/// optima (DESIGN-NOTES §1.1).
+/// and the two anisotropic ones (short-x/long-y, long-x/short-y): the LML has several
+/// local optima, and one start would find whichever is nearest.
 pub fn default_starts(xy: &[Xy], y: &[f64], spacing: f64) -> Vec<SeHyper> {
     let (lo, hi) = kerrain_geom::bounds(xy);
     let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(spacing);

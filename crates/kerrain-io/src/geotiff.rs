@@ -159,8 +159,8 @@ impl GeoTiffWriter {
             raw.clear();
             // The directory encoder writes the file in native byte order.
             raw.extend(tile.iter().flat_map(|v| v.to_ne_bytes()));
-            // Level 1: on the campus (scale 1) level 6 made the stitch stage 1.55 s instead of
-            // 0.42 s for files 3 % smaller (17.5 vs 18.0 MB).
+            // Level 1 (fast): the default level 6 makes writing several times slower for
+            // files only a few percent smaller (docs/results/performance.md).
             let mut z = ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
             let packed = z.write_all(&raw).and_then(|_| z.finish());
             let packed = packed.map_err(|e| IoError::os(&self.spill_path, e))?;

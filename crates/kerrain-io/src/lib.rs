@@ -1,7 +1,9 @@
 //! Readers and writers.
 //!
-//! * [`xyz`]: whitespace-separated text points (`x y z`, extra columns ignored, `#`
-//!   comment lines) and query lists (`x y`).
+//! * [`points`]: one chunked reader interface over every point format, chosen by the
+//!   file's extension: [`xyz`] (text: XYZ, CSV; also query lists `x y`), [`las`] (LAS and
+//!   LAZ) and [`mcap`] (ROS 2 PointCloud2 messages, with their TF frames).
+//! * [`geotiff`]: the tiled Float32 GeoTIFF writer for the elevation and variance rasters.
 //! * [`write_atomic`]: every output is written to a temporary name beside the target and
 //!   renamed into place, so an interrupted run never leaves a file that looks complete.
 

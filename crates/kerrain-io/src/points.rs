@@ -28,7 +28,7 @@ impl PointChunk {
 
 /// A source of point chunks.
 pub trait PointReader {
-    /// `"xyz"`, `"las"` or `"laz"`.
+    /// `"xyz"`, `"las"`, `"laz"` or `"mcap"`.
     fn format(&self) -> &'static str;
     /// The next at most `max` points; `None` at the end.
     fn next_chunk(&mut self, max: usize) -> Result<Option<PointChunk>, IoError>;
