@@ -155,6 +155,15 @@ fn bad_job_files_are_one_line_errors_naming_the_key_and_line() {
             format!("[input]\npath = \"{DATA}\"\n[output]\ndir = \"{}/sub\"\nresolution = 0.1\ncrs = \"EPSG:32612\"\n", s(&blocker)),
             vec!["a-file/sub", "cannot create the output directory"],
         ),
+        // Keys in an inline table or given as dotted keys: the parser's spans name the line.
+        (
+            format!("output = {{ dir = \"out\", resolution = -1.0, crs = \"EPSG:32612\" }}\n[input]\npath = \"{DATA}\"\n"),
+            vec!["job.toml:1", "output.resolution", "must be positive"],
+        ),
+        (
+            format!("# tiling.buffer = 1.0\n\ntiling.buffer = 0.01\n[input]\npath = \"{DATA}\"\n[output]\ndir = \"out\"\nresolution = 0.1\ncrs = \"EPSG:32612\"\n"),
+            vec!["job.toml:3", "tiling.buffer", "below the support radius"],
+        ),
     ];
     for (text, needles) in cases {
         let job = d.write("job.toml", &text);

@@ -13,16 +13,20 @@ pub fn load(path: Option<&Path>) -> Result<ModelConfig> {
     };
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read config", path.display()))?;
-    let cfg: ModelConfig = toml::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {}",
-            path.display(),
-            e.to_string().replace('\n', " ").trim()
-        )
-    })?;
+    let cfg: ModelConfig = toml::from_str(&text).map_err(|e| toml_error(path, &e))?;
     cfg.validate()
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(cfg)
+}
+
+/// A TOML parse error as one line: the file, then the parser's message (which names the
+/// line, column and key) with its line breaks folded.
+pub fn toml_error(path: &Path, e: &toml::de::Error) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: {}",
+        path.display(),
+        e.to_string().replace('\n', " ").trim()
+    )
 }
 
 /// [`load`], then `--solver` (if given) overrides `solver.kind`.

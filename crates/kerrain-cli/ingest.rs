@@ -102,9 +102,10 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
     };
     let mut reader = points::open_with(file, &o.mcap)?;
     // Cells align to multiples of the cell size: at the header's minimum snapped down to
-    // the grid where the file declares bounds (as the shared data's scripts do), else at
-    // (0, 0). The 1e-6 keeps a minimum on a grid line (515368.6 / 0.1 = 5153685.99999...)
-    // on that line.
+    // the grid where the file declares bounds (a point's cell then comes from a small
+    // offset, rounded as by a reduction measured from the data's corner), else at (0, 0).
+    // The 1e-6 keeps a minimum on a grid line (515368.6 / 0.1 = 5153685.99999...) on that
+    // line.
     let snap = |v: f64| (v / o.cell + 1e-6).floor() * o.cell;
     let origin = reader
         .declared_bounds()
@@ -125,13 +126,15 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
 
 pub fn reduce(a: &ReduceArgs) -> Result<()> {
     let start = Instant::now();
-    if let Some(v) = &a.fixed_transform {
-        anyhow::ensure!(
-            v.len() == 7,
-            "--fixed-transform: need tx,ty,tz,qx,qy,qz,qw (7 numbers), got {}",
-            v.len()
-        );
-    }
+    let fixed = match &a.fixed_transform {
+        None => None,
+        Some(v) => Some(Rigid::from_pose(v.as_slice().try_into().map_err(|_| {
+            anyhow::anyhow!(
+                "--fixed-transform: need tx,ty,tz,qx,qy,qz,qw (7 numbers), got {}",
+                v.len()
+            )
+        })?)),
+    };
     let crop = match &a.crop {
         None => None,
         Some(c) => {
@@ -149,10 +152,7 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
         mcap: McapOptions {
             topics: a.topics.clone(),
             target_frame: a.frame.clone(),
-            fixed: a
-                .fixed_transform
-                .as_ref()
-                .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
+            fixed,
         },
         cell: a.cell,
         level_gap: a.level_gap,

@@ -136,18 +136,22 @@ impl Default for TilingSection {
     }
 }
 
-/// The 1-based line of `key` in `[section]` of the job text, for error messages.
-fn line_of(text: &str, section: &str, key: &str) -> usize {
-    let mut in_section = false;
-    for (i, line) in text.lines().enumerate() {
-        let t = line.trim();
-        if t.starts_with('[') {
-            in_section = t.trim_matches(|c| c == '[' || c == ']').trim() == section;
-        } else if in_section && t.split('=').next().map(str::trim) == Some(key) {
-            return i + 1;
-        }
+/// The 1-based line of the value of `section.key` in the job text, from the TOML parser's
+/// spans (so a key given in an inline table or as a dotted key is found too), for error
+/// messages; `None` when the text does not set it.
+fn line_of(text: &str, section: &str, key: &str) -> Option<usize> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let value = doc.get_ref().get(section)?.get_ref().get(key)?;
+    Some(text[..value.span().start].matches('\n').count() + 1)
+}
+
+/// `path:line: section.key: message`, or `path: section.key: message` when the job text
+/// does not set the key.
+fn key_error(path: &Path, text: &str, section: &str, key: &str, msg: &str) -> anyhow::Error {
+    match line_of(text, section, key) {
+        Some(line) => anyhow::anyhow!("{}:{line}: {section}.{key}: {msg}", path.display()),
+        None => anyhow::anyhow!("{}: {section}.{key}: {msg}", path.display()),
     }
-    0
 }
 
 /// A job with everything resolved: paths, model, grid inputs.
@@ -166,21 +170,9 @@ struct Loaded {
 fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read job file", path.display()))?;
-    let job: Job = toml::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {}",
-            path.display(),
-            e.to_string().replace('\n', " ").trim()
-        )
-    })?;
+    let job: Job = toml::from_str(&text).map_err(|e| crate::config::toml_error(path, &e))?;
     let here = path.parent().unwrap_or(Path::new("."));
-    let err = |section: &str, key: &str, msg: String| {
-        anyhow::anyhow!(
-            "{}:{}: {section}.{key}: {msg}",
-            path.display(),
-            line_of(&text, section, key)
-        )
-    };
+    let err = |section: &str, key: &str, msg: String| key_error(path, &text, section, key, &msg);
     let o = &job.output;
     if !(o.resolution > 0.0 && o.resolution.is_finite()) {
         return Err(err(
@@ -333,10 +325,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         mcap: McapOptions {
             topics: j.input.topics.clone(),
             target_frame: j.input.frame.clone(),
-            fixed: j
-                .input
-                .transform
-                .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
+            fixed: j.input.transform.map(Rigid::from_pose),
         },
         cell: j.mls.cell,
         level_gap: j.mls.level_gap,
@@ -370,11 +359,12 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         .taper_radius(loaded.method, sigma_max)
         .unwrap_or(kerrain_model::SolverConfig::TAPER_FACTOR * sigma_max);
     let buffer = match j.tiling.buffer {
-        Some(b) if b < support => bail!(
-            "{}:{}: tiling.buffer: {b} m is below the support radius {support:.3} m (the model's taper radius)",
-            path.display(),
-            line_of(&loaded.text, "tiling", "buffer")
-        ),
+        Some(b) if b < support => {
+            let msg = format!(
+                "{b} m is below the support radius {support:.3} m (the model's taper radius)"
+            );
+            return Err(key_error(path, &loaded.text, "tiling", "buffer", &msg));
+        }
         Some(b) => b,
         None => support,
     };
@@ -810,12 +800,7 @@ impl TestScore {
     fn new(path: PathBuf, pts: &[[f64; 3]], g: &RasterGrid) -> Self {
         let mut cells: Vec<(usize, usize, f64)> = pts
             .iter()
-            .filter_map(|q| {
-                let col = ((q[0] - g.left) / g.resolution).floor();
-                let row = ((g.top - q[1]) / g.resolution).floor();
-                let inside = col >= 0.0 && row >= 0.0 && col < g.cols as f64 && row < g.rows as f64;
-                inside.then_some((row as usize, col as usize, q[2]))
-            })
+            .filter_map(|q| g.cell_of([q[0], q[1]]).map(|(row, col)| (row, col, q[2])))
             .collect();
         // Stable: points of one row keep their file order, so the sum is reproducible.
         cells.sort_by_key(|c| c.0);

@@ -58,6 +58,15 @@ impl RasterGrid {
         ]
     }
 
+    /// `(row, col)` of the cell holding `p`, or `None` outside the grid. A point on a
+    /// boundary between cells belongs to the cell to its east and south.
+    pub fn cell_of(&self, p: [f64; 2]) -> Option<(usize, usize)> {
+        let col = ((p[0] - self.left) / self.resolution).floor();
+        let row = ((self.top - p[1]) / self.resolution).floor();
+        let inside = col >= 0.0 && row >= 0.0 && col < self.cols as f64 && row < self.rows as f64;
+        inside.then_some((row as usize, col as usize))
+    }
+
     /// `[xmin, ymin, xmax, ymax]` of the whole grid.
     pub fn extent(&self) -> [f64; 4] {
         [
@@ -97,5 +106,11 @@ mod tests {
         );
         let w = g.window(1, 2, 2, 4);
         assert_eq!(w.centre(0, 0), g.centre(1, 2));
+        assert_eq!(g.cell_of(g.centre(1, 3)), Some((1, 3)));
+        assert_eq!(g.cell_of([10.0, 21.0]), Some((0, 0)));
+        assert_eq!(g.cell_of([10.5, 20.5]), Some((1, 1)));
+        assert_eq!(g.cell_of([12.0, 20.5]), None);
+        assert_eq!(g.cell_of([9.99, 20.5]), None);
+        assert_eq!(g.cell_of([10.5, 20.0]), None);
     }
 }

@@ -42,6 +42,12 @@ impl Rigid {
         t: [0.0; 3],
     };
 
+    /// From a pose `[tx, ty, tz, qx, qy, qz, qw]`, as job files and the command line give
+    /// a fixed transform: [`Rigid::from_quaternion`] of its first three and last four.
+    pub fn from_pose(p: [f64; 7]) -> Self {
+        Self::from_quaternion([p[0], p[1], p[2]], [p[3], p[4], p[5], p[6]])
+    }
+
     /// From a translation and a unit quaternion `(x, y, z, w)` (normalised here).
     pub fn from_quaternion(t: [f64; 3], q: [f64; 4]) -> Self {
         let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
