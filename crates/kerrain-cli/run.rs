@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use kerrain_geom::{median_spacing, GridIndex, RasterGrid};
+use kerrain_geom::{GridIndex, RasterGrid};
 use kerrain_io::geotiff::{self, Epsg};
 use kerrain_io::mcap::{McapOptions, Rigid};
 use kerrain_model::{predict, AdaptationConfig, GlobalFit, Method, ModelConfig, TrainingSet};
@@ -314,7 +314,9 @@ struct Plan {
     ingest_s: f64,
 }
 
-fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
+/// The job's plan, and its points as the training set the global stage learns from (whose
+/// spacing also sets the support radius here).
+fn plan(path: &Path, out: Option<&Path>) -> Result<(Plan, TrainingSet)> {
     let loaded = load(path, out)?;
     let start = Instant::now();
     let j = &loaded.job;
@@ -346,9 +348,9 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
     });
     let grid = RasterGrid::covering(extent, res);
+    let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
     // The support radius: the taper radius of the kernels the model may use.
-    let xy: Vec<[f64; 2]> = points.iter().map(|p| [p[0], p[1]]).collect();
-    let spacing = median_spacing(&xy).unwrap_or(res);
+    let spacing = whole.spacing();
     let sigma_max = loaded
         .model
         .adaptation
@@ -385,7 +387,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         env!("CARGO_PKG_VERSION")
     );
     let fingerprint = fingerprint(&[&point_bytes, settings.as_bytes()]);
-    Ok(Plan {
+    let planned = Plan {
         loaded,
         points,
         counts,
@@ -395,7 +397,8 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         support,
         fingerprint,
         ingest_s,
-    })
+    };
+    Ok((planned, whole))
 }
 
 /// Tile progress: an indicatif bar (tiles, points, ETA) when stderr is a terminal, one
@@ -466,9 +469,8 @@ fn checkpoint_path(dir: &Path, id: usize) -> PathBuf {
 /// predicts with the same model and tiles differ only by conditioning on their own points.
 /// Its independent parts run on the job's pool (`pool`), with the same result for any
 /// thread count.
-fn learn_global(p: &Plan, pool: &rayon::ThreadPool) -> Result<GlobalFit> {
+fn learn_global(p: &Plan, whole: TrainingSet, pool: &rayon::ThreadPool) -> Result<GlobalFit> {
     let input = p.loaded.input.display();
-    let whole = TrainingSet::new(&p.points).with_context(|| input.to_string())?;
     let par = kerrain_model::Par::rayon(pool.current_num_threads());
     pool.install(|| {
         GlobalFit::learn(
@@ -540,7 +542,7 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
 
 pub fn run(a: &RunArgs) -> Result<()> {
     let total = Instant::now();
-    let p = plan(&a.job, a.out.as_deref())?;
+    let (p, whole) = plan(&a.job, a.out.as_deref())?;
     let out_dir = &p.loaded.out_dir;
     std::fs::create_dir_all(out_dir.join("tiles"))
         .with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
@@ -571,7 +573,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let reused = done.iter().filter(|d| **d).count();
     let learn_start = Instant::now();
     let global = if reused < n {
-        Some(learn_global(&p, &pool)?)
+        Some(learn_global(&p, whole, &pool)?)
     } else {
         None
     };
@@ -865,7 +867,7 @@ fn write_previews(
 }
 
 pub fn status(a: &StatusArgs) -> Result<()> {
-    let p = plan(&a.job, a.out.as_deref())?;
+    let (p, _) = plan(&a.job, a.out.as_deref())?;
     let done = p
         .tiling
         .tiles
