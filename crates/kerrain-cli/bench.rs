@@ -1,7 +1,7 @@
 use std::io::Write;
 
 use anyhow::{bail, Result};
-use kerrain_eval::bench::{self, BenchOptions};
+use kerrain_bench::BenchOptions;
 use kerrain_io::write_atomic;
 
 use crate::cli::BenchArgs;
@@ -20,8 +20,8 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         ..Default::default()
     };
     let command = crate::command_line();
-    let rows = bench::run(&opts, &|msg| eprintln!("bench: {msg}"))?;
-    let md = bench::markdown(&rows, &opts, &command);
+    let rows = kerrain_bench::run(&opts, &|msg| eprintln!("bench: {msg}"))?;
+    let md = kerrain_bench::markdown(&rows, &opts, &command);
     print!("{md}");
     if let Some(out) = &a.out {
         write_atomic(out, |w| w.write_all(md.as_bytes()))?;
