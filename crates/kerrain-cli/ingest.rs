@@ -1,6 +1,5 @@
 //! `kerrain info` and `kerrain reduce`: the readers and the multi-level surface filter.
 
-use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
@@ -159,18 +158,12 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
         chunk: a.chunk,
     };
     let (out, IngestCounts { read, kept, cells }) = ingest(&a.file, &options)?;
-    kerrain_io::write_atomic(&a.out, |w| {
-        writeln!(
-            w,
-            "# {}: {read} points read, {kept} after class selection and crop, {cells} cells of {} m",
-            crate::command_line(),
-            a.cell
-        )?;
-        for p in &out {
-            writeln!(w, "{:.3} {:.3} {:.3}", p[0], p[1], p[2])?;
-        }
-        Ok(())
-    })?;
+    let header = format!(
+        "# {}: {read} points read, {kept} after class selection and crop, {cells} cells of {} m",
+        crate::command_line(),
+        a.cell
+    );
+    kerrain_io::xyz::write_points(&a.out, &header, &out, Some(3))?;
     let secs = start.elapsed().as_secs_f64();
     eprintln!(
         "kerrain: reduce: {read} points read, {kept} kept, {cells} cells, {:.2} s ({:.0} points/s)",

@@ -2,6 +2,7 @@ use std::io::Write;
 
 use anyhow::{bail, Result};
 use kerrain_io::write_atomic;
+use kerrain_io::xyz::write_points;
 use kerrain_synth::paper;
 
 use crate::cli::SynthArgs;
@@ -20,23 +21,18 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         "# kerrain synth paper --noise {} --removed {} --seed {}\n",
         noise, a.removed, a.seed
     );
-    write_atomic(&a.out.join("train.xyz"), |w| {
-        writeln!(w, "{header}# columns: x y z (noisy)")?;
-        for p in &s.train {
-            writeln!(w, "{} {} {}", p[0], p[1], p[2])?;
-        }
-        Ok(())
-    })?;
-    write_atomic(&a.out.join("grid.xyz"), |w| {
-        writeln!(
-            w,
-            "{header}# columns: x y z (noise-free truth), all 441 cells"
-        )?;
-        for p in paper::grid() {
-            writeln!(w, "{} {} {}", p[0], p[1], p[2])?;
-        }
-        Ok(())
-    })?;
+    write_points(
+        &a.out.join("train.xyz"),
+        &format!("{header}# columns: x y z (noisy)"),
+        &s.train,
+        None,
+    )?;
+    write_points(
+        &a.out.join("grid.xyz"),
+        &format!("{header}# columns: x y z (noise-free truth), all 441 cells"),
+        &paper::grid(),
+        None,
+    )?;
     write_atomic(&a.out.join("removed.txt"), |w| {
         writeln!(
             w,
@@ -53,20 +49,14 @@ pub fn run(a: &SynthArgs) -> Result<()> {
 fn surface(a: &SynthArgs) -> Result<()> {
     let pts = kerrain_synth::surface::jittered(a.points, a.density, a.noise.unwrap_or(0.3), a.seed);
     std::fs::create_dir_all(&a.out)?;
-    write_atomic(&a.out.join("train.xyz"), |w| {
-        writeln!(
-            w,
-            "# kerrain synth surface --points {} --density {} --noise {} --seed {}",
-            a.points,
-            a.density,
-            a.noise.unwrap_or(0.3),
-            a.seed
-        )?;
-        for p in &pts {
-            writeln!(w, "{} {} {}", p[0], p[1], p[2])?;
-        }
-        Ok(())
-    })?;
+    let header = format!(
+        "# kerrain synth surface --points {} --density {} --noise {} --seed {}",
+        a.points,
+        a.density,
+        a.noise.unwrap_or(0.3),
+        a.seed
+    );
+    write_points(&a.out.join("train.xyz"), &header, &pts, None)?;
     Ok(())
 }
 
@@ -75,20 +65,14 @@ fn campus(a: &SynthArgs) -> Result<()> {
     let scene = kerrain_synth::campus::Campus::new(a.scale, a.seed);
     let pts = scene.scan(noise, a.seed);
     std::fs::create_dir_all(&a.out)?;
-    write_atomic(&a.out.join("points.xyz"), |w| {
-        writeln!(
-            w,
-            "# {}: {} points over {:.0} x {:.0} m (local metres; EPSG:32632 by convention)",
-            crate::command_line(),
-            pts.len(),
-            scene.width,
-            scene.depth
-        )?;
-        for p in &pts {
-            writeln!(w, "{:.3} {:.3} {:.3}", p[0], p[1], p[2])?;
-        }
-        Ok(())
-    })?;
+    let header = format!(
+        "# {}: {} points over {:.0} x {:.0} m (local metres; EPSG:32632 by convention)",
+        crate::command_line(),
+        pts.len(),
+        scene.width,
+        scene.depth
+    );
+    write_points(&a.out.join("points.xyz"), &header, &pts, Some(3))?;
     let grid = kerrain_geom::RasterGrid::covering([0.0, 0.0, scene.width, scene.depth], 0.1);
     let nodata = -9999.0f32;
     let truth: Vec<f32> = (0..grid.rows)

@@ -3,7 +3,7 @@
 //! beyond the ones needed ignored. A first line with no number in it is a header; when it
 //! names `x`, `y` and `z` columns, those are read.
 
-use std::io::BufRead;
+use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
 use crate::points::{PointChunk, PointReader};
@@ -160,6 +160,27 @@ fn parse_rows<const N: usize>(path: &Path) -> Result<Vec<[f64; N]>, IoError> {
 /// Reads `x y z` points from any format [`crate::points::open`] knows.
 pub fn read_points(path: &Path) -> Result<Vec<[f64; 3]>, IoError> {
     crate::points::read_all(path)
+}
+
+/// Writes `header` (lines starting with `#`), then one `x y z` line per point, through
+/// [`crate::write_atomic`]: with `decimals`, every coordinate with that many decimals, else
+/// in the shortest form that reads back exactly.
+pub fn write_points(
+    path: &Path,
+    header: &str,
+    points: &[[f64; 3]],
+    decimals: Option<usize>,
+) -> Result<(), IoError> {
+    crate::write_atomic(path, |w| {
+        writeln!(w, "{header}")?;
+        for p in points {
+            match decimals {
+                Some(d) => writeln!(w, "{:.d$} {:.d$} {:.d$}", p[0], p[1], p[2])?,
+                None => writeln!(w, "{} {} {}", p[0], p[1], p[2])?,
+            }
+        }
+        Ok(())
+    })
 }
 
 /// Reads `x y` query locations.
