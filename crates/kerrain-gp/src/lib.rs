@@ -11,7 +11,11 @@
 //! * [`adapt`]: the elevation structure tensor, the three adaptation rules and the
 //!   learning-rate loop of the paper's Algorithm 1.
 //! * [`solver`]: the boundary between "what the covariance is" ([`Covariance`]) and
-//!   "how it is factorised" ([`Factorization`]); [`posterior`] predicts through it.
+//!   "how it is factorised" ([`Factorization`]): [`DenseFactor`] (the exact reference) or
+//!   [`SparseFactor`] ([`sparse`]: supernodal Cholesky and selected inversion of a
+//!   compactly supported covariance, [`taper`]: the Wendland taper that makes one).
+//!   [`posterior`] predicts through it.
+//! * [`exp`]: `e^x` inlined into the kernels' inner loops.
 //!
 //! Conventions: coordinates are metres relative to a local origin (the caller subtracts
 //! it); targets are centred by the caller; a kernel matrix `Sigma` is a covariance in m²,

@@ -1,5 +1,6 @@
 //! Pictures: an RGB [`Canvas`], colour-mapped panels of gridded values, kernel ellipses,
-//! and PNG encoding to bytes (writing the file is the caller's business).
+//! hillshaded elevation, and PNG encoding to bytes (writing the file is the caller's
+//! business).
 
 use kerrain_geom::Sym2;
 
