@@ -22,7 +22,7 @@ pub enum Command {
     Synth(SynthArgs),
     /// Score methods on a train/test split (MSE, MAE, max error, coverage, NLPD, time).
     Eval(EvalArgs),
-    /// Draw a picture: `paper-kernels` (kernels, mean, error, learning rates; PNG).
+    /// Draw a picture (PNG): `paper-kernels` or `adaptive-parts`.
     Figure(FigureArgs),
     /// Print benchmark figures (`sparse`: the solver stages, sparse and dense).
     Bench(BenchArgs),
