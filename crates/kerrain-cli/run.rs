@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use kerrain_geom::{median_spacing, ConvexHull, GridIndex, RasterGrid};
+use kerrain_geom::{ConvexHull, GridIndex, RasterGrid};
 use kerrain_io::geotiff::{self, Epsg};
 use kerrain_io::mcap::{McapOptions, Rigid};
 use kerrain_model::{predict, GlobalFit, Method, ModelConfig, TrainingSet};
@@ -143,18 +143,22 @@ impl Default for TilingSection {
     }
 }
 
-/// The 1-based line of `key` in `[section]` of the job text, for error messages.
-fn line_of(text: &str, section: &str, key: &str) -> usize {
-    let mut in_section = false;
-    for (i, line) in text.lines().enumerate() {
-        let t = line.trim();
-        if t.starts_with('[') {
-            in_section = t.trim_matches(|c| c == '[' || c == ']').trim() == section;
-        } else if in_section && t.split('=').next().map(str::trim) == Some(key) {
-            return i + 1;
-        }
+/// The 1-based line of the value of `section.key` in the job text, from the TOML parser's
+/// spans (so a key given in an inline table or as a dotted key is found too), for error
+/// messages; `None` when the text does not set it.
+fn line_of(text: &str, section: &str, key: &str) -> Option<usize> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let value = doc.get_ref().get(section)?.get_ref().get(key)?;
+    Some(text[..value.span().start].matches('\n').count() + 1)
+}
+
+/// `path:line: section.key: message`, or `path: section.key: message` when the job text
+/// does not set the key.
+fn key_error(path: &Path, text: &str, section: &str, key: &str, msg: &str) -> anyhow::Error {
+    match line_of(text, section, key) {
+        Some(line) => anyhow::anyhow!("{}:{line}: {section}.{key}: {msg}", path.display()),
+        None => anyhow::anyhow!("{}: {section}.{key}: {msg}", path.display()),
     }
-    0
 }
 
 /// A job with everything resolved: paths, model, grid inputs.
@@ -173,21 +177,9 @@ struct Loaded {
 fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read job file", path.display()))?;
-    let job: Job = toml::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {}",
-            path.display(),
-            e.to_string().replace('\n', " ").trim()
-        )
-    })?;
+    let job: Job = toml::from_str(&text).map_err(|e| crate::config::toml_error(path, &e))?;
     let here = path.parent().unwrap_or(Path::new("."));
-    let err = |section: &str, key: &str, msg: String| {
-        anyhow::anyhow!(
-            "{}:{}: {section}.{key}: {msg}",
-            path.display(),
-            line_of(&text, section, key)
-        )
-    };
+    let err = |section: &str, key: &str, msg: String| key_error(path, &text, section, key, &msg);
     let o = &job.output;
     if !(o.resolution > 0.0 && o.resolution.is_finite()) {
         return Err(err(
@@ -331,7 +323,9 @@ struct Plan {
     ingest_s: f64,
 }
 
-fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
+/// The job's plan, and its points as the training set the global stage learns from (whose
+/// spacing also sets the support radius here).
+fn plan(path: &Path, out: Option<&Path>) -> Result<(Plan, TrainingSet)> {
     let loaded = load(path, out)?;
     let start = Instant::now();
     let j = &loaded.job;
@@ -342,10 +336,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         mcap: McapOptions {
             topics: j.input.topics.clone(),
             target_frame: j.input.frame.clone(),
-            fixed: j
-                .input
-                .transform
-                .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
+            fixed: j.input.transform.map(Rigid::from_pose),
         },
         cell: j.mls.cell,
         level_gap: j.mls.level_gap,
@@ -367,16 +358,16 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
     });
     let grid = RasterGrid::covering(extent, res);
-    let xy: Vec<[f64; 2]> = points.iter().map(|p| [p[0], p[1]]).collect();
-    let spacing = median_spacing(&xy).unwrap_or(res);
-    let support = loaded.model.support_radius(loaded.method, spacing);
-    let footprint = ConvexHull::of(xy);
+    let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
+    let support = loaded.model.support_radius(loaded.method, whole.spacing());
+    let footprint = ConvexHull::of(points.iter().map(|p| [p[0], p[1]]));
     let buffer = match j.tiling.buffer {
-        Some(b) if b < support => bail!(
-            "{}:{}: tiling.buffer: {b} m is below the support radius {support:.3} m (the model's taper radius)",
-            path.display(),
-            line_of(&loaded.text, "tiling", "buffer")
-        ),
+        Some(b) if b < support => {
+            let msg = format!(
+                "{b} m is below the support radius {support:.3} m (the model's taper radius)"
+            );
+            return Err(key_error(path, &loaded.text, "tiling", "buffer", &msg));
+        }
         Some(b) => b,
         None => support,
     };
@@ -397,7 +388,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         env!("CARGO_PKG_VERSION")
     );
     let fingerprint = fingerprint(&[&point_bytes, settings.as_bytes()]);
-    Ok(Plan {
+    let planned = Plan {
         loaded,
         points,
         counts,
@@ -408,7 +399,8 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         footprint,
         fingerprint,
         ingest_s,
-    })
+    };
+    Ok((planned, whole))
 }
 
 /// Tile progress: an indicatif bar (tiles, points, ETA) when stderr is a terminal, one
@@ -479,9 +471,8 @@ fn checkpoint_path(dir: &Path, id: usize) -> PathBuf {
 /// predicts with the same model and tiles differ only by conditioning on their own points.
 /// Its independent parts run on the job's pool (`pool`), with the same result for any
 /// thread count.
-fn learn_global(p: &Plan, pool: &rayon::ThreadPool) -> Result<GlobalFit> {
+fn learn_global(p: &Plan, whole: TrainingSet, pool: &rayon::ThreadPool) -> Result<GlobalFit> {
     let input = p.loaded.input.display();
-    let whole = TrainingSet::new(&p.points).with_context(|| input.to_string())?;
     let par = kerrain_model::Par::rayon(pool.current_num_threads());
     pool.install(|| {
         GlobalFit::learn(
@@ -568,7 +559,7 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
 
 pub fn run(a: &RunArgs) -> Result<()> {
     let total = Instant::now();
-    let p = plan(&a.job, a.out.as_deref())?;
+    let (p, whole) = plan(&a.job, a.out.as_deref())?;
     let out_dir = &p.loaded.out_dir;
     std::fs::create_dir_all(out_dir.join("tiles"))
         .with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
@@ -599,7 +590,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let reused = done.iter().filter(|d| **d).count();
     let learn_start = Instant::now();
     let global = if reused < n {
-        Some(learn_global(&p, &pool)?)
+        Some(learn_global(&p, whole, &pool)?)
     } else {
         None
     };
@@ -846,11 +837,8 @@ impl TestScore {
         let mut cells: Vec<(usize, usize, f64, bool)> = pts
             .iter()
             .filter_map(|q| {
-                let col = ((q[0] - g.left) / g.resolution).floor();
-                let row = ((g.top - q[1]) / g.resolution).floor();
-                let inside = col >= 0.0 && row >= 0.0 && col < g.cols as f64 && row < g.rows as f64;
                 let hull = footprint.contains([q[0], q[1]]);
-                inside.then_some((row as usize, col as usize, q[2], hull))
+                g.cell_of([q[0], q[1]]).map(|(row, col)| (row, col, q[2], hull))
             })
             .collect();
         // Stable: points of one row keep their file order, so the sum is reproducible.
@@ -931,7 +919,7 @@ fn write_previews(
 }
 
 pub fn status(a: &StatusArgs) -> Result<()> {
-    let p = plan(&a.job, a.out.as_deref())?;
+    let (p, _) = plan(&a.job, a.out.as_deref())?;
     let done = p
         .tiling
         .tiles
