@@ -179,7 +179,8 @@ impl GapBlend {
     /// The variance of a new measurement in fitted bin `k` (from 1) at disagreement `delta`.
     fn var_in(&self, k: usize, delta: f64) -> f64 {
         let [a, b] = self.pooled[k];
-        interpolate(&self.var[k], delta * delta).max(a + b * delta * delta)
+        let d2 = delta * delta;
+        interpolate(&self.var[k], d2).max(a + b * d2)
     }
 
     /// Blend weights and variance of a new measurement at distance `d` from the data,
@@ -229,10 +230,6 @@ impl GapBlend {
     /// trend agree: what a point near the data but without a fine GP of its own gets.
     pub(super) fn near_data_var(&self) -> Option<f64> {
         self.is_fitted().then(|| self.var_in(1, 0.0))
-    }
-
-    pub(super) fn first_bin_var(&self, delta: f64) -> Option<f64> {
-        self.is_fitted().then(|| self.var_in(1, delta))
     }
 
     pub(super) fn describe(&self, spacing: f64) -> String {

@@ -144,6 +144,9 @@ impl CoarseTrend {
     }
 }
 
+/// A query's lattice cell (its lower-left node) and its position inside it, in `[0, 1)²`.
+type LatticeCell = ((i64, i64), (f64, f64));
+
 /// The coarse trend of a whole map: one plane through all knots, and the GP on its
 /// residuals conditioned on all knots at once up to [`COARSE_KNOTS`]; beyond that, on a
 /// lattice of square windows, each conditioned on the knots within a margin of it and
@@ -258,7 +261,7 @@ impl CoarseField {
         }
         // Lattice coordinates, clamped to a range no map reaches (the plane continues).
         let bound = LATTICE_MAX_COORDINATE;
-        let cells: Vec<((i64, i64), (f64, f64))> = qs
+        let cells: Vec<LatticeCell> = qs
             .iter()
             .map(|&q| {
                 let (u, v) = (
@@ -286,31 +289,23 @@ impl CoarseField {
             }
             let mut out = vec![0.0; qs.len()];
             for members in groups.values() {
-                let group: Vec<Xy> = members.iter().map(|&k| qs[k]).collect();
-                for (&k, v) in members.iter().zip(self.at_all_in_box(&group, &cells, members)) {
+                let group: Vec<LatticeCell> = members.iter().map(|&k| cells[k]).collect();
+                for (&k, v) in members.iter().zip(self.at_all_in_box(&group)) {
                     out[k] = v;
                 }
             }
             return out;
         }
-        let all: Vec<usize> = (0..qs.len()).collect();
-        self.at_all_in_box(qs, &cells, &all)
+        self.at_all_in_box(&cells)
     }
 
-    /// [`CoarseField::at_all`] for the queries `members` of `cells`, over the bounding box
-    /// of their lattice nodes (`qs`: the same queries, for their count only).
-    fn at_all_in_box(
-        &self,
-        qs: &[Xy],
-        all_cells: &[((i64, i64), (f64, f64))],
-        members: &[usize],
-    ) -> Vec<f64> {
-        debug_assert_eq!(qs.len(), members.len());
-        let cells: Vec<((i64, i64), (f64, f64))> = members.iter().map(|&k| all_cells[k]).collect();
+    /// [`CoarseField::at_all`] at queries given as lattice cells, over the bounding box
+    /// of their nodes.
+    fn at_all_in_box(&self, cells: &[LatticeCell]) -> Vec<f64> {
         // Nodes and chunks as dense arrays over the queries' bounding box of nodes (a
         // tile's: one node per few dozen cells).
         let (mut i_lo, mut i_hi, mut j_lo, mut j_hi) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
-        for &((i, j), _) in &cells {
+        for &((i, j), _) in cells {
             (i_lo, i_hi, j_lo, j_hi) = (i_lo.min(i), i_hi.max(i + 1), j_lo.min(j), j_hi.max(j + 1));
         }
         let node_cols = (i_hi - i_lo + 1) as usize;
@@ -321,7 +316,7 @@ impl CoarseField {
         let chunk_rows = (j_hi.div_euclid(chunk_size) - cj_lo + 1) as usize;
         // The bounding box of the nodes each chunk must provide.
         let mut chunks: Vec<Option<[i64; 4]>> = vec![None; chunk_cols * chunk_rows];
-        for &((i, j), _) in &cells {
+        for &((i, j), _) in cells {
             for (ni, nj) in [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)] {
                 let c = (nj.div_euclid(chunk_size) - cj_lo) as usize * chunk_cols
                     + (ni.div_euclid(chunk_size) - ci_lo) as usize;

@@ -196,6 +196,15 @@ pub(crate) fn predict(
             [x, y, denoised[i]]
         })
         .collect();
+    // The latent variance at a training point: the fine GP's, but at most the square of
+    // how far denoising moved the point. Where the learned noise is far above the errors
+    // the artificial gaps measure (trees and walls in the learning sample), the GP's own
+    // variance at the data is as inflated as its noise; the move says where it smoothed.
+    let at_data: Vec<f64> = at_data
+        .iter()
+        .zip(train.z.iter().zip(&denoised))
+        .map(|(&v, (z, y))| v.min((z - y).powi(2)))
+        .collect();
     let deep_queries: Vec<Xy> = queries
         .iter()
         .zip(&deep)
@@ -367,6 +376,10 @@ impl TwoScaleFit {
             let m = z.iter().sum::<f64>() / n.max(1) as f64;
             z.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n.max(1) as f64
         };
+        // The noise in the gap blend's variances of a new measurement: the learned one, but
+        // never above what the artificial gaps measured one spacing from the data where TIN
+        // and the coarse trend agree (noise and error together).
+        let noise = noise_var.min(self.blend.near_data_var().unwrap_or(f64::INFINITY));
         let mut mean = Vec::with_capacity(qs.len());
         let mut var = Vec::with_capacity(qs.len());
         let mut weight = Vec::with_capacity(qs.len());
@@ -377,15 +390,7 @@ impl TwoScaleFit {
                 found => found,
             };
             let data_var = vertices.at_data.get(j).copied().unwrap_or(0.0);
-            let exp = std::env::var("KEXP").unwrap_or_default();
-            let (noise_eff, at0) = if exp == "1" {
-                let near = self.blend.near_data_var().unwrap_or(f64::INFINITY);
-                let cap = self.blend.first_bin_var(tin[i] - coarse_q[i]).unwrap_or(f64::INFINITY);
-                (noise_var.min(near), (data_var + noise_var).min(cap))
-            } else {
-                (noise_var, data_var + noise_var)
-            };
-            let blend = self.blend.at(d, tin[i] - coarse_q[i], at0);
+            let blend = self.blend.at(d, tin[i] - coarse_q[i], data_var + noise);
             weight.push(blend.coarse + blend.bent);
             let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
             if let Some(linear) = &linear_coarse {
@@ -399,9 +404,9 @@ impl TwoScaleFit {
             } else {
                 spread.max(noise_var) * d / extent.max(f64::MIN_POSITIVE)
             };
-            // Never below the fine GP's latent variance at the nearest point, nor zero.
-            let floor = if exp == "1" { MIN_LATENT_VARIANCE * noise_var.max(spread) } else { data_var.max(MIN_LATENT_VARIANCE * noise_var.max(spread)) };
-            var.push((blend.var - noise_eff + uncalibrated).max(floor));
+            // Never below the latent variance at the nearest point (above), nor zero.
+            let floor = data_var.max(MIN_LATENT_VARIANCE * noise_var.max(spread));
+            var.push((blend.var - noise + uncalibrated).max(floor));
             distance.push(d);
         }
         Blended {
