@@ -6,3 +6,4 @@ mod paper;
 mod run;
 mod sparse;
 mod util;
+mod whole_map;

@@ -79,7 +79,7 @@ pub struct ReduceArgs {
     #[arg(long)]
     pub level_gap: Option<f64>,
     /// What a cell's lowest level reduces to.
-    #[arg(long, value_enum, default_value_t = Statistic::Mean)]
+    #[arg(long, value_enum, default_value_t = Statistic::Lowest)]
     pub statistic: Statistic,
     /// Keep only these ASPRS classes (comma-separated), e.g. `2` for ground.
     #[arg(long, value_delimiter = ',')]
@@ -265,15 +265,26 @@ pub struct SynthArgs {
 }
 
 /// What the multi-level surface reduction keeps of a cell's lowest level (`mls.statistic`).
-#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    clap::ValueEnum,
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Statistic {
     /// The mean position and height of its points.
-    #[default]
     Mean,
     /// The median height at the mean position.
     Median,
-    /// Its lowest point.
+    /// Its lowest point (the default: on the campus scene walls make one level from their
+    /// foot to their top, whose mean lies halfway up; docs/results/whole-map.md).
+    #[default]
     Lowest,
 }
 

@@ -77,7 +77,7 @@ fn default_drop_classes() -> Vec<u8> {
 pub struct MlsSection {
     pub cell: f64,
     pub level_gap: Option<f64>,
-    /// `mean` (default), `median` or `lowest`: what a cell's lowest level reduces to.
+    /// `lowest` (default), `mean` or `median`: what a cell's lowest level reduces to.
     pub statistic: crate::cli::Statistic,
 }
 
@@ -86,7 +86,7 @@ impl Default for MlsSection {
         Self {
             cell: 0.1,
             level_gap: None,
-            statistic: crate::cli::Statistic::Mean,
+            statistic: crate::cli::Statistic::Lowest,
         }
     }
 }
@@ -838,7 +838,8 @@ impl TestScore {
             .iter()
             .filter_map(|q| {
                 let hull = footprint.contains([q[0], q[1]]);
-                g.cell_of([q[0], q[1]]).map(|(row, col)| (row, col, q[2], hull))
+                g.cell_of([q[0], q[1]])
+                    .map(|(row, col)| (row, col, q[2], hull))
             })
             .collect();
         // Stable: points of one row keep their file order, so the sum is reproducible.

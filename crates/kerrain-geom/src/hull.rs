@@ -48,6 +48,20 @@ impl ConvexHull {
         &self.vertices
     }
 
+    /// The enclosed area (0 for a degenerate hull).
+    pub fn area(&self) -> f64 {
+        let v = &self.vertices;
+        if v.len() < 3 {
+            return 0.0;
+        }
+        0.5 * (0..v.len())
+            .map(|i| {
+                let (a, b) = (v[i], v[(i + 1) % v.len()]);
+                a[0] * b[1] - a[1] * b[0]
+            })
+            .sum::<f64>()
+    }
+
     /// Whether `q` lies inside or on the boundary.
     pub fn contains(&self, q: Xy) -> bool {
         let v = &self.vertices;
@@ -78,6 +92,7 @@ mod tests {
         ];
         let hull = ConvexHull::of(pts);
         assert_eq!(hull.vertices().len(), 4);
+        assert!((hull.area() - 4.0).abs() < 1e-12);
         assert!(
             hull.contains([1.0, 1.0]) && hull.contains([2.0, 1.0]) && hull.contains([0.0, 0.0])
         );
@@ -85,5 +100,6 @@ mod tests {
         // Collinear points enclose nothing.
         let line = ConvexHull::of([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]);
         assert!(!line.contains([1.0, 1.0]));
+        assert_eq!(line.area(), 0.0);
     }
 }

@@ -4,8 +4,8 @@
 //! Streaming: points arrive in chunks ([`MlsReducer::push`]); memory is one small list of
 //! levels per occupied cell, whatever the input size. Within a cell the points split into
 //! levels wherever the vertical gap between consecutive heights exceeds `level_gap`; the
-//! output is one point per cell from its lowest level: the mean of its points (default),
-//! their median height, or its lowest point ([`MlsStatistic`]). Without `level_gap` the
+//! output is one point per cell from its lowest level: its lowest point (default), the
+//! mean of its points, or their median height ([`MlsStatistic`]). Without `level_gap` the
 //! whole cell is one level.
 
 use std::collections::HashMap;
@@ -14,13 +14,14 @@ use std::collections::HashMap;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum MlsStatistic {
     /// The mean position and height of the level's points: the surface patch of a
-    /// multi-level surface map (Triebel et al.), unbiased under symmetric noise.
-    #[default]
+    /// multi-level surface map (Triebel et al.), unbiased under symmetric noise on a
+    /// horizontal patch, but halfway up a wall whose points form one level.
     Mean,
     /// The median height at the level's mean position (robust to a few outliers).
     Median,
     /// The level's lowest point, a real measurement; biased low by about
     /// `sigma_noise * E[min of k standard normals]` where a cell holds `k` noisy points.
+    #[default]
     Lowest,
 }
 
@@ -96,7 +97,12 @@ pub struct MlsReducer {
 impl MlsReducer {
     /// Cells of side `cell` aligned to `origin`, each reduced to `statistic` of its lowest
     /// level.
-    pub fn new(cell: f64, origin: [f64; 2], level_gap: Option<f64>, statistic: MlsStatistic) -> Self {
+    pub fn new(
+        cell: f64,
+        origin: [f64; 2],
+        level_gap: Option<f64>,
+        statistic: MlsStatistic,
+    ) -> Self {
         Self {
             cell,
             origin,
@@ -185,14 +191,22 @@ mod tests {
 
     #[test]
     fn the_mean_and_the_median_of_the_lowest_level() {
-        let pts = [[0.0, 0.0, 0.0], [0.2, 0.0, 0.1], [0.4, 0.0, 0.5], [0.1, 0.1, 3.0]];
+        let pts = [
+            [0.0, 0.0, 0.0],
+            [0.2, 0.0, 0.1],
+            [0.4, 0.0, 0.5],
+            [0.1, 0.1, 3.0],
+        ];
         let reduce = |statistic| {
             let mut r = MlsReducer::new(1.0, [0.0, 0.0], Some(1.0), statistic);
             r.push(&pts);
             r.finish()
         };
         let mean = reduce(MlsStatistic::Mean)[0];
-        assert!((mean[0] - 0.2).abs() < 1e-12 && (mean[2] - 0.2).abs() < 1e-12, "{mean:?}");
+        assert!(
+            (mean[0] - 0.2).abs() < 1e-12 && (mean[2] - 0.2).abs() < 1e-12,
+            "{mean:?}"
+        );
         assert!((reduce(MlsStatistic::Median)[0][2] - 0.1).abs() < 1e-12);
         assert_eq!(reduce(MlsStatistic::Lowest), vec![[0.0, 0.0, 0.0]]);
     }

@@ -303,6 +303,31 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_disagreement_quantile_is_within_a_bin_of_the_true_one() {
+        let grid = RasterGrid::covering([0.0, 0.0, 10.0, 1.0], 1.0);
+        let tiling = Tiling::new(grid, 5, 2, 0.0);
+        let mut stitcher = Stitcher::new(grid, 2);
+        let (a, b) = (&tiling.tiles[0], &tiling.tiles[1]);
+        let cells = |t: &Tile| t.window_grid(&grid).len();
+        stitcher.add(a, &vec![0.0; cells(a)], &vec![0.0; cells(a)]);
+        let ramp: Vec<f32> = (0..cells(b)).map(|k| 0.01 * (k + 1) as f32).collect();
+        stitcher.add(b, &ramp, &vec![0.0; cells(b)]);
+        let overlap: Vec<f64> = (0..cells(b))
+            .filter(|&k| b.window[2] + k < a.window[3])
+            .map(|k| ramp[k] as f64)
+            .collect();
+        assert!(!overlap.is_empty());
+        let max = overlap.iter().cloned().fold(0.0, f64::max);
+        assert_eq!(stitcher.disagreement(), max);
+        let q = stitcher.disagreement_quantile(0.5);
+        let mut sorted = overlap.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[(sorted.len() - 1) / 2];
+        assert!(q >= median && q <= 1.045 * median, "{q} vs {median}");
+        assert_eq!(stitcher.disagreement_quantile(1.0), max);
+    }
+
+    #[test]
     fn tiles_cover_the_grid_and_points_reach_every_buffered_tile() {
         let grid = RasterGrid::covering([0.0, 0.0, 10.0, 6.0], 1.0);
         let t = Tiling::new(grid, 4, 1, 0.5);

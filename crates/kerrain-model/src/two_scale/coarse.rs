@@ -268,7 +268,10 @@ impl CoarseField {
                     ((q[0] - self.origin[0] - self.corner[0]) / self.step).clamp(-bound, bound),
                     ((q[1] - self.origin[1] - self.corner[1]) / self.step).clamp(-bound, bound),
                 );
-                let (u, v) = (if u.is_nan() { 0.0 } else { u }, if v.is_nan() { 0.0 } else { v });
+                let (u, v) = (
+                    if u.is_nan() { 0.0 } else { u },
+                    if v.is_nan() { 0.0 } else { v },
+                );
                 let (i, j) = (u.floor(), v.floor());
                 ((i as i64, j as i64), (u - i, v - j))
             })

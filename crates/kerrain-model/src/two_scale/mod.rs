@@ -57,6 +57,10 @@ pub(crate) struct TwoScaleFit {
     /// The coarse trend's knots (absolute `x, y` and block-median height): the data a tile
     /// reaches across a gap wider than its own buffer.
     knots: Vec<[f64; 3]>,
+    /// The map's points cover less area than a strip one spacing wide along its extent
+    /// (collinear, or nearly): artificial gaps then measure errors only along the data, and
+    /// the variance also grows as if uncalibrated away from it.
+    thin: bool,
 }
 
 /// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is
@@ -123,6 +127,8 @@ pub(crate) fn learn<'t>(
         coarse.windows.len(),
         blend.describe(train.spacing)
     ));
+    let footprint = kerrain_geom::ConvexHull::of(train.index.points().iter().copied());
+    let thin = footprint.area() < train.spacing * train.extent;
     let knots = knots
         .iter()
         .zip(&knot_z)
@@ -133,6 +139,7 @@ pub(crate) fn learn<'t>(
             coarse,
             blend,
             knots,
+            thin,
         },
         whole,
     ))
@@ -397,9 +404,9 @@ impl TwoScaleFit {
                 m += blend.bent * (coarse_q[i] - linear[i]);
             }
             mean.push(m);
-            // Too few points to calibrate on artificial gaps: the heights' own variance,
-            // reached at the map's extent, linearly in the distance.
-            let uncalibrated = if self.blend.is_fitted() {
+            // Too few points (or too thin a footprint) to calibrate on artificial gaps: the
+            // heights' own variance, reached at the map's extent, linearly in the distance.
+            let uncalibrated = if self.blend.is_fitted() && !self.thin {
                 0.0
             } else {
                 spread.max(noise_var) * d / extent.max(f64::MIN_POSITIVE)
@@ -502,5 +509,46 @@ mod tests {
             assert!((a - e).abs() < 1e-6 * noise, "point {i}: {a:e} vs {e:e}");
         }
         assert!(at_data.iter().all(|v| *v > 0.0 && *v < noise));
+    }
+
+    /// Valid but awkward inputs get a finite answer whose variance grows with the distance
+    /// to the data: a query 1,000 km from a 10 m square (the coarse lattice must not span
+    /// the space between), and points on one line.
+    #[test]
+    fn far_queries_and_collinear_points_get_variances_that_grow_away_from_the_data() {
+        let square: Vec<[f64; 3]> = (0..200)
+            .map(|k| {
+                let (x, y) = ((k % 14) as f64 * 0.7, (k / 14) as f64 * 0.7);
+                [x, y, 0.1 * (k as f64 * 0.37).sin()]
+            })
+            .collect();
+        let line: Vec<[f64; 3]> = (0..300)
+            .map(|k| [10.0, k as f64 * 0.33, 0.5 * (k as f64 * 1.7).sin()])
+            .collect();
+        let three = vec![[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [2.0, 2.0, 2.0]];
+        let cfg = ModelConfig::default();
+        for (points, queries) in [
+            (
+                &square,
+                vec![[5.0, 5.0], [50.0, 5.0], [1e4, 5.0], [1e6, 5.0]],
+            ),
+            (
+                &line,
+                vec![[10.0, 50.0], [12.0, 50.0], [20.0, 50.0], [60.0, 50.0]],
+            ),
+            (
+                &three,
+                vec![[1.0, 1.0], [1.0, 5.0], [40.0, 0.0], [400.0, 0.0]],
+            ),
+        ] {
+            let set = TrainingSet::new(points).unwrap();
+            let out = predict(&set, None, &queries, Method::TwoScale, &cfg).unwrap();
+            let var = out.var.unwrap();
+            assert!(
+                out.mean.iter().chain(&var).all(|v| v.is_finite()),
+                "{var:?}"
+            );
+            assert!(var.windows(2).all(|w| w[0] < w[1]), "{queries:?}: {var:?}");
+        }
     }
 }

@@ -1,0 +1,165 @@
+//! The whole map: every cell of the footprint gets a value, gaps wider than a tile are
+//! filled from their far side with a variance that grows into them, `output.max_gap`
+//! masks them again, and the variance covers a known truth in every fifth of cells.
+
+use std::path::Path;
+
+use crate::util::{kerrain, s, Dir};
+
+/// The raster's Float32 values, decoded by the `tiff` crate, and its width.
+fn decode(path: &Path) -> (Vec<f32>, usize) {
+    let file = std::fs::File::open(path).unwrap();
+    let mut dec = tiff::decoder::Decoder::new(std::io::BufReader::new(file)).unwrap();
+    let width = dec.dimensions().unwrap().0 as usize;
+    match dec.read_image().unwrap() {
+        tiff::decoder::DecodingResult::F32(v) => (v, width),
+        _ => panic!("{}: not Float32", path.display()),
+    }
+}
+
+fn run_ok(job: &Path) {
+    let o = kerrain(&["run", s(job)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn height(x: f64, y: f64) -> f64 {
+    2.0 * (x / 13.0).sin() * (y / 17.0).cos() + 0.03 * x
+}
+
+/// A jittered 1 m grid over 60 x 60 m with a disc of radius 15 m cut out of its middle
+/// (far wider than the support radius and the 8 m tiles), as `x y z` text.
+fn holed_scan(d: &Dir) -> std::path::PathBuf {
+    let mut text = String::new();
+    for i in 0..60 {
+        for j in 0..60 {
+            let k = (i * 60 + j) as f64;
+            let x = i as f64 + 0.5 + 0.2 * (k * 1.3).sin();
+            let y = j as f64 + 0.5 + 0.2 * (k * 2.1).cos();
+            if (x - 30.0).hypot(y - 30.0) > 15.0 {
+                text += &format!(
+                    "{x:.4} {y:.4} {:.5}\n",
+                    height(x, y) + 0.01 * (k * 0.7).sin()
+                );
+            }
+        }
+    }
+    d.write("points.xyz", &text)
+}
+
+fn holed_job(d: &Dir, extra: &str) -> std::path::PathBuf {
+    let points = holed_scan(d);
+    d.write(
+        "job.toml",
+        &format!(
+            "[input]\npath = \"{}\"\n\n[output]\ndir = \"out\"\nresolution = 1.0\ncrs = \"EPSG:32612\"\nextent = [0.0, 0.0, 60.0, 60.0]\n{extra}\n[tiling]\ncore = 8.0\n",
+            s(&points)
+        ),
+    )
+}
+
+#[test]
+fn a_gap_wider_than_a_tile_is_filled_with_a_variance_that_grows_into_it() {
+    let d = Dir::new("whole-map-gap");
+    let job = holed_job(&d, "");
+    run_ok(&job);
+    let (mean, width) = decode(&d.path("out/elevation.tif"));
+    let (var, _) = decode(&d.path("out/variance.tif"));
+    // North-up: row 0 is the top (y = 60).
+    let at = |x: f64, y: f64| (59 - y.floor() as usize) * width + x.floor() as usize;
+    let hull = |x: f64, y: f64| x >= 1.0 && x <= 59.0 && y >= 1.0 && y <= 59.0;
+    for r in 0..60 {
+        for c in 0..60 {
+            let (x, y) = (c as f64 + 0.5, 59.5 - r as f64);
+            if hull(x, y) {
+                let k = r * width + c;
+                assert!(mean[k] > -9000.0, "cell ({x}, {y}) has no value");
+                assert!(var[k] > 0.0, "cell ({x}, {y}) has variance {}", var[k]);
+            }
+        }
+    }
+    // Into the gap the variance grows: at the data (15.5 m from the centre), 4.5 m into
+    // the gap, then 9.5 and 14.5 m in, beyond the largest artificial gap (5 m). It also
+    // grows where TIN and the coarse trend disagree, so deep in it only both points are
+    // asked to be well above the one 4.5 m in.
+    let sd: Vec<f64> = [15.5, 10.5, 5.5, 0.5]
+        .iter()
+        .map(|&r| (var[at(30.0 + r, 30.0)] as f64).sqrt())
+        .collect();
+    assert!(sd[0] < sd[1], "sd into the gap {sd:?}");
+    assert!(
+        sd[2] > 1.5 * sd[1] && sd[3] > 1.5 * sd[1],
+        "sd into the gap {sd:?}"
+    );
+    // The centre is predicted from all sides, within its own 2 sd of the truth.
+    let e = mean[at(30.0, 30.0)] as f64 - height(30.5, 30.5);
+    assert!(e.abs() < 2.0 * sd[3], "centre error {e} with sd {}", sd[3]);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path("out/report.json")).unwrap()).unwrap();
+    let (p99, max) = (
+        report["p99_overlap_disagreement_m"].as_f64().unwrap(),
+        report["max_overlap_disagreement_m"].as_f64().unwrap(),
+    );
+    assert!(
+        p99 <= max && max < 0.5,
+        "overlap disagreement p99 {p99}, max {max}"
+    );
+
+    // `output.max_gap` masks the gap's inside again, and only that.
+    let d2 = Dir::new("whole-map-max-gap");
+    let job = holed_job(&d2, "max_gap = 3.0\n");
+    run_ok(&job);
+    let (masked, _) = decode(&d2.path("out/elevation.tif"));
+    assert!(masked[at(30.0, 30.0)] < -9000.0 && masked[at(30.0 + 10.5, 30.0)] < -9000.0);
+    assert!((masked[at(5.0, 5.0)] - mean[at(5.0, 5.0)]).abs() < 1e-6);
+    assert!(
+        masked[at(30.0 + 13.5, 30.0)] > -9000.0,
+        "1.5 m from the data is kept"
+    );
+}
+
+#[test]
+fn the_campus_variance_covers_the_truth_in_every_fifth_of_cells() {
+    let d = Dir::new("whole-map-campus");
+    let scene = d.path("scene");
+    let o = kerrain(&["synth", "campus", "--scale", "0.1", "--out", s(&scene)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let job = d.write(
+        "job.toml",
+        "[input]\npath = \"scene/points.xyz\"\n[mls]\nlevel_gap = 0.5\n[output]\ndir = \"map\"\nresolution = 0.1\ncrs = \"EPSG:32632\"\nextent = [0.0, 0.0, 95.0, 47.0]\n",
+    );
+    run_ok(&job);
+    let (truth, tw) = decode(&scene.join("truth.tif"));
+    let (mean, mw) = decode(&d.path("map/elevation.tif"));
+    let (var, _) = decode(&d.path("map/variance.tif"));
+    // The map's extent is the points' bounds snapped to the grid: compare where both are.
+    assert_eq!(tw, mw, "the scene fills its extent");
+    let mut cells: Vec<(f64, bool)> = Vec::new();
+    let (mut nodata, mut zero) = (0, 0);
+    for k in 0..truth.len().min(mean.len()) {
+        if truth[k].is_nan() || truth[k] < -9000.0 {
+            continue;
+        }
+        if mean[k] < -9000.0 {
+            nodata += 1;
+            continue;
+        }
+        zero += (var[k] == 0.0) as usize;
+        let sd = (var[k] as f64).sqrt();
+        cells.push((sd, ((mean[k] - truth[k]) as f64).abs() <= 2.0 * sd));
+    }
+    assert_eq!(nodata, 0, "cells with truth but no value");
+    assert!(
+        zero as f64 <= 0.001 * cells.len() as f64,
+        "{zero} cells with variance 0"
+    );
+    let overall = cells.iter().filter(|c| c.1).count() as f64 / cells.len() as f64;
+    assert!(
+        overall >= 0.93,
+        "2-sigma coverage of the truth {overall:.3}"
+    );
+    cells.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (i, fifth) in cells.chunks(cells.len().div_ceil(5)).enumerate() {
+        let c = fifth.iter().filter(|c| c.1).count() as f64 / fifth.len() as f64;
+        assert!(c >= 0.85, "fifth {i} by predicted sd: coverage {c:.3}");
+    }
+}
