@@ -66,7 +66,7 @@ fn a_gap_wider_than_a_tile_is_filled_with_a_variance_that_grows_into_it() {
     let (var, _) = decode(&d.path("out/variance.tif"));
     // North-up: row 0 is the top (y = 60).
     let at = |x: f64, y: f64| (59 - y.floor() as usize) * width + x.floor() as usize;
-    let hull = |x: f64, y: f64| x >= 1.0 && x <= 59.0 && y >= 1.0 && y <= 59.0;
+    let hull = |x: f64, y: f64| (1.0..=59.0).contains(&x) && (1.0..=59.0).contains(&y);
     for r in 0..60 {
         for c in 0..60 {
             let (x, y) = (c as f64 + 0.5, 59.5 - r as f64);

@@ -274,6 +274,12 @@ struct Vertices {
     /// Local origin and index cell: the part's own when no knot joined it, so that TIN
     /// sees the same coordinates as the part's fine GP.
     frame: Option<(Xy, f64)>,
+    /// Deep in gaps, TIN through the knots alone (those inside the part's box too): the
+    /// same vertices for every tile that reaches the gap, so tiles agree there. Empty when
+    /// no query is deep.
+    gap_knots: Vec<[f64; 3]>,
+    /// The part's support radius: deep-gap TIN takes over from 1 to 2 of them.
+    reach: f64,
 }
 
 impl Vertices {
@@ -291,6 +297,7 @@ impl Vertices {
         frame: Option<(Xy, f64)>,
     ) -> Self {
         let mut xyz = points.to_vec();
+        let mut gap_knots = Vec::new();
         let knots = &fit.knots;
         match reach {
             _ if knots.is_empty() => {}
@@ -328,6 +335,9 @@ impl Vertices {
                     margin = (2.0 * farthest + reach).min(2.0 * margin.max(farthest));
                 };
                 xyz.extend(chosen);
+                if !deep.is_empty() {
+                    gap_knots = knots.iter().filter(|k| within(k, margin)).copied().collect();
+                }
             }
         }
         let frame = frame.filter(|_| xyz.len() == points.len());
@@ -335,6 +345,8 @@ impl Vertices {
             xyz,
             at_data: at_data.to_vec(),
             frame,
+            gap_knots,
+            reach: reach.unwrap_or(f64::INFINITY),
         }
     }
 }
@@ -372,13 +384,48 @@ impl TwoScaleFit {
         let z: Vec<f64> = vertices.xyz.iter().map(|p| p[2]).collect();
         let index = GridIndex::new(&xy, cell);
         let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
-        let tin = Tin::new(&index, &z).predict(&qs);
+        let mut tin = Tin::new(&index, &z).predict(&qs);
         let coarse_q = self.coarse.at_all(queries);
         // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
-        let linear_coarse = self.blend.bends().then(|| {
+        let mut linear_coarse = self.blend.bends().then(|| {
             let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
             Tin::new(&index, &self.coarse.at_all(&at)).predict(&qs)
         });
+        let nearest: Vec<(usize, f64)> = qs
+            .iter()
+            .zip(nearest)
+            .map(|(&q, &found)| match found {
+                (usize::MAX, _) => index.nearest(q).unwrap_or((usize::MAX, f64::INFINITY)),
+                found => found,
+            })
+            .collect();
+        // From one to two support radii into a gap, TIN through the knots alone takes over.
+        let reach = vertices.reach;
+        let deep: Vec<(usize, f64)> = nearest
+            .iter()
+            .enumerate()
+            .map(|(i, &(_, d))| (i, ((d - reach) / reach).clamp(0.0, 1.0)))
+            .filter(|&(_, lambda)| lambda > 0.0)
+            .collect();
+        if !deep.is_empty() && vertices.gap_knots.len() >= 3 {
+            let gk: Vec<Xy> = vertices.gap_knots.iter().map(|p| local(p)).collect();
+            let gz: Vec<f64> = vertices.gap_knots.iter().map(|p| p[2]).collect();
+            let (lo, hi) = kerrain_geom::bounds(&gk);
+            let cell = (((hi[0] - lo[0]) * (hi[1] - lo[1])) / gk.len() as f64).sqrt().max(1e-6);
+            let gindex = GridIndex::new(&gk, cell);
+            let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
+            let far = Tin::new(&gindex, &gz).predict(&at);
+            for (&(i, lambda), v) in deep.iter().zip(&far) {
+                tin[i] += lambda * (v - tin[i]);
+            }
+            if let Some(linear) = &mut linear_coarse {
+                let gabs: Vec<Xy> = vertices.gap_knots.iter().map(|p| [p[0], p[1]]).collect();
+                let far = Tin::new(&gindex, &self.coarse.at_all(&gabs)).predict(&at);
+                for (&(i, lambda), v) in deep.iter().zip(&far) {
+                    linear[i] += lambda * (v - linear[i]);
+                }
+            }
+        }
         let spread = {
             let m = z.iter().sum::<f64>() / n.max(1) as f64;
             z.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n.max(1) as f64
@@ -391,11 +438,7 @@ impl TwoScaleFit {
         let mut var = Vec::with_capacity(qs.len());
         let mut weight = Vec::with_capacity(qs.len());
         let mut distance = Vec::with_capacity(qs.len());
-        for (i, &q) in qs.iter().enumerate() {
-            let (j, d) = match nearest[i] {
-                (usize::MAX, _) => index.nearest(q).unwrap_or((usize::MAX, f64::INFINITY)),
-                found => found,
-            };
+        for (i, &(j, d)) in nearest.iter().enumerate() {
             let data_var = vertices.at_data.get(j).copied().unwrap_or(0.0);
             let blend = self.blend.at(d, tin[i] - coarse_q[i], data_var + noise);
             weight.push(blend.coarse + blend.bent);
