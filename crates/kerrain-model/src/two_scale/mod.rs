@@ -54,9 +54,10 @@ use crate::{
 pub(crate) struct TwoScaleFit {
     coarse: CoarseField,
     blend: GapBlend,
-    /// The coarse trend's knots (absolute `x, y` and block-median height): the data a tile
-    /// reaches across a gap wider than its own buffer.
-    knots: Vec<[f64; 3]>,
+    /// The map's points thinned to one per block of [`GAP_POINT_BLOCK`] spacings (absolute
+    /// `x, y` and median height): the data a tile reaches across a gap wider than its own
+    /// buffer.
+    gap_points: Vec<[f64; 3]>,
     /// The map's points cover less area than a strip one spacing wide along its extent
     /// (collinear, or nearly): artificial gaps then measure errors only along the data, and
     /// the variance also grows as if uncalibrated away from it.
@@ -129,16 +130,23 @@ pub(crate) fn learn<'t>(
     ));
     let footprint = kerrain_geom::ConvexHull::of(train.index.points().iter().copied());
     let thin = footprint.area() < train.spacing * train.extent;
-    let knots = knots
+    // The map's points thinned to one per block of `GAP_POINT_BLOCK` spacings (mean
+    // position, median height): what a tile reaches beyond its buffer across a gap.
+    let (gap_xy, gap_z) = block_knots(
+        train.index.points(),
+        &train.z,
+        GAP_POINT_BLOCK * train.spacing,
+    );
+    let gap_points = gap_xy
         .iter()
-        .zip(&knot_z)
+        .zip(&gap_z)
         .map(|(p, z)| [p[0] + train.origin[0], p[1] + train.origin[1], *z])
         .collect();
     Ok((
         TwoScaleFit {
             coarse,
             blend,
-            knots,
+            gap_points,
             thin,
         },
         whole,
@@ -150,10 +158,12 @@ pub(crate) fn learn<'t>(
 ///
 /// When `train` is a part of the map (a tile), a query farther than the support radius
 /// from every point of the part lies in a gap wider than the part can see: the part's
-/// points are then joined by the map's knots outside the part's bounding box (block
-/// medians, [`TwoScaleFit::knots`]), so that TIN spans the gap from its far side, and the
-/// distance to the data there is measured to those knots too (an overestimate by at most
-/// a block's diagonal, in gaps wider than the support radius).
+/// points are then joined by the map's thinned points outside the part's bounding box
+/// ([`TwoScaleFit::gap_points`]), so that TIN spans the gap from its far side, and the
+/// distance to the data there is measured to those points too (an overestimate by at most
+/// a block's diagonal, in gaps wider than the support radius). From one to two support
+/// radii into such a gap, TIN through the thinned points alone takes over: every tile that
+/// reaches the gap then interpolates between the same vertices.
 pub(crate) fn predict(
     train: &TrainingSet,
     fit: &TwoScaleFit,
@@ -237,7 +247,7 @@ pub(crate) fn predict(
 }
 
 /// The default model where a part of the map has too few points for a fine GP of its own
-/// (fewer than 3, or all at one spot): the map's knots and the part's own points carry the
+/// (fewer than 3, or all at one spot): the map's thinned points and the part's own points carry the
 /// blend, each point with the first distance bin's variance.
 pub(crate) fn predict_without_fine(
     fit: &TwoScaleFit,
@@ -266,25 +276,26 @@ pub(crate) fn predict_without_fine(
 
 /// What TIN interpolates between: the part's points (absolute `x, y` and denoised height)
 /// with their latent variance, and, when some query lies in a gap wider than the part can
-/// see, the map's knots outside the part's bounding box after them.
+/// see, the map's thinned points outside the part's bounding box after them.
 struct Vertices {
     xyz: Vec<[f64; 3]>,
-    /// Latent variance at each point (the knots have none: they are reached only in gaps).
+    /// Latent variance at each point (the thinned points have none: they are reached only
+    /// in gaps).
     at_data: Vec<f64>,
     /// Local origin and index cell: the part's own when no knot joined it, so that TIN
     /// sees the same coordinates as the part's fine GP.
     frame: Option<(Xy, f64)>,
-    /// Deep in gaps, TIN through the knots alone (those inside the part's box too): the
+    /// Deep in gaps, TIN through the thinned points alone (inside the part's box too): the
     /// same vertices for every tile that reaches the gap, so tiles agree there. Empty when
     /// no query is deep.
-    gap_knots: Vec<[f64; 3]>,
+    gap_vertices: Vec<[f64; 3]>,
     /// The part's support radius: deep-gap TIN takes over from 1 to 2 of them.
     reach: f64,
 }
 
 impl Vertices {
-    /// `points` and, for a part of the map (`reach`: its support radius), the map's knots
-    /// outside the points' bounding box within a margin of it: twice the support radius,
+    /// `points` and, for a part of the map (`reach`: its support radius), the map's thinned
+    /// points outside the points' bounding box within a margin of it: twice the support radius,
     /// widened until every query in `deep` (farther than `reach` from the points) has its
     /// nearest knot within half the margin, so that TIN reaches across the gap. Without
     /// `reach`, every knot.
@@ -297,8 +308,8 @@ impl Vertices {
         frame: Option<(Xy, f64)>,
     ) -> Self {
         let mut xyz = points.to_vec();
-        let mut gap_knots = Vec::new();
-        let knots = &fit.knots;
+        let mut gap_vertices = Vec::new();
+        let knots = &fit.gap_points;
         match reach {
             _ if knots.is_empty() => {}
             None => xyz.extend(knots),
@@ -336,7 +347,11 @@ impl Vertices {
                 };
                 xyz.extend(chosen);
                 if !deep.is_empty() {
-                    gap_knots = knots.iter().filter(|k| within(k, margin)).copied().collect();
+                    gap_vertices = knots
+                        .iter()
+                        .filter(|k| within(k, margin))
+                        .copied()
+                        .collect();
                 }
             }
         }
@@ -345,7 +360,7 @@ impl Vertices {
             xyz,
             at_data: at_data.to_vec(),
             frame,
-            gap_knots,
+            gap_vertices,
             reach: reach.unwrap_or(f64::INFINITY),
         }
     }
@@ -399,7 +414,8 @@ impl TwoScaleFit {
                 found => found,
             })
             .collect();
-        // From one to two support radii into a gap, TIN through the knots alone takes over.
+        // From one to two support radii into a gap, TIN through the thinned points alone
+        // takes over.
         let reach = vertices.reach;
         let deep: Vec<(usize, f64)> = nearest
             .iter()
@@ -407,11 +423,13 @@ impl TwoScaleFit {
             .map(|(i, &(_, d))| (i, ((d - reach) / reach).clamp(0.0, 1.0)))
             .filter(|&(_, lambda)| lambda > 0.0)
             .collect();
-        if !deep.is_empty() && vertices.gap_knots.len() >= 3 {
-            let gk: Vec<Xy> = vertices.gap_knots.iter().map(|p| local(p)).collect();
-            let gz: Vec<f64> = vertices.gap_knots.iter().map(|p| p[2]).collect();
+        if !deep.is_empty() && vertices.gap_vertices.len() >= 3 {
+            let gk: Vec<Xy> = vertices.gap_vertices.iter().map(|p| local(p)).collect();
+            let gz: Vec<f64> = vertices.gap_vertices.iter().map(|p| p[2]).collect();
             let (lo, hi) = kerrain_geom::bounds(&gk);
-            let cell = (((hi[0] - lo[0]) * (hi[1] - lo[1])) / gk.len() as f64).sqrt().max(1e-6);
+            let cell = (((hi[0] - lo[0]) * (hi[1] - lo[1])) / gk.len() as f64)
+                .sqrt()
+                .max(1e-6);
             let gindex = GridIndex::new(&gk, cell);
             let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
             let far = Tin::new(&gindex, &gz).predict(&at);
@@ -419,7 +437,7 @@ impl TwoScaleFit {
                 tin[i] += lambda * (v - tin[i]);
             }
             if let Some(linear) = &mut linear_coarse {
-                let gabs: Vec<Xy> = vertices.gap_knots.iter().map(|p| [p[0], p[1]]).collect();
+                let gabs: Vec<Xy> = vertices.gap_vertices.iter().map(|p| [p[0], p[1]]).collect();
                 let far = Tin::new(&gindex, &self.coarse.at_all(&gabs)).predict(&at);
                 for (&(i, lambda), v) in deep.iter().zip(&far) {
                     linear[i] += lambda * (v - linear[i]);

@@ -53,6 +53,10 @@ pub(super) const LATTICE_MAX_COORDINATE: f64 = 1_099_511_627_776.0;
 /// Floor of the latent variance, as a fraction of the noise variance (or of the heights'
 /// variance when that is larger): no cell with a value is certain.
 pub(super) const MIN_LATENT_VARIANCE: f64 = 1e-6;
-/// A tile's TIN reaches the map's knots within this many support radii of its points'
+/// Block side (spacings) the map's points are thinned to for the tiles' reach across gaps:
+/// on autzen's split as one map job (default tiles) the held-out MSE was 0.445 with 1, 0.544
+/// with 2 and 0.590 with the coarse trend's 6 (docs/results/whole-map.md).
+pub(super) const GAP_POINT_BLOCK: f64 = 1.0;
+/// A tile's TIN reaches the map's thinned points within this many support radii of its points'
 /// bounding box, farther where a gap needs it (`Vertices::of`).
 pub(super) const KNOT_MARGIN_REACHES: f64 = 2.0;
