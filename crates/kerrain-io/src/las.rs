@@ -1,17 +1,130 @@
 //! LAS 1.2-1.4 and LAZ through the `las` crate (point formats 0-10; scale and offset
 //! applied by it). A file that holds fewer points than its header declares is an error,
 //! not a short read.
+//!
+//! Checked before the `las` crate sees the file ([`precheck`]): an uncompressed file must
+//! hold the point records its header declares; a LAZ chunk table may not declare more
+//! chunks than the file's bytes can hold (the `laz` crate allocates the table from that
+//! count); an extended VLR may not be longer than the file. After the header: every scale
+//! factor and offset must be finite and every scale non-zero. Every point must be finite
+//! and lie inside the header's bounds, give or take one scale step.
 
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use las::{PointData, PointDataBuilder, Reader};
 
+use crate::limits;
 use crate::points::{PointChunk, PointReader};
 use crate::IoError;
+
+/// Little-endian numbers at byte offsets of a header.
+fn le<const N: usize>(b: &[u8], at: usize) -> Option<[u8; N]> {
+    b.get(at..at + N)?.try_into().ok()
+}
+
+/// The checks of the raw header that keep the `las` and `laz` crates from allocating by a
+/// corrupt count: see the module doc. A header too short to check is left to the `las`
+/// crate, which reports it.
+fn precheck(path: &Path) -> Result<(), IoError> {
+    let err = |m: String| IoError::new(path, None, m);
+    let mut file = std::fs::File::open(path).map_err(|e| IoError::os(path, e))?;
+    let file_len = file.metadata().map_err(|e| IoError::os(path, e))?.len();
+    let mut head = vec![0u8; 375];
+    let got = file.read(&mut head).map_err(|e| IoError::os(path, e))?;
+    head.truncate(got);
+    let (Some(offset), Some([format]), Some(record), Some(legacy)) = (
+        le::<4>(&head, 96).map(u32::from_le_bytes),
+        le::<1>(&head, 104),
+        le::<2>(&head, 105).map(u16::from_le_bytes),
+        le::<4>(&head, 107).map(u32::from_le_bytes),
+    ) else {
+        return Ok(());
+    };
+    if &head[..4] != b"LASF" {
+        return Ok(());
+    }
+    let minor = head[25];
+    let (offset, record) = (u64::from(offset), u64::from(record));
+    let declared = match le::<8>(&head, 247) {
+        Some(b) if minor >= 4 && legacy == 0 => u64::from_le_bytes(b),
+        _ => u64::from(legacy),
+    };
+    if minor >= 4 {
+        if let (Some(start), Some(count)) = (
+            le::<8>(&head, 235).map(u64::from_le_bytes),
+            le::<4>(&head, 243).map(u32::from_le_bytes),
+        ) {
+            if count > 0 {
+                // An EVLR: 60 bytes of header, its length (u64) at byte 20 of them.
+                let mut b = [0u8; 8];
+                let len = file
+                    .seek(SeekFrom::Start(start.saturating_add(20)))
+                    .and_then(|_| file.read_exact(&mut b))
+                    .map(|_| u64::from_le_bytes(b));
+                if let Ok(len) = len {
+                    if start.saturating_add(60).saturating_add(len) > file_len {
+                        return Err(err(format!(
+                            "corrupt: the extended VLR at byte {start} declares {len} bytes, beyond the file's {file_len}"
+                        )));
+                    }
+                }
+            }
+        }
+    }
+    let compressed = format & 0x80 != 0;
+    if !compressed {
+        let available = file_len.saturating_sub(offset) / record.max(1);
+        if record > 0 && declared > available {
+            return Err(err(format!(
+                "truncated: the header declares {declared} points of {record} bytes from byte {offset}, the file holds {available}"
+            )));
+        }
+        return Ok(());
+    }
+    // LAZ: the point data starts with the chunk table's offset (or -1, then the offset is
+    // the file's last 8 bytes); the table starts with a version and the chunk count.
+    let mut b = [0u8; 8];
+    let mut table = file
+        .seek(SeekFrom::Start(offset))
+        .and_then(|_| file.read_exact(&mut b))
+        .map(|_| i64::from_le_bytes(b));
+    if matches!(table, Ok(t) if t <= offset as i64) {
+        table = file
+            .seek(SeekFrom::End(-8))
+            .and_then(|_| file.read_exact(&mut b))
+            .map(|_| i64::from_le_bytes(b));
+    }
+    let Ok(table) = table else { return Ok(()) };
+    if table <= offset as i64 {
+        return Ok(());
+    }
+    let table = table as u64;
+    if table.saturating_add(8) > file_len {
+        return Err(err(format!(
+            "corrupt: the LAZ chunk table offset {table} lies beyond the file's {file_len} bytes"
+        )));
+    }
+    let mut c = [0u8; 8];
+    file.seek(SeekFrom::Start(table))
+        .and_then(|_| file.read_exact(&mut c))
+        .map_err(|e| IoError::os(path, e))?;
+    let chunks = u64::from(u32::from_le_bytes(c[4..8].try_into().expect("4 bytes")));
+    let room = table.saturating_sub(offset) / limits::LAZ_CHUNK_MIN_BYTES;
+    if chunks > room {
+        return Err(err(format!(
+            "corrupt: the LAZ chunk table at byte {table} declares {chunks} chunks, more than the {} bytes of point data can hold",
+            table.saturating_sub(offset)
+        )));
+    }
+    Ok(())
+}
 
 pub struct LasReader {
     path: PathBuf,
     reader: Reader,
+    /// `[xmin, ymin, zmin, xmax, ymax, zmax]` widened by one scale step.
+    bounds: [f64; 6],
     buffer: PointData,
     declared: u64,
     read: u64,
@@ -20,13 +133,43 @@ pub struct LasReader {
 
 impl LasReader {
     pub fn open(path: &Path) -> Result<Self, IoError> {
+        precheck(path)?;
         let reader = Reader::from_path(path).map_err(|e| IoError::new(path, None, las_msg(&e)))?;
+        let t = reader.header().transforms();
+        for (axis, t) in [("x", t.x), ("y", t.y), ("z", t.z)] {
+            if !(t.scale.is_finite() && t.scale != 0.0 && t.offset.is_finite()) {
+                return Err(IoError::new(
+                    path,
+                    None,
+                    format!(
+                        "corrupt header: {axis} scale factor {} / offset {} (the scale must be finite and non-zero)",
+                        t.scale, t.offset
+                    ),
+                ));
+            }
+        }
+        let b = reader.header().bounds();
+        let step = |s: f64, lo: f64, hi: f64| s.abs() + 1e-9 * lo.abs().max(hi.abs());
+        let (sx, sy, sz) = (
+            step(t.x.scale, b.min.x, b.max.x),
+            step(t.y.scale, b.min.y, b.max.y),
+            step(t.z.scale, b.min.z, b.max.z),
+        );
+        let bounds = [
+            b.min.x - sx,
+            b.min.y - sy,
+            b.min.z - sz,
+            b.max.x + sx,
+            b.max.y + sy,
+            b.max.z + sz,
+        ];
         let declared = reader.header().number_of_points();
         let compressed = reader.header().point_format().is_compressed;
         let buffer = PointDataBuilder::new().for_header(reader.header()).build();
         Ok(Self {
             path: path.to_path_buf(),
             reader,
+            bounds,
             buffer,
             declared,
             read: 0,
@@ -91,8 +234,9 @@ impl PointReader for LasReader {
                 path,
                 None,
                 format!(
-                    "truncated: the header declares {} points, reading failed after {got}",
-                    self.declared
+                    "truncated: the header declares {} points, reading failed in points {got}..{}",
+                    self.declared,
+                    got + want
                 ),
             )
         };
@@ -119,6 +263,23 @@ impl PointReader for LasReader {
                 &self.path,
                 None,
                 format!("point {}: non-finite coordinate", at + i as u64),
+            ));
+        }
+        let b = &self.bounds;
+        let outside = |p: &[f64; 3]| (0..3).any(|k| !(p[k] >= b[k] && p[k] <= b[k + 3]));
+        if let Some(i) = xyz.iter().position(outside) {
+            let p = xyz[i];
+            let h = self.reader.header().bounds();
+            let b = [h.min.x, h.min.y, h.min.z, h.max.x, h.max.y, h.max.z];
+            return Err(IoError::new(
+                &self.path,
+                None,
+                format!(
+                    "corrupt: point {} at ({}, {}, {}) lies outside the header's bounds x {}..{}, y {}..{}, z {}..{} by more than a scale step",
+                    at + i as u64,
+                    p[0], p[1], p[2],
+                    b[0], b[3], b[1], b[4], b[2], b[5]
+                ),
             ));
         }
         Ok(Some(PointChunk {

@@ -7,6 +7,7 @@
 
 pub mod geotiff;
 pub mod las;
+pub mod limits;
 pub mod mcap;
 pub mod points;
 pub mod xyz;

@@ -15,14 +15,23 @@
 //!   frame at its `header.stamp`, through the chain of parents, using for every link the
 //!   latest transform stamped at or before the cloud (the earliest if none is; static
 //!   links at any time). No interpolation between transforms.
+//!
+//! Checked, against hostile files: the reader validates chunk CRCs before yielding a
+//! chunk's records (and the data section CRC), and bounds every record, compressed chunk
+//! and decompressed chunk by [`limits::mcap_record_limit`] of the file's size; a cloud's
+//! `height x width` points of `point_step` bytes in rows of `row_step` bytes must fit the
+//! data bytes present (checked arithmetic), every field must lie inside `point_step`, a
+//! field name may appear once; a transform's quaternion must be finite and non-zero and
+//! every point must be finite after the transforms.
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use mcap::records::Record;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
+use crate::limits;
 use crate::points::{PointChunk, PointReader};
 use crate::IoError;
 
@@ -75,6 +84,21 @@ impl Rigid {
             r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.t[1],
             r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.t[2],
         ]
+    }
+
+    /// [`Rigid::from_quaternion`] for numbers from a file or a user: every number finite
+    /// and the quaternion's norm positive, else an error saying which.
+    pub fn checked(t: [f64; 3], q: [f64; 4]) -> Result<Self, String> {
+        if !t.iter().chain(&q).all(|v| v.is_finite()) {
+            return Err(format!(
+                "translation {t:?} / quaternion {q:?} has a non-finite number"
+            ));
+        }
+        let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        if !(n > 1e-9) {
+            return Err(format!("quaternion {q:?} has norm {n:e}, not a rotation"));
+        }
+        Ok(Self::from_quaternion(t, q))
     }
 
     /// `self ∘ inner`: first `inner`, then `self`.
@@ -201,7 +225,9 @@ fn decode_cloud(data: &[u8]) -> Result<Cloud, String> {
         let offset = c.u32()? as usize;
         let datatype = c.u8()?;
         let _count = c.u32()?;
-        fields.insert(name, (offset, datatype));
+        if fields.insert(name.clone(), (offset, datatype)).is_some() {
+            return Err(format!("field '{name}' appears twice"));
+        }
     }
     let big = c.u8()? != 0;
     let point_step = c.u32()? as usize;
@@ -220,11 +246,26 @@ fn decode_cloud(data: &[u8]) -> Result<Cloud, String> {
         }
         xyz[k] = (off, dt);
     }
-    let need = |off: usize, dt: u8| off + if dt == 7 { 4 } else { 8 };
-    let last = xyz.iter().map(|&(o, d)| need(o, d)).max().unwrap_or(0);
+    for (&(off, dt), name) in xyz.iter().zip(["x", "y", "z"]) {
+        let size = if dt == 7 { 4 } else { 8 };
+        if off.checked_add(size).is_none_or(|end| end > point_step) {
+            return Err(format!(
+                "field '{name}' at offset {off} ({size} bytes) does not fit point_step {point_step}"
+            ));
+        }
+    }
     if height > 0 && width > 0 {
-        let end = (height - 1) * row_step + (width - 1) * point_step + last;
-        if end > bytes.len() || last > point_step {
+        // Every row holds `width` points; the rows, `row_step` apart, must lie in the data.
+        let row_bytes = width.checked_mul(point_step);
+        if row_bytes.is_none_or(|b| b > row_step) {
+            return Err(format!(
+                "row_step {row_step} is shorter than width {width} x point_step {point_step}"
+            ));
+        }
+        let end = (height - 1)
+            .checked_mul(row_step)
+            .and_then(|e| e.checked_add(row_bytes.expect("checked above")));
+        if end.is_none_or(|e| e > bytes.len()) {
             return Err(format!(
                 "{height} x {width} points of step {point_step} / row {row_step} do not fit {} data bytes",
                 bytes.len()
@@ -273,13 +314,16 @@ fn decode_cloud(data: &[u8]) -> Result<Cloud, String> {
 fn decode_tf(data: &[u8]) -> Result<Vec<(String, String, i64, Rigid)>, String> {
     let mut c = Cdr::new(data)?;
     let n = c.u32()? as usize;
-    let mut out = Vec::with_capacity(n);
-    for _ in 0..n {
+    // Each transform takes at least 72 bytes (stamp, two string lengths, 7 f64).
+    let mut out = Vec::with_capacity(n.min(data.len() / 72));
+    for k in 0..n {
         let (stamp, parent) = c.header()?;
         let child = c.string()?;
         let t = [c.f64()?, c.f64()?, c.f64()?];
         let q = [c.f64()?, c.f64()?, c.f64()?, c.f64()?];
-        out.push((parent, child, stamp, Rigid::from_quaternion(t, q)));
+        let rigid = Rigid::checked(t, q)
+            .map_err(|m| format!("transform {k} ('{parent}' <- '{child}'): {m}"))?;
+        out.push((parent, child, stamp, rigid));
     }
     Ok(out)
 }
@@ -310,7 +354,7 @@ impl TfTree {
     fn lookup(&self, frame: &str, target: &str, stamp: i64) -> Result<Rigid, String> {
         let mut total = Rigid::IDENTITY;
         let mut at = frame.to_string();
-        for _ in 0..64 {
+        for _ in 0..limits::TF_CHAIN_MAX {
             if at == target {
                 return Ok(total);
             }
@@ -337,10 +381,15 @@ struct Records {
 impl Records {
     fn open(path: &Path) -> Result<Self, IoError> {
         let file = std::fs::File::open(path).map_err(|e| IoError::os(path, e))?;
+        let len = file.metadata().map_err(|e| IoError::os(path, e))?.len();
+        let options = LinearReaderOptions::default()
+            .with_record_length_limit(limits::mcap_record_limit(len))
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true);
         Ok(Self {
             path: path.to_path_buf(),
             file,
-            reader: LinearReader::new(),
+            reader: LinearReader::new_with_options(options),
         })
     }
 
@@ -377,6 +426,17 @@ fn mcap_err(path: &Path, e: mcap::McapError) -> IoError {
     let msg = match e {
         mcap::McapError::UnexpectedEof => "truncated: the MCAP file ends inside a record".into(),
         mcap::McapError::BadMagic => "not an MCAP file (bad magic)".into(),
+        mcap::McapError::BadChunkCrc { saved, calculated } => format!(
+            "corrupt: a chunk's CRC is {calculated:08x}, its header says {saved:08x}"
+        ),
+        mcap::McapError::RecordTooLarge { opcode, len } => format!(
+            "a record (opcode 0x{opcode:02x}) declares {len} bytes, beyond the limit of {} for this file",
+            limits::mcap_record_limit(std::fs::metadata(path).map_or(0, |m| m.len()))
+        ),
+        mcap::McapError::ChunkTooLarge(len) => format!(
+            "a chunk declares {len} bytes, beyond the limit of {} for this file",
+            limits::mcap_record_limit(std::fs::metadata(path).map_or(0, |m| m.len()))
+        ),
         e => format!("not a readable MCAP file: {e}"),
     };
     IoError::new(path, None, msg)
@@ -551,8 +611,22 @@ impl PointReader for McapReader {
             if let Some(f) = &self.options.fixed {
                 t = f.then_after(&t);
             }
+            let start = self.pending.len();
             self.pending
                 .extend(cloud.points.iter().map(|&p| t.apply(p)));
+            if let Some(k) = self.pending[start..]
+                .iter()
+                .position(|p| !p.iter().all(|v| v.is_finite()))
+            {
+                return Err(IoError::new(
+                    &self.path,
+                    None,
+                    format!(
+                        "cloud on {topic}: point {k} is {:?} after the transform, not finite",
+                        self.pending[start + k]
+                    ),
+                ));
+            }
         }
         if self.pending.is_empty() {
             return Ok(None);
@@ -673,6 +747,118 @@ mod tests {
         }
         let err = decode_cloud(&[0, 9, 0, 0, 0, 0, 0, 0]).err().unwrap();
         assert!(err.contains("0x0009"), "{err}");
+    }
+
+    /// A little-endian XCDR1 cloud with FLOAT32 fields at the given offsets.
+    fn cloud(
+        height: u32,
+        width: u32,
+        step: u32,
+        row: u32,
+        fields: &[(&str, u32)],
+        data: &[u8],
+    ) -> Vec<u8> {
+        let mut e = Enc::new(1);
+        e.u32(0);
+        e.u32(0);
+        e.string("lidar");
+        e.u32(height);
+        e.u32(width);
+        e.u32(fields.len() as u32);
+        for &(name, off) in fields {
+            e.string(name);
+            e.u32(off);
+            e.u8(7);
+            e.u32(1);
+        }
+        e.u8(0);
+        e.u32(step);
+        e.u32(row);
+        e.u32(data.len() as u32);
+        e.b.extend(data);
+        e.u8(1);
+        e.b
+    }
+
+    #[test]
+    fn refuses_clouds_whose_sizes_do_not_fit_their_data() {
+        let xyz = [("x", 0), ("y", 4), ("z", 8)];
+        let data = [0u8; 12];
+        let cases: [(u32, u32, u32, u32, &str); 5] = [
+            // The width times the step exceeds the row.
+            (
+                u32::MAX,
+                (1 << 30) + 1,
+                12,
+                u32::MAX,
+                "row_step 4294967295 is shorter than width 1073741825 x point_step 12",
+            ),
+            (u32::MAX, 1, 12, u32::MAX, "do not fit 12 data bytes"),
+            // row_step 0 would alias every row onto the same bytes.
+            (
+                u32::MAX,
+                1,
+                12,
+                0,
+                "row_step 0 is shorter than width 1 x point_step 12",
+            ),
+            (30_000_000, 1, 12, 0, "row_step 0 is shorter"),
+            (
+                2,
+                1,
+                12,
+                12,
+                "2 x 1 points of step 12 / row 12 do not fit 12 data bytes",
+            ),
+        ];
+        for (h, w, step, row, msg) in cases {
+            let err = decode_cloud(&cloud(h, w, step, row, &xyz, &data))
+                .err()
+                .unwrap();
+            assert!(err.contains(msg), "{h} x {w}: {err}");
+        }
+        let c = decode_cloud(&cloud(1, 1, 12, 12, &xyz, &data)).unwrap();
+        assert_eq!(c.points, vec![[0.0, 0.0, 0.0]]);
+        let err = decode_cloud(&cloud(
+            1,
+            1,
+            12,
+            12,
+            &[("x", 0), ("y", 4), ("z", 10)],
+            &data,
+        ))
+        .err()
+        .unwrap();
+        assert!(
+            err.contains("field 'z' at offset 10 (4 bytes) does not fit point_step 12"),
+            "{err}"
+        );
+        let err = decode_cloud(&cloud(
+            1,
+            1,
+            12,
+            12,
+            &[("x", 0), ("y", 4), ("z", 8), ("x", 4)],
+            &data,
+        ))
+        .err()
+        .unwrap();
+        assert_eq!(err, "field 'x' appears twice");
+    }
+
+    #[test]
+    fn refuses_zero_and_non_finite_quaternions() {
+        assert!(Rigid::checked([0.0; 3], [0.0; 4])
+            .unwrap_err()
+            .contains("norm 0e0"));
+        assert!(Rigid::checked([0.0; 3], [f64::NAN, 0.0, 0.0, 1.0])
+            .unwrap_err()
+            .contains("non-finite"));
+        assert!(Rigid::checked([f64::INFINITY, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]).is_err());
+        assert_eq!(
+            Rigid::checked([0.0; 3], [0.0, 0.0, 0.0, 2.0]).unwrap(),
+            Rigid::IDENTITY
+        );
     }
 
     #[test]

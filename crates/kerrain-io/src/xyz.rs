@@ -1,7 +1,12 @@
 //! Plain-text point files (XYZ, CSV): one point per line, fields separated by spaces,
 //! tabs, commas or semicolons, lines starting with `#` and blank lines skipped, columns
-//! beyond the ones needed ignored. A first line with no number in it is a header; when it
-//! names `x`, `y` and `z` columns, those are read.
+//! beyond the ones needed ignored. A first line with no number in it is a header; it must
+//! name the `x`, `y` and `z` columns (case-insensitive, quoted or not, with the synonyms
+//! of [`X_NAMES`], [`Y_NAMES`], [`Z_NAMES`]), and those are read.
+//!
+//! Refused with an error naming the line: a NUL byte (a binary file), decimal commas
+//! (`5,12;9,50;0,02`: the comma would split each number in two), text that is not UTF-8.
+//! A UTF-8 byte order mark at the start is skipped.
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -9,9 +14,60 @@ use std::path::{Path, PathBuf};
 use crate::points::{PointChunk, PointReader};
 use crate::IoError;
 
+/// Header names read as the x, y and z columns.
+pub const X_NAMES: &[&str] = &["x", "easting", "east"];
+pub const Y_NAMES: &[&str] = &["y", "northing", "north"];
+pub const Z_NAMES: &[&str] = &["z", "elevation", "elev", "height", "altitude", "alt", "h"];
+
 fn split_fields(line: &str) -> impl Iterator<Item = &str> {
     line.split(|c: char| c.is_whitespace() || c == ',' || c == ';')
         .filter(|f| !f.is_empty())
+}
+
+/// `line` for an error message: control characters escaped, at most 60 characters.
+fn shown(line: &str) -> String {
+    let mut out: String = line.chars().take(60).flat_map(char::escape_debug).collect();
+    if line.chars().count() > 60 {
+        out.push_str("...");
+    }
+    out
+}
+
+/// The checks every line gets before it is split: no NUL byte, no decimal comma. A field
+/// between spaces, tabs or semicolons that reads as `digits,digits` is a decimal comma when
+/// the line has such separators (a plain comma-separated line has none).
+fn check_line(line: &str) -> Result<(), String> {
+    if let Some(at) = line.find('\0') {
+        return Err(format!(
+            "NUL byte at column {}: not a text point file",
+            at + 1
+        ));
+    }
+    let outer: Vec<&str> = line
+        .split(|c: char| c.is_whitespace() || c == ';')
+        .filter(|f| !f.is_empty())
+        .collect();
+    let decimal_comma = |f: &&str| {
+        let mut parts = f.trim_start_matches(['-', '+']).split(',');
+        let is_digits = |p: Option<&str>| {
+            p.is_some_and(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()))
+        };
+        is_digits(parts.next()) && is_digits(parts.next()) && parts.next().is_none()
+    };
+    if outer.len() >= 2 {
+        if let Some(f) = outer.iter().find(|f| decimal_comma(f)) {
+            return Err(format!(
+                "'{}' has a decimal comma; kerrain reads '.' as the decimal mark (convert the file, e.g. sed 's/,/./g' once the separators are not commas)",
+                shown(f)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The column of `names`' first synonym in a header.
+fn column(header: &[String], names: &[&str]) -> Option<usize> {
+    header.iter().position(|f| names.contains(&f.as_str()))
 }
 
 /// Streams `x y z` points from a text file.
@@ -35,14 +91,31 @@ impl TextReader {
 
     fn parse(&mut self, line: &str) -> Result<Option<[f64; 3]>, IoError> {
         let (path, n) = (&self.path, self.line_no);
+        check_line(line).map_err(|m| IoError::new(path, Some(n), m))?;
         if self.columns.is_none() {
-            let names: Vec<String> = split_fields(line).map(|f| f.to_ascii_lowercase()).collect();
+            let names: Vec<String> = split_fields(line)
+                .map(|f| f.trim_matches(['"', '\'']).to_ascii_lowercase())
+                .collect();
             if names.iter().all(|f| f.parse::<f64>().is_err()) {
-                let find = |c: &str| names.iter().position(|f| f == c);
-                self.columns = Some(match (find("x"), find("y"), find("z")) {
-                    (Some(x), Some(y), Some(z)) => [x, y, z],
-                    _ => [0, 1, 2],
-                });
+                let found = (
+                    column(&names, X_NAMES),
+                    column(&names, Y_NAMES),
+                    column(&names, Z_NAMES),
+                );
+                let (Some(x), Some(y), Some(z)) = found else {
+                    return Err(IoError::new(
+                        path,
+                        Some(n),
+                        format!(
+                            "the header '{}' does not name x, y and z columns (accepted: {}; {}; {})",
+                            shown(line),
+                            X_NAMES.join("/"),
+                            Y_NAMES.join("/"),
+                            Z_NAMES.join("/")
+                        ),
+                    ));
+                };
+                self.columns = Some([x, y, z]);
                 return Ok(None);
             }
             self.columns = Some([0, 1, 2]);
@@ -56,19 +129,20 @@ impl TextReader {
                     path,
                     Some(n),
                     format!(
-                        "expected 3 numbers, found {}: '{line}'",
-                        fields.len().min(k)
+                        "expected 3 numbers, found {}: '{}'",
+                        fields.len().min(k),
+                        shown(line)
                     ),
                 )
             })?;
-            let v: f64 = field
-                .parse()
-                .map_err(|_| IoError::new(path, Some(n), format!("'{field}' is not a number")))?;
+            let v: f64 = field.parse().map_err(|_| {
+                IoError::new(path, Some(n), format!("'{}' is not a number", shown(field)))
+            })?;
             if !v.is_finite() {
                 return Err(IoError::new(
                     path,
                     Some(n),
-                    format!("'{field}' is not a finite number"),
+                    format!("'{}' is not a finite number", shown(field)),
                 ));
             }
             *slot = v;
@@ -95,6 +169,11 @@ impl PointReader for TextReader {
                 };
                 IoError::new(&self.path, Some(self.line_no), msg)
             })?;
+            let line = if self.line_no == 1 {
+                line.trim_start_matches('\u{feff}')
+            } else {
+                &line
+            };
             let line = line.trim();
             if line.is_empty() || line.starts_with('#') {
                 continue;
@@ -125,11 +204,12 @@ fn parse_rows<const N: usize>(path: &Path) -> Result<Vec<[f64; N]>, IoError> {
         IoError::new(path, Some(line), "not UTF-8 text")
     })?;
     let mut out = Vec::new();
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in text.trim_start_matches('\u{feff}').lines().enumerate() {
         let line = raw.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
+        check_line(line).map_err(|m| IoError::new(path, Some(i + 1), m))?;
         let mut row = [0.0; N];
         let mut fields = line.split_whitespace();
         for (k, slot) in row.iter_mut().enumerate() {
@@ -137,17 +217,21 @@ fn parse_rows<const N: usize>(path: &Path) -> Result<Vec<[f64; N]>, IoError> {
                 IoError::new(
                     path,
                     Some(i + 1),
-                    format!("expected {N} numbers, found {k}: '{line}'"),
+                    format!("expected {N} numbers, found {k}: '{}'", shown(line)),
                 )
             })?;
             let v: f64 = field.parse().map_err(|_| {
-                IoError::new(path, Some(i + 1), format!("'{field}' is not a number"))
+                IoError::new(
+                    path,
+                    Some(i + 1),
+                    format!("'{}' is not a number", shown(field)),
+                )
             })?;
             if !v.is_finite() {
                 return Err(IoError::new(
                     path,
                     Some(i + 1),
-                    format!("'{field}' is not a finite number"),
+                    format!("'{}' is not a finite number", shown(field)),
                 ));
             }
             *slot = v;
@@ -196,6 +280,57 @@ mod tests {
             read_points(&p).unwrap(),
             vec![[1.0, 2.0, 3.5], [5.0, 6.0, 4.5]]
         );
+    }
+
+    #[test]
+    fn header_synonyms_quotes_and_case_pick_the_columns() {
+        for (name, text) in [
+            ("syn1.csv", "id,easting,northing,elev\n7,1,2,3\n"),
+            ("syn2.csv", "id,x,y,height\n7,1,2,3\n"),
+            ("syn3.csv", "\"id\",\"x\",\"y\",\"z\"\n7,1,2,3\n"),
+            (
+                "syn4.csv",
+                "\u{feff}ID;Easting;Northing;Elevation\n7;1;2;3\n",
+            ),
+        ] {
+            assert_eq!(
+                read_points(&file(name, text)).unwrap(),
+                vec![[1.0, 2.0, 3.0]],
+                "{name}"
+            );
+        }
+        let e = read_points(&file("noz.csv", "id,x,y,intensity\n7,1,2,3\n")).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("noz.csv:1: the header 'id,x,y,intensity' does not name x, y and z"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn refuses_decimal_commas_nul_bytes_and_shows_no_raw_control_characters() {
+        for text in ["5,12;9,50;0,02\n", "5,12 9,50 0,02\n"] {
+            let e = read_points(&file("comma.txt", text)).unwrap_err();
+            assert!(
+                e.to_string()
+                    .contains("comma.txt:1: '5,12' has a decimal comma"),
+                "{e}"
+            );
+        }
+        // A plain comma-separated line is not a decimal comma.
+        assert_eq!(
+            read_points(&file("csv.txt", "5,12,9\n")).unwrap(),
+            vec![[5.0, 12.0, 9.0]]
+        );
+        let e = read_points(&file("nul.txt", "1 2 3\n1 2\u{0}3\n")).unwrap_err();
+        assert_eq!(e.to_string().lines().count(), 1);
+        assert!(
+            e.to_string()
+                .ends_with("nul.txt:2: NUL byte at column 4: not a text point file"),
+            "{e}"
+        );
+        let e = read_points(&file("ctl.txt", "1 2 \u{1b}[31m\n")).unwrap_err();
+        assert!(!e.to_string().contains('\u{1b}'), "{e}");
     }
 
     #[test]
