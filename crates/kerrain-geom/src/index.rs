@@ -17,35 +17,47 @@ pub struct GridIndex {
 }
 
 impl GridIndex {
-    /// Index `points` with cells of side `cell` (> 0). The number of cells is capped so a
-    /// tiny cell over a large extent cannot exhaust memory; queries stay exact either way.
+    /// Index `points` with cells of side `cell`. The number of cells is capped so a tiny
+    /// cell over a large extent cannot exhaust memory; queries stay exact either way (the
+    /// cell only decides how many points a query visits). A cell that is not positive and
+    /// finite, extents whose width overflows, and non-finite points (bucketed into cell 0)
+    /// are therefore handled without a panic.
     pub fn new(points: &[Xy], cell: f64) -> Self {
-        assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
         assert!(
             points.len() < u32::MAX as usize,
             "too many points for one index"
         );
-        let (mut lo, mut hi) = bounds(points);
-        if points.is_empty() {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points
+            .iter()
+            .filter(|p| p[0].is_finite() && p[1].is_finite())
+        {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        if !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
             lo = [0.0; 2];
             hi = [0.0; 2];
         }
         let max_cells = (4 * points.len()).max(16) as f64;
-        let mut cell = cell;
-        let span = |c: f64| {
-            (
-                ((hi[0] - lo[0]) / c).floor() + 1.0,
-                ((hi[1] - lo[1]) / c).floor() + 1.0,
-            )
+        // The width of the extent along each axis, f64::MAX where hi - lo overflows.
+        let width = |k: usize| (hi[k] - lo[k]).min(f64::MAX);
+        let mut cell = if cell > 0.0 && cell.is_finite() {
+            cell
+        } else {
+            width(0).max(width(1)).max(1.0)
         };
+        let span = |c: f64| ((width(0) / c).floor() + 1.0, (width(1) / c).floor() + 1.0);
         while {
             let (a, b) = span(cell);
-            a * b > max_cells
+            !(a * b <= max_cells)
         } {
             cell *= 2.0;
         }
         let (fx, fy) = span(cell);
-        let (nx, ny) = (fx as usize, fy as usize);
+        let (nx, ny) = ((fx as usize).max(1), (fy as usize).max(1));
         let mut counts = vec![0u32; nx * ny + 1];
         let cell_of = |p: &Xy| {
             let ix = (((p[0] - lo[0]) / cell) as usize).min(nx - 1);
@@ -324,6 +336,24 @@ mod tests {
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         (0..n).map(|_| [next() * 50.0, next() * 20.0]).collect()
+    }
+
+    #[test]
+    fn extreme_coordinates_nan_points_and_bad_cells_do_not_panic() {
+        let far = [[0.0, 0.0], [1e160, 0.0], [0.0, 1e160], [1e160, 1e160]];
+        let idx = GridIndex::new(&far, 1.0);
+        assert!(idx.any_within([1e160, 1e160], 1.0));
+        assert!(!idx.any_within([5e159, 5e159], 1.0));
+        let wide = [[-1e308, -1e308], [1e308, 1e308], [0.0, 0.0]];
+        let idx = GridIndex::new(&wide, 1e-300);
+        assert!(idx.any_within([0.0, 0.0], 0.5));
+        let with_nan = [[f64::NAN, 0.0], [1.0, 1.0], [2.0, 2.0]];
+        let idx = GridIndex::new(&with_nan, 1.0);
+        assert!(idx.any_within([2.0, 2.0], 0.1));
+        for cell in [0.0, f64::NAN, f64::INFINITY, -1.0] {
+            let idx = GridIndex::new(&far, cell);
+            assert!(idx.any_within([0.0, 1e160], 1.0), "cell {cell}");
+        }
     }
 
     #[test]
