@@ -112,6 +112,7 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
     let mut mls = MlsReducer::new(o.cell, origin, o.level_gap);
     let mut counts = IngestCounts::default();
     while let Some(chunk) = reader.next_chunk(o.chunk.max(1))? {
+        crate::checks::points(file, counts.read, &chunk.xyz, o.cell, origin)?;
         counts.read += chunk.len() as u64;
         let mut pts = select(chunk, &o.classes, &o.drop_classes);
         pts.retain(inside);
@@ -130,6 +131,14 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
             v.len() == 7,
             "--fixed-transform: need tx,ty,tz,qx,qy,qz,qw (7 numbers), got {}",
             v.len()
+        );
+        Rigid::checked([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])
+            .map_err(|m| anyhow::anyhow!("--fixed-transform: {m}"))?;
+    }
+    if let Some(g) = a.level_gap {
+        anyhow::ensure!(
+            g > 0.0 && g.is_finite(),
+            "--level-gap: must be positive and finite, got {g}"
         );
     }
     let crop = match &a.crop {

@@ -16,15 +16,17 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use kerrain_geom::{median_spacing, GridIndex, RasterGrid};
-use kerrain_io::geotiff::{self, Epsg};
+use kerrain_io::geotiff::Epsg;
 use kerrain_io::mcap::{McapOptions, Rigid};
 use kerrain_model::{predict, AdaptationConfig, GlobalFit, Method, ModelConfig, TrainingSet};
 use kerrain_tiles::{Stitcher, Tile, Tiling};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::checkpoint::{self, TileResult};
 use crate::cli::{RunArgs, StatusArgs};
 use crate::ingest::{ingest, IngestCounts, IngestOptions};
+use crate::outputs::{self, peak_rss_mb, OutputDir, RasterOutput};
 use crate::predict::StderrProgress;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -235,6 +237,7 @@ fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
         Some(m) => m.parse().map_err(|e: String| err("model", "method", e))?,
         None => Method::Adaptive,
     };
+    crate::checks::job(&job, here).map_err(|e| err(e.section, e.key, e.message))?;
     let input = here.join(&job.input.path);
     if !input.is_file() {
         return Err(err(
@@ -255,59 +258,6 @@ fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
         method,
         crs,
     })
-}
-
-/// FNV-1a over everything that decides a tile's result.
-fn fingerprint(parts: &[&[u8]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for part in parts {
-        for &b in part.iter().chain(&(part.len() as u64).to_le_bytes()) {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x100_0000_01b3);
-        }
-    }
-    h
-}
-
-const MAGIC: &[u8; 8] = b"KRNTILE\0";
-const FORMAT_VERSION: u32 = 1;
-
-/// One finished tile: the window's mean and latent variance (NaN = no value).
-#[derive(Serialize, Deserialize)]
-struct TileResult {
-    id: u32,
-    fingerprint: u64,
-    points: u32,
-    mean: Vec<f32>,
-    var: Vec<f32>,
-}
-
-fn encode_checkpoint(t: &TileResult) -> Vec<u8> {
-    let mut out = MAGIC.to_vec();
-    out.extend(FORMAT_VERSION.to_le_bytes());
-    out.extend(
-        bincode::serde::encode_to_vec(t, bincode::config::standard())
-            .expect("a tile result serialises"),
-    );
-    out
-}
-
-/// The checkpoint at `path` if it is complete and belongs to this job and tile.
-fn load_checkpoint(path: &Path, id: usize, fp: u64, cells: usize) -> Option<TileResult> {
-    let bytes = std::fs::read(path).ok()?;
-    let body = bytes.strip_prefix(MAGIC.as_slice())?;
-    let (version, body) = body.split_at_checked(4)?;
-    if version != FORMAT_VERSION.to_le_bytes() {
-        return None;
-    }
-    let (t, used): (TileResult, usize) =
-        bincode::serde::decode_from_slice(body, bincode::config::standard()).ok()?;
-    (used == body.len()
-        && t.id as usize == id
-        && t.fingerprint == fp
-        && t.mean.len() == cells
-        && t.var.len() == cells)
-        .then_some(t)
 }
 
 struct Plan {
@@ -356,6 +306,23 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         let (lo, hi) = kerrain_geom::bounds(&points);
         RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
     });
+    let key = if j.output.extent.is_some() {
+        "extent"
+    } else {
+        "resolution"
+    };
+    crate::checks::grid("output", key, extent, res, j.tiling.core)
+        .and_then(|()| crate::checks::against_points(j, &points))
+        .map_err(|e| {
+            let line = line_of(&loaded.text, e.section, e.key);
+            anyhow::anyhow!(
+                "{}:{line}: {}.{}: {}",
+                path.display(),
+                e.section,
+                e.key,
+                e.message
+            )
+        })?;
     let grid = RasterGrid::covering(extent, res);
     // The support radius: the taper radius of the kernels the model may use.
     let xy: Vec<[f64; 2]> = points.iter().map(|p| [p[0], p[1]]).collect();
@@ -394,7 +361,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         loaded.model_text,
         env!("CARGO_PKG_VERSION")
     );
-    let fingerprint = fingerprint(&[&point_bytes, settings.as_bytes()]);
+    let fingerprint = crate::checkpoint::fingerprint(&[&point_bytes, settings.as_bytes()]);
     Ok(Plan {
         loaded,
         points,
@@ -466,10 +433,6 @@ impl TileProgress {
             bar.finish_and_clear();
         }
     }
-}
-
-fn checkpoint_path(dir: &Path, id: usize) -> PathBuf {
-    dir.join("tiles").join(format!("tile-{id:05}.bin"))
 }
 
 /// The global stage: what the model learns once from all points, so that every tile
@@ -552,8 +515,11 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let total = Instant::now();
     let p = plan(&a.job, a.out.as_deref())?;
     let out_dir = &p.loaded.out_dir;
-    std::fs::create_dir_all(out_dir.join("tiles"))
-        .with_context(|| format!("{}: cannot create the output directory", out_dir.display()))?;
+    if let Some(t) = a.threads {
+        crate::checks::threads("", "", t)
+            .map_err(|e| anyhow::anyhow!("--threads: {}", e.message))?;
+    }
+    let out = OutputDir::open(out_dir)?;
     let threads = a.threads.unwrap_or(p.loaded.job.tiling.threads);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -579,13 +545,6 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .map(|tile| load_tile(&p, tile).is_some())
         .collect();
     let reused = done.iter().filter(|d| **d).count();
-    let learn_start = Instant::now();
-    let global = if reused < n {
-        Some(learn_global(&p, &pool)?)
-    } else {
-        None
-    };
-    let learn_s = learn_start.elapsed().as_secs_f64();
     let test = match &p.loaded.job.check.test {
         None => None,
         Some(t) => {
@@ -594,7 +553,16 @@ pub fn run(a: &RunArgs) -> Result<()> {
             Some(TestScore::new(path, &pts, &p.grid))
         }
     };
-    let mut output = RasterOutput::create(&p, test)?;
+    let learn_start = Instant::now();
+    let global = if reused < n {
+        Some(learn_global(&p, &pool)?)
+    } else {
+        None
+    };
+    let learn_s = learn_start.elapsed().as_secs_f64();
+    let (grid, nodata) = (&p.grid, p.loaded.job.output.nodata);
+    let mut output = RasterOutput::create(out.staging(), grid, p.loaded.crs, nodata, test)?;
+    let written_tiles = AtomicUsize::new(0);
     let (mut predict_s, mut stitch_s) = (0.0, 0.0);
     let progress = TileProgress::new(n, reused);
     let mut stitcher = Stitcher::new(p.grid, p.tiling.overlap);
@@ -624,10 +592,13 @@ pub fn run(a: &RunArgs) -> Result<()> {
                                 );
                             };
                             let t = compute_tile(&p, global, tile)?;
-                            let path = checkpoint_path(out_dir, tile.id);
+                            let path = checkpoint::path(out_dir, tile.id);
                             kerrain_io::write_atomic(&path, |w| {
-                                w.write_all(&encode_checkpoint(&t))
+                                w.write_all(&checkpoint::encode(&t))
                             })?;
+                            outputs::kill_after_tiles(
+                                written_tiles.fetch_add(1, Ordering::SeqCst) + 1,
+                            );
                             t
                         }
                     };
@@ -650,7 +621,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     progress.finish();
     let disagreement = stitcher.disagreement();
     let write_start = Instant::now();
-    let written = output.finish(out_dir, &p.grid)?;
+    let written = output.finish(out.staging(), &p.grid)?;
     let write_s = write_start.elapsed().as_secs_f64();
     let report = serde_json::json!({
         "job": p.loaded.path.display().to_string(),
@@ -675,9 +646,10 @@ pub fn run(a: &RunArgs) -> Result<()> {
                     "write": write_s, "total": total.elapsed().as_secs_f64()},
     });
     let text = serde_json::to_string_pretty(&report)? + "\n";
-    kerrain_io::write_atomic(&out_dir.join("report.json"), |w| {
+    kerrain_io::write_atomic(&out.staging().join("report.json"), |w| {
         w.write_all(text.as_bytes())
     })?;
+    out.commit()?;
     eprintln!(
         "kerrain: run: wrote {} ({} of {} cells with a value; {} tiles reused; max overlap disagreement {:.4} m)",
         out_dir.display(),
@@ -692,111 +664,12 @@ pub fn run(a: &RunArgs) -> Result<()> {
 /// The tile's checkpoint, if it is complete and belongs to this job.
 fn load_tile(p: &Plan, tile: &Tile) -> Option<TileResult> {
     let cells = tile.window_grid(&p.grid).len();
-    let path = checkpoint_path(&p.loaded.out_dir, tile.id);
-    load_checkpoint(&path, tile.id, p.fingerprint, cells)
-}
-
-/// Largest side of the preview PNGs (pixels): larger rasters are previewed every k-th cell.
-const PREVIEW_MAX: usize = 2048;
-
-/// Where finished rows go: both GeoTIFFs (streamed), the previews (every `step`-th cell),
-/// the count of valued cells and the held-out score.
-struct RasterOutput {
-    elevation: geotiff::GeoTiffWriter,
-    variance: geotiff::GeoTiffWriter,
-    nodata: f32,
-    cols: usize,
-    rows_done: usize,
-    valid: usize,
-    step: usize,
-    preview_z: Vec<f64>,
-    preview_sd: Vec<f64>,
-    test: Option<TestScore>,
-}
-
-struct Written {
-    valid: usize,
-    test: serde_json::Value,
-}
-
-impl RasterOutput {
-    fn create(p: &Plan, test: Option<TestScore>) -> Result<Self> {
-        let (dir, grid, crs) = (&p.loaded.out_dir, &p.grid, p.loaded.crs);
-        let nodata = p.loaded.job.output.nodata;
-        Ok(Self {
-            elevation: geotiff::GeoTiffWriter::create(
-                &dir.join("elevation.tif"),
-                grid,
-                crs,
-                nodata,
-            )?,
-            variance: geotiff::GeoTiffWriter::create(&dir.join("variance.tif"), grid, crs, nodata)?,
-            nodata,
-            cols: grid.cols,
-            rows_done: 0,
-            valid: 0,
-            step: grid.cols.max(grid.rows).div_ceil(PREVIEW_MAX),
-            preview_z: Vec::new(),
-            preview_sd: Vec::new(),
-            test,
-        })
-    }
-
-    /// The next rows of the stitched raster.
-    fn push(&mut self, cells: &[Option<(f64, f64)>]) -> Result<()> {
-        let nodata = self.nodata;
-        let (mut elevation, mut variance) = (
-            Vec::with_capacity(cells.len()),
-            Vec::with_capacity(cells.len()),
-        );
-        for c in cells {
-            let (m, v) = c.map_or((nodata, nodata), |(m, v)| {
-                (m as f32, if v.is_nan() { nodata } else { v as f32 })
-            });
-            elevation.push(m);
-            variance.push(v);
-        }
-        self.elevation.push_rows(&elevation)?;
-        self.variance.push_rows(&variance)?;
-        self.valid += cells.iter().filter(|c| c.is_some()).count();
-        for (k, row) in cells.chunks(self.cols).enumerate() {
-            let r = self.rows_done + k;
-            if let Some(t) = &mut self.test {
-                t.score_row(r, row);
-            }
-            if r % self.step == 0 {
-                for c in row.iter().step_by(self.step) {
-                    self.preview_z.push(c.map_or(f64::NAN, |v| v.0));
-                    self.preview_sd.push(c.map_or(f64::NAN, |v| v.1.sqrt()));
-                }
-            }
-        }
-        self.rows_done += cells.len() / self.cols;
-        Ok(())
-    }
-
-    fn finish(self, dir: &Path, grid: &RasterGrid) -> Result<Written> {
-        self.elevation.finish()?;
-        self.variance.finish()?;
-        let cols = grid.cols.div_ceil(self.step);
-        let rows = grid.rows.div_ceil(self.step);
-        write_previews(
-            dir,
-            cols,
-            rows,
-            grid.resolution * self.step as f64,
-            &self.preview_z,
-            &self.preview_sd,
-        )?;
-        Ok(Written {
-            valid: self.valid,
-            test: self.test.map_or(serde_json::Value::Null, TestScore::report),
-        })
-    }
+    let path = checkpoint::path(&p.loaded.out_dir, tile.id);
+    checkpoint::load(&path, tile.id, p.fingerprint, cells)
 }
 
 /// The held-out points of `check.test`, scored against the raster row by row as written.
-struct TestScore {
+pub struct TestScore {
     path: PathBuf,
     points: usize,
     /// `(row, col, z)` of the points inside the grid, by row.
@@ -829,7 +702,7 @@ impl TestScore {
         }
     }
 
-    fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
+    pub fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
         while let Some(&(_, pc, z)) = self.cells.get(self.next).filter(|c| c.0 == r) {
             if let Some((m, _)) = row[pc] {
                 // The raster stores f32: score what a reader of the file gets.
@@ -840,43 +713,11 @@ impl TestScore {
         }
     }
 
-    fn report(self) -> serde_json::Value {
+    pub fn report(self) -> serde_json::Value {
         let n = self.scored;
         serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
                            "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN }})
     }
-}
-
-/// The process's peak resident memory (MB) from `/proc/self/status` (`VmHWM`); `null`
-/// where there is no such file.
-fn peak_rss_mb() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
-}
-
-/// `elevation.png` (hillshade) and `variance.png` (standard deviation, colour-mapped from 0
-/// to its 99th percentile) of a `cols x rows` preview grid (row 0 north) with cells of
-/// `resolution` m; NoData light grey.
-fn write_previews(
-    dir: &Path,
-    cols: usize,
-    rows: usize,
-    resolution: f64,
-    z: &[f64],
-    sd: &[f64],
-) -> Result<()> {
-    let shade = kerrain_plot::hillshade(z, cols, rows, resolution);
-    kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade.to_png()))?;
-    // grid_panel draws row 0 at the bottom; the raster's row 0 is north.
-    let flipped: Vec<f64> = sd.chunks(cols).rev().flatten().copied().collect();
-    let mut sorted: Vec<f64> = sd.iter().copied().filter(|v| v.is_finite()).collect();
-    sorted.sort_by(f64::total_cmp);
-    let hi = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
-    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi);
-    kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel.to_png()))?;
-    Ok(())
 }
 
 pub fn status(a: &StatusArgs) -> Result<()> {

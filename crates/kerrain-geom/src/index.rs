@@ -52,7 +52,7 @@ impl GridIndex {
         let span = |c: f64| ((width(0) / c).floor() + 1.0, (width(1) / c).floor() + 1.0);
         while {
             let (a, b) = span(cell);
-            !(a * b <= max_cells)
+            (a * b).is_nan() || a * b > max_cells
         } {
             cell *= 2.0;
         }

@@ -95,7 +95,7 @@ impl Rigid {
             ));
         }
         let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-        if !(n > 1e-9) {
+        if n.is_nan() || n <= 1e-9 {
             return Err(format!("quaternion {q:?} has norm {n:e}, not a rotation"));
         }
         Ok(Self::from_quaternion(t, q))

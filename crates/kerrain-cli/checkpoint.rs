@@ -1,0 +1,107 @@
+//! Tile checkpoints of `kerrain run`: `tiles/tile-NNNNN.bin` in the output directory,
+//! `MAGIC`, a format version, an FNV-1a checksum of the payload, then the payload (the
+//! tile's id, the job's fingerprint, its mean and variance in bincode). A checkpoint whose
+//! checksum, version, id, fingerprint or size does not match is recomputed, never used.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// FNV-1a over everything that decides a tile's result.
+pub fn fingerprint(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for part in parts {
+        for &b in part.iter().chain(&(part.len() as u64).to_le_bytes()) {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    h
+}
+
+const MAGIC: &[u8; 8] = b"KRNTILE\0";
+const FORMAT_VERSION: u32 = 2;
+/// Most bytes a checkpoint's payload is decoded into (bincode's own bound on the lengths
+/// inside it); a tile of the largest side allowed (`checks::TILE_SIDE_MAX`) fits.
+const PAYLOAD_MAX: usize = 1 << 30;
+
+/// One finished tile: the window's mean and latent variance (NaN = no value).
+#[derive(Serialize, Deserialize)]
+pub struct TileResult {
+    pub id: u32,
+    pub fingerprint: u64,
+    pub points: u32,
+    pub mean: Vec<f32>,
+    pub var: Vec<f32>,
+}
+
+pub fn encode(t: &TileResult) -> Vec<u8> {
+    let body = bincode::serde::encode_to_vec(t, bincode::config::standard())
+        .expect("a tile result serialises");
+    let mut out = MAGIC.to_vec();
+    out.extend(FORMAT_VERSION.to_le_bytes());
+    out.extend(fingerprint(&[&body]).to_le_bytes());
+    out.extend(body);
+    out
+}
+
+/// The checkpoint at `path` if it is complete, its checksum matches and it belongs to this
+/// job (`fp`) and tile (`id`, `cells`).
+pub fn load(path: &Path, id: usize, fp: u64, cells: usize) -> Option<TileResult> {
+    let bytes = std::fs::read(path).ok()?;
+    let body = bytes.strip_prefix(MAGIC.as_slice())?;
+    let (version, body) = body.split_at_checked(4)?;
+    if version != FORMAT_VERSION.to_le_bytes() {
+        return None;
+    }
+    let (sum, body) = body.split_at_checked(8)?;
+    if sum != fingerprint(&[body]).to_le_bytes() {
+        return None;
+    }
+    let config = bincode::config::standard().with_limit::<PAYLOAD_MAX>();
+    let (t, used): (TileResult, usize) = bincode::serde::decode_from_slice(body, config).ok()?;
+    (used == body.len()
+        && t.id as usize == id
+        && t.fingerprint == fp
+        && t.mean.len() == cells
+        && t.var.len() == cells)
+        .then_some(t)
+}
+
+pub fn path(dir: &Path, id: usize) -> PathBuf {
+    dir.join("tiles").join(format!("tile-{id:05}.bin"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flipped_payload_byte_means_recompute() {
+        let dir = std::env::temp_dir().join(format!("kerrain-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("tiles")).unwrap();
+        let t = TileResult {
+            id: 3,
+            fingerprint: 77,
+            points: 5,
+            mean: vec![1.5, 2.5],
+            var: vec![0.1, 0.2],
+        };
+        let p = path(&dir, 3);
+        let bytes = encode(&t);
+        std::fs::write(&p, &bytes).unwrap();
+        assert_eq!(load(&p, 3, 77, 2).unwrap().mean, vec![1.5, 2.5]);
+        assert!(load(&p, 3, 78, 2).is_none(), "another job's fingerprint");
+        // Every single payload byte flipped is caught by the checksum.
+        for k in 20..bytes.len() {
+            let mut bad = bytes.clone();
+            bad[k] ^= 0x10;
+            std::fs::write(&p, &bad).unwrap();
+            assert!(
+                load(&p, 3, 77, 2).is_none(),
+                "byte {k} flipped was accepted"
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,258 @@
+//! Limits of a job and of the points it reads, checked before anything is sized by them:
+//! every number from a job that sizes an allocation (raster cells, tile cells, threads,
+//! reduction cells) is compared with a named limit here, and the error names the key and
+//! the limit. The caller adds the job file and line (see `run::load`).
+
+use std::path::Path;
+
+use kerrain_io::geotiff::Epsg;
+
+use crate::run::Job;
+
+/// Largest raster side (cells).
+pub const RASTER_SIDE_MAX: f64 = (1u64 << 20) as f64;
+/// Most cells in a raster (a band of f32 is 4 bytes per cell before compression).
+pub const RASTER_CELLS_MAX: f64 = (1u64 << 32) as f64;
+/// Largest tile core side (cells): a tile holds its window's mean and variance.
+pub const TILE_SIDE_MAX: f64 = 4096.0;
+/// Most cells the stitcher holds at once: one row of tiles' windows across the raster.
+pub const STITCH_CELLS_MAX: f64 = (1u64 << 28) as f64;
+/// Most worker threads.
+pub const THREADS_MAX: usize = 1024;
+/// Largest cell index of the multi-level reduction: beyond 2^53 neighbouring cells of f64
+/// coordinates are no longer distinct.
+pub const CELL_INDEX_MAX: f64 = 9_007_199_254_740_992.0;
+/// EPSG codes of coordinate reference systems lie in this range (32767 is "user-defined").
+pub const EPSG_CODES: std::ops::RangeInclusive<u16> = 1024..=32766;
+
+/// A job key that is wrong: `section.key: message`.
+#[derive(Debug)]
+pub struct KeyError {
+    pub section: &'static str,
+    pub key: &'static str,
+    pub message: String,
+}
+
+fn fail(section: &'static str, key: &'static str, message: String) -> Result<(), KeyError> {
+    Err(KeyError {
+        section,
+        key,
+        message,
+    })
+}
+
+/// The checks that need only the job: numbers finite and in range, sizes within the
+/// limits where the extent is given, `check.test` present. `here` is the job's directory.
+pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
+    let o = &job.output;
+    if !o.nodata.is_finite() {
+        return fail(
+            "output",
+            "nodata",
+            "is not a finite 32-bit float (|nodata| must be below 3.4e38)".into(),
+        );
+    }
+    if let Some(e) = o.extent {
+        if !e.iter().all(|v| v.is_finite()) {
+            return fail(
+                "output",
+                "extent",
+                format!("has a non-finite number: {e:?}"),
+            );
+        }
+        grid("output", "extent", e, o.resolution, job.tiling.core)?;
+    }
+    if let Some(b) = job.tiling.buffer {
+        if !(b >= 0.0 && b.is_finite()) {
+            return fail(
+                "tiling",
+                "buffer",
+                format!("must be a finite number of metres, got {b}"),
+            );
+        }
+    }
+    let core_cells = job.tiling.core / o.resolution;
+    if core_cells.round() > TILE_SIDE_MAX {
+        return fail(
+            "tiling",
+            "core",
+            format!(
+                "{} m is {core_cells:.0} cells of {} m, above the limit of {TILE_SIDE_MAX} cells per tile side",
+                job.tiling.core, o.resolution
+            ),
+        );
+    }
+    threads("tiling", "threads", job.tiling.threads)?;
+    if let Some(g) = job.mls.level_gap {
+        if !(g > 0.0 && g.is_finite()) {
+            return fail(
+                "mls",
+                "level_gap",
+                format!("must be positive and finite, got {g}"),
+            );
+        }
+    }
+    if let Some(t) = job.input.transform {
+        if let Err(m) =
+            kerrain_io::mcap::Rigid::checked([t[0], t[1], t[2]], [t[3], t[4], t[5], t[6]])
+        {
+            return fail("input", "transform", m);
+        }
+    }
+    if let Some(Epsg(code)) = Epsg::parse(&o.crs) {
+        if !EPSG_CODES.contains(&code) {
+            return fail(
+                "output",
+                "crs",
+                format!(
+                    "EPSG:{code} is not a coordinate reference system code (they lie in {}..={}; 32767 means user-defined)",
+                    EPSG_CODES.start(),
+                    EPSG_CODES.end()
+                ),
+            );
+        }
+    }
+    if let Some(t) = &job.check.test {
+        let p = here.join(t);
+        if !p.is_file() {
+            return fail(
+                "check",
+                "test",
+                format!("{} is not a readable file", p.display()),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// A thread count within [`THREADS_MAX`] (0 = all cores).
+pub fn threads(section: &'static str, key: &'static str, n: usize) -> Result<(), KeyError> {
+    if n > THREADS_MAX {
+        return fail(
+            section,
+            key,
+            format!("{n} threads is above the limit of {THREADS_MAX}"),
+        );
+    }
+    Ok(())
+}
+
+/// The raster over `extent` at `resolution` with tiles of `core` m within the limits;
+/// `section.key` is what the error names (the extent when the job gives one, else the
+/// resolution).
+pub fn grid(
+    section: &'static str,
+    key: &'static str,
+    extent: [f64; 4],
+    resolution: f64,
+    core: f64,
+) -> Result<(), KeyError> {
+    let cols = ((extent[2] - extent[0]) / resolution).ceil();
+    let rows = ((extent[3] - extent[1]) / resolution).ceil();
+    if !(cols <= RASTER_SIDE_MAX && rows <= RASTER_SIDE_MAX) {
+        return fail(
+            section,
+            key,
+            format!(
+                "the raster would be {cols:.3e} x {rows:.3e} cells of {resolution} m, above the limit of {RASTER_SIDE_MAX} cells per side"
+            ),
+        );
+    }
+    if cols * rows > RASTER_CELLS_MAX {
+        return fail(
+            section,
+            key,
+            format!(
+                "the raster would be {cols} x {rows} = {:.3e} cells of {resolution} m, above the limit of {RASTER_CELLS_MAX:.3e} cells",
+                cols * rows
+            ),
+        );
+    }
+    let held = (core / resolution).round().max(1.0) * 2.0 * cols;
+    if held > STITCH_CELLS_MAX {
+        return fail(
+            "tiling",
+            "core",
+            format!(
+                "a row of tiles of {core} m over {cols} columns holds {held:.3e} cells, above the limit of {STITCH_CELLS_MAX:.3e}"
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// The checks that need the points: the extent holds some of them, and a geographic CRS
+/// (EPSG 4000-4999) gets coordinates in degrees.
+pub fn against_points(job: &Job, points: &[[f64; 3]]) -> Result<(), KeyError> {
+    let (lo, hi) = kerrain_geom::bounds(points);
+    if let Some(e) = job.output.extent {
+        let inside = points
+            .iter()
+            .filter(|p| p[0] >= e[0] && p[0] <= e[2] && p[1] >= e[1] && p[1] <= e[3])
+            .count();
+        if inside == 0 {
+            return fail(
+                "output",
+                "extent",
+                format!(
+                    "{e:?} holds none of the {} points (they span x {}..{}, y {}..{})",
+                    points.len(),
+                    lo[0],
+                    hi[0],
+                    lo[1],
+                    hi[1]
+                ),
+            );
+        }
+    }
+    if let Some(Epsg(code)) = Epsg::parse(&job.output.crs) {
+        let degrees = lo[0] >= -360.0 && hi[0] <= 360.0 && lo[1] >= -90.0 && hi[1] <= 90.0;
+        if (4000..5000).contains(&code) && !degrees {
+            return fail(
+                "output",
+                "crs",
+                format!(
+                    "EPSG:{code} is geographic (degrees) but the points span x {}..{}, y {}..{} (metres?)",
+                    lo[0], hi[0], lo[1], hi[1]
+                ),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Points of a chunk after every transform: finite, and with cell indices of the
+/// reduction's `cell` that f64 still tells apart.
+pub fn points(
+    file: &Path,
+    first: u64,
+    pts: &[[f64; 3]],
+    cell: f64,
+    origin: [f64; 2],
+) -> anyhow::Result<()> {
+    for (i, p) in pts.iter().enumerate() {
+        if !p.iter().all(|v| v.is_finite()) {
+            anyhow::bail!(
+                "{}: point {}: ({}, {}, {}) is not finite",
+                file.display(),
+                first + i as u64,
+                p[0],
+                p[1],
+                p[2]
+            );
+        }
+        let index = ((p[0] - origin[0]) / cell)
+            .abs()
+            .max(((p[1] - origin[1]) / cell).abs());
+        if index.is_nan() || index >= CELL_INDEX_MAX {
+            anyhow::bail!(
+                "{}: point {} at ({}, {}): a reduction cell of {cell} m gives cell index {index:.3e}, beyond {CELL_INDEX_MAX:.3e} where neighbouring cells are no longer distinct; use a larger cell (mls.cell / --cell)",
+                file.display(),
+                first + i as u64,
+                p[0],
+                p[1]
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,348 @@
+//! What `kerrain run` writes into its output directory, and how the set is replaced.
+//!
+//! The rasters (`elevation.tif`, `variance.tif`), their previews and `report.json` form
+//! one set. A run writes its set into a new directory `.sets/<name>/` beside the current
+//! one and switches to it with one rename of the symbolic link `.current`; the names in
+//! the output directory are links into `.current`. So a reader sees the old set or the new
+//! one, never a mix, and a run that fails or is killed leaves the previous set intact.
+//! An advisory lock (`.kerrain.lock`, `flock`) keeps a second run of the same directory
+//! out with a clear error; the run holding it removes what dead runs left (staged sets,
+//! temporary checkpoint and raster files).
+//!
+//! Fault injection for the tests: `KERRAIN_FAULT_KILL_AT=<point>` makes the process
+//! SIGKILL itself at that point (`elevation-written`: the staged elevation.tif is
+//! complete, variance.tif not; `before-switch`: the staged set is complete, not switched);
+//! `KERRAIN_FAULT_KILL_AFTER_TILES=k` after the k-th tile checkpoint this run writes.
+
+use std::fs::File;
+use std::io::Write;
+use std::os::fd::AsRawFd;
+use std::os::unix::fs::symlink;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use kerrain_geom::RasterGrid;
+use kerrain_io::geotiff::{self, Epsg};
+
+use crate::run::TestScore;
+
+/// The files of one output set, in the order a reader would look for them.
+pub const SET_FILES: [&str; 5] = [
+    "elevation.tif",
+    "variance.tif",
+    "elevation.png",
+    "variance.png",
+    "report.json",
+];
+const SETS: &str = ".sets";
+const CURRENT: &str = ".current";
+const LOCK: &str = ".kerrain.lock";
+
+/// SIGKILLs this process when `KERRAIN_FAULT_KILL_AT` names `point` (tests only).
+pub fn kill_at(point: &str) {
+    if std::env::var("KERRAIN_FAULT_KILL_AT").is_ok_and(|v| v == point) {
+        kill_self();
+    }
+}
+
+/// SIGKILLs this process when `KERRAIN_FAULT_KILL_AFTER_TILES` is `written` (tests only).
+pub fn kill_after_tiles(written: usize) {
+    if std::env::var("KERRAIN_FAULT_KILL_AFTER_TILES").is_ok_and(|v| v.parse() == Ok(written)) {
+        kill_self();
+    }
+}
+
+fn kill_self() {
+    // SAFETY: getpid and kill have no preconditions; SIGKILL ends the process here.
+    unsafe {
+        libc::kill(libc::getpid(), libc::SIGKILL);
+    }
+}
+
+/// A file-size limit (`ulimit -f`) or a full disk then fails the write with EFBIG / ENOSPC,
+/// which is reported, instead of SIGXFSZ killing the process without a word.
+pub fn ignore_sigxfsz() {
+    // SAFETY: setting a signal's disposition to SIG_IGN has no preconditions.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
+
+/// An output directory held by this run: locked, cleaned of dead runs' files, with a
+/// staging directory for the new set.
+pub struct OutputDir {
+    dir: PathBuf,
+    staging: PathBuf,
+    committed: bool,
+    _lock: File,
+}
+
+impl OutputDir {
+    /// Creates `dir` (and `dir/tiles`), takes its lock, removes what dead runs left and
+    /// makes a fresh staging directory.
+    pub fn open(dir: &Path) -> Result<Self> {
+        let ctx = || format!("{}: cannot create the output directory", dir.display());
+        std::fs::create_dir_all(dir.join("tiles")).with_context(ctx)?;
+        std::fs::create_dir_all(dir.join(SETS)).with_context(ctx)?;
+        let lock_path = dir.join(LOCK);
+        let mut lock = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&lock_path)
+            .with_context(|| format!("{}: cannot open the lock file", lock_path.display()))?;
+        // SAFETY: flock on a file descriptor this process owns.
+        if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            let holder = std::fs::read_to_string(&lock_path).unwrap_or_default();
+            bail!(
+                "{}: another kerrain run (pid {}) is writing this output directory; wait for it to finish",
+                dir.display(),
+                holder.trim()
+            );
+        }
+        lock.set_len(0)?;
+        write!(lock, "{}", std::process::id())?;
+        let current = std::fs::read_link(dir.join(CURRENT)).ok();
+        remove_dead(dir, current.as_deref())?;
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let staging = dir
+            .join(SETS)
+            .join(format!("{}-{nanos}", std::process::id()));
+        std::fs::create_dir(&staging).with_context(ctx)?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            staging,
+            committed: false,
+            _lock: lock,
+        })
+    }
+
+    /// Where the new set is written.
+    pub fn staging(&self) -> &Path {
+        &self.staging
+    }
+
+    /// Switches the output directory to the staged set: one rename of `.current`, then
+    /// each name of [`SET_FILES`] made a link into `.current` where it is not one yet, then
+    /// the previous set removed.
+    pub fn commit(mut self) -> Result<()> {
+        for name in SET_FILES {
+            let p = self.staging.join(name);
+            anyhow::ensure!(p.is_file(), "{}: missing from the staged set", p.display());
+        }
+        sync_dir(&self.staging)?;
+        kill_at("before-switch");
+        let target = Path::new(SETS).join(self.staging.file_name().expect("a name"));
+        let err = |p: &Path| format!("{}: cannot switch the output set", p.display());
+        let tmp = self
+            .dir
+            .join(format!("{CURRENT}.tmp-{}", std::process::id()));
+        let _ = std::fs::remove_file(&tmp);
+        symlink(&target, &tmp).with_context(|| err(&tmp))?;
+        std::fs::rename(&tmp, self.dir.join(CURRENT)).with_context(|| err(&tmp))?;
+        self.committed = true;
+        for name in SET_FILES {
+            let link = Path::new(CURRENT).join(name);
+            let at = self.dir.join(name);
+            if std::fs::read_link(&at).is_ok_and(|l| l == link) {
+                continue;
+            }
+            let tmp = self
+                .dir
+                .join(format!(".{name}.link-{}", std::process::id()));
+            let _ = std::fs::remove_file(&tmp);
+            symlink(&link, &tmp).with_context(|| err(&tmp))?;
+            std::fs::rename(&tmp, &at).with_context(|| err(&at))?;
+        }
+        sync_dir(&self.dir)?;
+        remove_dead(&self.dir, Some(&target))?;
+        Ok(())
+    }
+}
+
+impl Drop for OutputDir {
+    /// A run that ends without switching (an error) removes its staged set.
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.staging);
+        }
+    }
+}
+
+fn sync_dir(dir: &Path) -> Result<()> {
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .with_context(|| format!("{}: cannot sync", dir.display()))
+}
+
+/// Removes, under the lock, every staged set but `keep` (the current one) and the
+/// temporary files of writes that never finished (`.NAME.tmp-PID`, `.NAME.tiles-PID`,
+/// `.NAME.link-PID`) in the directory and its `tiles/`.
+fn remove_dead(dir: &Path, keep: Option<&Path>) -> Result<()> {
+    let keep = keep.and_then(|k| k.file_name()).map(|n| n.to_os_string());
+    if let Ok(entries) = std::fs::read_dir(dir.join(SETS)) {
+        for e in entries.flatten() {
+            if Some(e.file_name()) != keep {
+                std::fs::remove_dir_all(e.path())
+                    .with_context(|| format!("{}: cannot remove", e.path().display()))?;
+            }
+        }
+    }
+    for d in [dir.to_path_buf(), dir.join("tiles")] {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let temporary = name.starts_with('.')
+                && [".tmp-", ".tiles-", ".link-"]
+                    .iter()
+                    .any(|t| name.contains(t));
+            if temporary {
+                std::fs::remove_file(e.path())
+                    .with_context(|| format!("{}: cannot remove", e.path().display()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Largest side of the preview PNGs (pixels): larger rasters are previewed every k-th cell.
+const PREVIEW_MAX: usize = 2048;
+
+/// Where finished rows go: both GeoTIFFs (streamed), the previews (every `step`-th cell),
+/// the count of valued cells and the held-out score.
+pub struct RasterOutput {
+    elevation: geotiff::GeoTiffWriter,
+    variance: geotiff::GeoTiffWriter,
+    nodata: f32,
+    cols: usize,
+    rows_done: usize,
+    valid: usize,
+    step: usize,
+    preview_z: Vec<f64>,
+    preview_sd: Vec<f64>,
+    test: Option<TestScore>,
+}
+
+pub struct Written {
+    pub valid: usize,
+    pub test: serde_json::Value,
+}
+
+impl RasterOutput {
+    /// Writers of the rasters in `dir` (the output set being staged).
+    pub fn create(
+        dir: &Path,
+        grid: &RasterGrid,
+        crs: Epsg,
+        nodata: f32,
+        test: Option<TestScore>,
+    ) -> Result<Self> {
+        Ok(Self {
+            elevation: geotiff::GeoTiffWriter::create(
+                &dir.join("elevation.tif"),
+                grid,
+                crs,
+                nodata,
+            )?,
+            variance: geotiff::GeoTiffWriter::create(&dir.join("variance.tif"), grid, crs, nodata)?,
+            nodata,
+            cols: grid.cols,
+            rows_done: 0,
+            valid: 0,
+            step: grid.cols.max(grid.rows).div_ceil(PREVIEW_MAX),
+            preview_z: Vec::new(),
+            preview_sd: Vec::new(),
+            test,
+        })
+    }
+
+    /// The next rows of the stitched raster.
+    pub fn push(&mut self, cells: &[Option<(f64, f64)>]) -> Result<()> {
+        let nodata = self.nodata;
+        let (mut elevation, mut variance) = (
+            Vec::with_capacity(cells.len()),
+            Vec::with_capacity(cells.len()),
+        );
+        for c in cells {
+            let (m, v) = c.map_or((nodata, nodata), |(m, v)| {
+                (m as f32, if v.is_nan() { nodata } else { v as f32 })
+            });
+            elevation.push(m);
+            variance.push(v);
+        }
+        self.elevation.push_rows(&elevation)?;
+        self.variance.push_rows(&variance)?;
+        self.valid += cells.iter().filter(|c| c.is_some()).count();
+        for (k, row) in cells.chunks(self.cols).enumerate() {
+            let r = self.rows_done + k;
+            if let Some(t) = &mut self.test {
+                t.score_row(r, row);
+            }
+            if r % self.step == 0 {
+                for c in row.iter().step_by(self.step) {
+                    self.preview_z.push(c.map_or(f64::NAN, |v| v.0));
+                    self.preview_sd.push(c.map_or(f64::NAN, |v| v.1.sqrt()));
+                }
+            }
+        }
+        self.rows_done += cells.len() / self.cols;
+        Ok(())
+    }
+
+    pub fn finish(self, dir: &Path, grid: &RasterGrid) -> Result<Written> {
+        self.elevation.finish()?;
+        kill_at("elevation-written");
+        self.variance.finish()?;
+        let cols = grid.cols.div_ceil(self.step);
+        let rows = grid.rows.div_ceil(self.step);
+        write_previews(
+            dir,
+            cols,
+            rows,
+            grid.resolution * self.step as f64,
+            &self.preview_z,
+            &self.preview_sd,
+        )?;
+        Ok(Written {
+            valid: self.valid,
+            test: self.test.map_or(serde_json::Value::Null, TestScore::report),
+        })
+    }
+}
+
+/// The process's peak resident memory (MB) from `/proc/self/status` (`VmHWM`); `null`
+/// where there is no such file.
+pub fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// `elevation.png` (hillshade) and `variance.png` (standard deviation, colour-mapped from 0
+/// to its 99th percentile) of a `cols x rows` preview grid (row 0 north) with cells of
+/// `resolution` m; NoData light grey.
+fn write_previews(
+    dir: &Path,
+    cols: usize,
+    rows: usize,
+    resolution: f64,
+    z: &[f64],
+    sd: &[f64],
+) -> Result<()> {
+    let shade = kerrain_plot::hillshade(z, cols, rows, resolution);
+    kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade.to_png()))?;
+    // grid_panel draws row 0 at the bottom; the raster's row 0 is north.
+    let flipped: Vec<f64> = sd.chunks(cols).rev().flatten().copied().collect();
+    let mut sorted: Vec<f64> = sd.iter().copied().filter(|v| v.is_finite()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let hi = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
+    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi);
+    kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel.to_png()))?;
+    Ok(())
+}
