@@ -50,6 +50,15 @@ fn precheck(path: &Path) -> Result<(), IoError> {
         Some(b) if minor >= 4 && legacy == 0 => u64::from_le_bytes(b),
         _ => u64::from(legacy),
     };
+    if declared
+        .checked_mul(record)
+        .and_then(|b| b.checked_add(offset))
+        .is_none()
+    {
+        return Err(err(format!(
+            "corrupt: the header declares {declared} points of {record} bytes, more than any file holds"
+        )));
+    }
     if minor >= 4 {
         if let (Some(start), Some(count)) = (
             le::<8>(&head, 235).map(u64::from_le_bytes),
@@ -116,6 +125,110 @@ fn precheck(path: &Path) -> Result<(), IoError> {
             "corrupt: the LAZ chunk table at byte {table} declares {chunks} chunks, more than the {} bytes of point data can hold",
             table.saturating_sub(offset)
         )));
+    }
+    let Some(vlr) = laz_vlr(&mut file, &head, offset) else {
+        return Ok(());
+    };
+    let vlr =
+        laz::LazVlr::read_from(&vlr[..]).map_err(|e| err(format!("corrupt: the LAZ VLR: {e}")))?;
+    if vlr.items().is_empty() || vlr.items_size() != record {
+        return Err(err(format!(
+            "corrupt: the LAZ VLR's {} items take {} bytes per point, the header's point records {record}",
+            vlr.items().len(),
+            vlr.items_size()
+        )));
+    }
+    file.seek(SeekFrom::Start(offset))
+        .map_err(|e| IoError::os(path, e))?;
+    let chunks = laz::laszip::ChunkTable::read_from(&mut file, &vlr)
+        .map_err(|e| err(format!("corrupt: the LAZ chunk table: {e}")))?;
+    // The decompressor starts a new chunk every chunk's points for as many points as the
+    // header declares: more than the table holds would decode the table as a chunk.
+    let capacity: u64 = if vlr.uses_variable_size_chunks() {
+        chunks.as_ref().iter().map(|c| c.point_count).sum()
+    } else {
+        chunks.len() as u64 * u64::from(vlr.chunk_size())
+    };
+    if declared > capacity {
+        return Err(err(format!(
+            "corrupt: the header declares {declared} points, the LAZ chunk table's {} chunks hold at most {capacity}",
+            chunks.len()
+        )));
+    }
+    if vlr.items()[0].version() >= 3 {
+        check_layers(&mut file, &vlr, chunks.as_ref(), offset, table).map_err(err)?;
+    }
+    Ok(())
+}
+
+/// The data of the `laszip encoded` VLR (record 22204) among the VLRs between the header
+/// (whose size is at byte 94) and the point data at `offset`.
+fn laz_vlr(file: &mut std::fs::File, head: &[u8], offset: u64) -> Option<Vec<u8>> {
+    let mut at = u64::from(u16::from_le_bytes(le::<2>(head, 94)?));
+    let count = u32::from_le_bytes(le::<4>(head, 100)?);
+    for _ in 0..count {
+        let mut h = [0u8; 54];
+        file.seek(SeekFrom::Start(at)).ok()?;
+        file.read_exact(&mut h).ok()?;
+        let len = u64::from(u16::from_le_bytes([h[20], h[21]]));
+        if at + 54 + len > offset {
+            return None;
+        }
+        if h[2..16].starts_with(b"laszip encoded") && u16::from_le_bytes([h[18], h[19]]) == 22204 {
+            let mut data = vec![0u8; len as usize];
+            file.read_exact(&mut data).ok()?;
+            return Some(data);
+        }
+        at += 54 + len;
+    }
+    None
+}
+
+/// Layered LAZ (point formats 6-10): every chunk starts with its first point, the point
+/// count and one u32 byte count per layer; the `laz` crate allocates each layer's buffer
+/// from that count, so each must fit the chunk's bytes (as the chunk table gives them).
+fn check_layers(
+    file: &mut std::fs::File,
+    vlr: &laz::LazVlr,
+    chunks: &[laz::laszip::ChunkTableEntry],
+    offset: u64,
+    table: u64,
+) -> Result<(), String> {
+    use laz::LazItemType as T;
+    let mut layers = 0u64;
+    for item in vlr.items() {
+        layers += match item.item_type() {
+            T::Point14 => 9,
+            T::RGB14 | T::WavePacket14 => 1,
+            T::RGBNIR14 => 2,
+            T::Byte14(n) => u64::from(n),
+            other => return Err(format!("corrupt: the LAZ item {other:?} in a layered file")),
+        };
+    }
+    let mut start = offset + 8;
+    for (k, chunk) in chunks.iter().enumerate() {
+        let end = start.saturating_add(chunk.byte_count);
+        if end > table {
+            return Err(format!(
+                "corrupt: LAZ chunk {k} of {} bytes at byte {start} runs past the chunk table at byte {table}",
+                chunk.byte_count
+            ));
+        }
+        let mut sizes = vec![0u8; 4 * layers as usize];
+        file.seek(SeekFrom::Start(start + vlr.items_size() + 4))
+            .and_then(|_| file.read_exact(&mut sizes))
+            .map_err(|_| format!("truncated: LAZ chunk {k} ends inside its layer sizes"))?;
+        let total: u64 = sizes
+            .chunks(4)
+            .map(|b| u64::from(u32::from_le_bytes(b.try_into().expect("4 bytes"))))
+            .sum();
+        if total > chunk.byte_count {
+            return Err(format!(
+                "corrupt: LAZ chunk {k} declares {total} bytes of layers, more than its {} bytes",
+                chunk.byte_count
+            ));
+        }
+        start = end;
     }
     Ok(())
 }

@@ -25,11 +25,21 @@ pub struct IoError {
 }
 
 impl fmt::Display for IoError {
+    /// One line: control characters of the message (bytes of a corrupt file quoted in it)
+    /// are escaped.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.line {
-            Some(l) => write!(f, "{}:{}: {}", self.path.display(), l, self.message),
-            None => write!(f, "{}: {}", self.path.display(), self.message),
+            Some(l) => write!(f, "{}:{}: ", self.path.display(), l)?,
+            None => write!(f, "{}: ", self.path.display())?,
         }
+        for c in self.message.chars() {
+            if c.is_control() {
+                write!(f, "{}", c.escape_debug())?;
+            } else {
+                write!(f, "{c}")?;
+            }
+        }
+        Ok(())
     }
 }
 

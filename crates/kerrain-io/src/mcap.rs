@@ -28,7 +28,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use mcap::records::Record;
+use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::limits;
@@ -410,6 +410,21 @@ impl Records {
                     self.reader.notify_read(got);
                 }
                 LinearReadEvent::Record { data, opcode } => {
+                    // Only schemas, channels and messages matter here; the other records
+                    // (indexes, statistics, attachments, ...) are not parsed at all.
+                    if ![op::SCHEMA, op::CHANNEL, op::MESSAGE].contains(&opcode) {
+                        continue;
+                    }
+                    if !lengths_fit(opcode, data) {
+                        return Err(IoError::new(
+                            &self.path,
+                            None,
+                            format!(
+                                "corrupt: a record (opcode 0x{opcode:02x}) holds a length beyond its own {} bytes",
+                                data.len()
+                            ),
+                        ));
+                    }
                     let rec =
                         mcap::parse_record(opcode, data).map_err(|e| mcap_err(&self.path, e))?;
                     if !f(rec)? {
@@ -420,6 +435,44 @@ impl Records {
         }
         Ok(false)
     }
+}
+
+/// Whether every length-prefixed string, map and byte array of a schema, channel or
+/// message record lies inside the record, so that parsing it allocates at most the
+/// record's size (the parser reserves what a length says before it reads).
+fn lengths_fit(opcode: u8, data: &[u8]) -> bool {
+    let u32_at = |at: usize| -> Option<usize> {
+        let b = data.get(at..at.checked_add(4)?)?;
+        Some(u32::from_le_bytes(b.try_into().ok()?) as usize)
+    };
+    // The end of the length-prefixed field at `at`, if it fits before `end`.
+    let field = |at: usize, end: usize| -> Option<usize> {
+        let n = u32_at(at)?;
+        at.checked_add(4)?.checked_add(n).filter(|&e| e <= end)
+    };
+    let end = data.len();
+    let fits = || -> Option<()> {
+        match opcode {
+            op::SCHEMA => {
+                let at = field(2, end)?;
+                let at = field(at, end)?;
+                field(at, end)?;
+            }
+            op::CHANNEL => {
+                let at = field(4, end)?;
+                let at = field(at, end)?;
+                let map_end = field(at, end)?;
+                let mut at = at + 4;
+                while at < map_end {
+                    at = field(at, map_end)?;
+                    at = field(at, map_end)?;
+                }
+            }
+            _ => (data.len() >= 22).then_some(())?,
+        }
+        Some(())
+    };
+    fits().is_some()
 }
 
 fn mcap_err(path: &Path, e: mcap::McapError) -> IoError {
