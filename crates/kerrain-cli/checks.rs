@@ -74,11 +74,11 @@ pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
     let core_cells = job.tiling.core / o.resolution;
     if core_cells.round() > TILE_SIDE_MAX {
         return fail(
-            "tiling",
-            "core",
+            "output",
+            "resolution",
             format!(
-                "{} m is {core_cells:.0} cells of {} m, above the limit of {TILE_SIDE_MAX} cells per tile side",
-                job.tiling.core, o.resolution
+                "{} m makes tiles of tiling.core = {} m {core_cells:.3e} cells wide, above the limit of {TILE_SIDE_MAX} cells per tile side",
+                o.resolution, job.tiling.core
             ),
         );
     }
@@ -195,7 +195,7 @@ pub fn against_points(job: &Job, points: &[[f64; 3]]) -> Result<(), KeyError> {
                 "output",
                 "extent",
                 format!(
-                    "{e:?} holds none of the {} points (they span x {}..{}, y {}..{})",
+                    "{e:?} holds none of the {} points after reduction (they span x {}..{}, y {}..{})",
                     points.len(),
                     lo[0],
                     hi[0],
@@ -233,7 +233,7 @@ pub fn points(
     for (i, p) in pts.iter().enumerate() {
         if !p.iter().all(|v| v.is_finite()) {
             anyhow::bail!(
-                "{}: point {}: ({}, {}, {}) is not finite",
+                "{}: point {}: ({:?}, {:?}, {:?}) is not finite",
                 file.display(),
                 first + i as u64,
                 p[0],
@@ -246,7 +246,7 @@ pub fn points(
             .max(((p[1] - origin[1]) / cell).abs());
         if index.is_nan() || index >= CELL_INDEX_MAX {
             anyhow::bail!(
-                "{}: point {} at ({}, {}): a reduction cell of {cell} m gives cell index {index:.3e}, beyond {CELL_INDEX_MAX:.3e} where neighbouring cells are no longer distinct; use a larger cell (mls.cell / --cell)",
+                "{}: point {} at ({:?}, {:?}): a reduction cell of {cell} m gives cell index {index:.3e}, beyond {CELL_INDEX_MAX:.3e} where neighbouring cells are no longer distinct; use a larger cell (mls.cell / --cell)",
                 file.display(),
                 first + i as u64,
                 p[0],

@@ -88,6 +88,12 @@ def main():
             data = open(good, "rb").read()
             open(bad, "wb").write(data[: len(data) * 2 // 3])
             cases = [(bad, ": truncated")]
+            if ext == "laz":
+                # The chunk table (the last 16 bytes here) XORed: its chunk count must be
+                # bounded by the file before the laz crate allocates a table of that size.
+                xored = os.path.join(tmp, "xored.laz")
+                open(xored, "wb").write(data[:-16] + bytes(b ^ 0xFF for b in data[-16:]))
+                cases.append((xored, ": corrupt"))
             empty = os.path.join(tmp, "empty.%s" % ext)
             open(empty, "wb").close()
             cases.append((empty, ": truncated"))

@@ -142,8 +142,42 @@ def main():
             cs = w.register_msgdef("sensor_msgs/msg/PointCloud2", CLOUD_DEF)
             w.write_message("/points", cs, cloud(np.zeros((3, 3)), "map", 1.0, fields=("x", "y", "w")), log_time=1)
             w.finish()
+        # Hostile clouds: sizes that do not fit the data, a duplicate field, a zero
+        # quaternion, a corrupted zstd chunk.
+        def one(name, msg, tf_msg=None):
+            path = os.path.join(tmp, name)
+            with open(path, "wb") as f:
+                w = Writer(f)
+                cs = w.register_msgdef("sensor_msgs/msg/PointCloud2", CLOUD_DEF)
+                if tf_msg:
+                    ts = w.register_msgdef("tf2_msgs/msg/TFMessage", TF_DEF)
+                    w.write_message("/tf_static", ts, tf_msg, log_time=0)
+                w.write_message("/points", cs, msg, log_time=1)
+                w.finish()
+            return path
+        base = cloud(np.ones((1, 3)), "lidar", 1.0)
+        wrap = one("wrap.mcap", dict(base, height=2**32 - 1, width=2**30 + 1, row_step=2**32 - 1))
+        huge = one("huge.mcap", dict(base, height=2**32 - 1, width=1, row_step=0))
+        alias = one("alias.mcap", dict(base, height=30_000_000, width=1, row_step=0))
+        dup = dict(base, fields=base["fields"] + [{"name": "x", "offset": 12, "datatype": 7, "count": 1}])
+        dup = one("dup.mcap", dup)
+        zero_q = tf("map", "lidar", 0.0, (0.0, 0.0, 0.0), 0.0)
+        zero_q["transform"]["rotation"] = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 0.0}
+        zq = one("zeroq.mcap", base, {"transforms": [zero_q]})
+        flipped = os.path.join(tmp, "flipped.mcap")
+        b = bytearray(data)
+        b[len(b) // 3] ^= 0x40
+        open(flipped, "wb").write(bytes(b))
         cases = [(["info", trunc], "truncated"), (["info", empty], "truncated"),
                  (["info", noz], "no field 'z'"),
+                 (["info", wrap], "is shorter than width 1073741825"),
+                 (["info", huge], "row_step 0 is shorter"),
+                 (["info", alias], "row_step 0 is shorter"),
+                 (["info", dup], "field 'x' appears twice"),
+                 (["reduce", zq, "--frame", "map", "--out", os.path.join(tmp, "o.xyz")], "not a rotation"),
+                 (["reduce", good, "--fixed-transform=0,0,0,0,0,0,0", "--out", os.path.join(tmp, "o.xyz")],
+                  "not a rotation"),
+                 (["info", flipped], "corrupt"),
                  (["reduce", good, "--topics", "/tf", "--out", os.path.join(tmp, "o.xyz")],
                   "expected sensor_msgs/msg/PointCloud2"),
                  (["reduce", good, "--frame", "earth", "--out", os.path.join(tmp, "o.xyz")], "no transform")]

@@ -111,7 +111,7 @@ fn precheck(path: &Path) -> Result<(), IoError> {
     let table = table as u64;
     if table.saturating_add(8) > file_len {
         return Err(err(format!(
-            "corrupt: the LAZ chunk table offset {table} lies beyond the file's {file_len} bytes"
+            "truncated: the LAZ chunk table offset {table} lies beyond the file's {file_len} bytes"
         )));
     }
     let mut c = [0u8; 8];
