@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The test command: installs what the tests need, then runs every test.
 #   1. Python packages of the independent checks (scikit-learn, numpy, laspy + lazrs, mcap + mcap-ros2-support).
-#   2. cargo test over the whole workspace (unit tests, tests/tests.rs end-to-end).
+#   2. cargo test over the whole workspace (unit tests, tests/tests.rs end-to-end, and the
+#      readers' mutation test, crates/kerrain-io/tests/mutation.rs, which prints its line
+#      "mutation: N cases (...): E clean errors, K Ok, 0 panics, ...").
 #   3. The independent checks on the release binary: scikit-learn (check_sklearn.py) and
 #      LAS/LAZ files written by laspy (check_las.py), PointCloud2 MCAP files written by
 #      mcap-ros2-support (check_mcap.py), and GDAL reading the rasters of `kerrain run
@@ -12,7 +14,9 @@ if ! command -v gdalinfo >/dev/null; then
   (apt-get update -qq && apt-get install -y -qq gdal-bin) >/dev/null || sudo apt-get install -y -qq gdal-bin
 fi
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
-cargo test --workspace
+mkdir -p target
+cargo test --workspace 2>&1 | tee target/test.log
+grep '^mutation: ' target/test.log
 cargo build --release --quiet
 python3 tests/python/check_sklearn.py target/release/kerrain
 python3 tests/python/check_las.py target/release/kerrain

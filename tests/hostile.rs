@@ -447,3 +447,97 @@ fn a_second_run_of_a_locked_output_directory_fails_clearly() {
     drop(lock);
     assert!(run(&job, &out, &[]).status.success());
 }
+
+/// The job parser under seeded mutations: numbers replaced by hostile values, lines
+/// deleted or duplicated, bytes flipped. `kerrain status` (load, ingest, tiling; no
+/// learning) under a 2 GB address-space limit (`prlimit --as`) must exit 0 or 1 with one
+/// error line, never panic (101) or die of a signal.
+#[test]
+fn mutated_job_files_end_in_ok_or_one_line_errors() {
+    let d = Dir::new("hostile-job-mutation");
+    let base = std::fs::read_to_string(job(
+        &d,
+        "base.toml",
+        DATA,
+        "extent = [515378.5, 4918348.4, 515381.7, 4918352.4]\nnodata = -9999.0",
+        "buffer = 1.0\nthreads = 2\n[mls]\ncell = 0.1\nlevel_gap = 0.5\n",
+    ))
+    .unwrap();
+    let values = [
+        "0",
+        "-1",
+        "1e-300",
+        "1e300",
+        "nan",
+        "inf",
+        "-inf",
+        "4294967296",
+        "1e40",
+        "\"x\"",
+        "[]",
+        "18446744073709551616",
+        "0.0000001",
+    ];
+    let lines: Vec<&str> = base.lines().collect();
+    let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut next = |n: usize| {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        (x % n as u64) as usize
+    };
+    let (mut ok, mut errors) = (0, 0);
+    for case in 0..300 {
+        let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+        for _ in 0..1 + next(2) {
+            let k = next(l.len());
+            match next(4) {
+                0 | 1 => {
+                    if let Some((key, _)) = l[k].split_once(" = ") {
+                        l[k] = format!("{key} = {}", values[next(values.len())]);
+                    }
+                }
+                2 => {
+                    l.remove(k);
+                }
+                _ => {
+                    let dup = l[k].clone();
+                    l.insert(k, dup);
+                }
+            }
+        }
+        let mut text = l.join("\n").into_bytes();
+        if next(4) == 0 {
+            let k = next(text.len());
+            text[k] ^= 1 << next(8);
+        }
+        let path = d.path("case.toml");
+        std::fs::write(&path, &text).unwrap();
+        let out = Command::new("prlimit")
+            .args([
+                "--as=2000000000",
+                env!("CARGO_BIN_EXE_kerrain"),
+                "status",
+                s(&path),
+            ])
+            .output()
+            .expect("prlimit (util-linux)");
+        let err = String::from_utf8_lossy(&out.stderr);
+        match out.status.code() {
+            Some(0) => ok += 1,
+            Some(1) => {
+                assert_eq!(err.trim_end().lines().count(), 1, "case {case}: {err}");
+                assert!(err.starts_with("kerrain: error: "), "case {case}: {err}");
+                errors += 1;
+            }
+            code => panic!(
+                "case {case}: exit {code:?} (signal {:?}): {err}\n{}",
+                out.status.signal(),
+                String::from_utf8_lossy(&text)
+            ),
+        }
+    }
+    println!("job mutation: 300 cases, {ok} Ok, {errors} one-line errors, 0 panics");
+    assert_eq!(ok + errors, 300);
+    assert!(ok > 0 && errors > 0, "{ok} Ok, {errors} errors");
+}
