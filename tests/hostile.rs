@@ -158,6 +158,12 @@ fn las_files_with_hostile_headers_are_one_line_errors() {
             "outside the header's bounds",
         ],
     );
+    // A corrupted header size (byte 94) is reported as such.
+    let p = patch("hsize.las", 94, &100u16.to_le_bytes());
+    fails(
+        &kerrain(&["info", s(&p)]),
+        &["hsize.las", "its size (byte 94) is 100"],
+    );
     // A point count (byte 107) the file cannot hold.
     let p = patch("count.las", 107, &1_000_000u32.to_le_bytes());
     fails(

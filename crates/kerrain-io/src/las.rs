@@ -46,6 +46,19 @@ fn precheck(path: &Path) -> Result<(), IoError> {
     }
     let minor = head[25];
     let (offset, record) = (u64::from(offset), u64::from(record));
+    // The header's own size (byte 94): at least the version's, at most the point offset.
+    if let Some(size) = le::<2>(&head, 94).map(u16::from_le_bytes) {
+        let least = match minor {
+            0..=2 => 227,
+            3 => 235,
+            _ => 375,
+        };
+        if size < least || u64::from(size) > offset {
+            return Err(err(format!(
+                "corrupt header: its size (byte 94) is {size}, a LAS 1.{minor} header takes {least} bytes and the point data starts at byte {offset}"
+            )));
+        }
+    }
     let declared = match le::<8>(&head, 247) {
         Some(b) if minor >= 4 && legacy == 0 => u64::from_le_bytes(b),
         _ => u64::from(legacy),
