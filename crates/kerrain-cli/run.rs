@@ -15,10 +15,10 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use kerrain_geom::{median_spacing, GridIndex, RasterGrid};
+use kerrain_geom::{ConvexHull, GridIndex, RasterGrid};
 use kerrain_io::geotiff::Epsg;
 use kerrain_io::mcap::{McapOptions, Rigid};
-use kerrain_model::{predict, AdaptationConfig, GlobalFit, Method, ModelConfig, TrainingSet};
+use kerrain_model::{predict, GlobalFit, Method, ModelConfig, TrainingSet};
 use kerrain_tiles::{Stitcher, Tile, Tiling};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -79,6 +79,8 @@ fn default_drop_classes() -> Vec<u8> {
 pub struct MlsSection {
     pub cell: f64,
     pub level_gap: Option<f64>,
+    /// `mean` (default), `median` or `lowest`: what a cell's lowest level reduces to.
+    pub statistic: crate::cli::Statistic,
 }
 
 impl Default for MlsSection {
@@ -86,6 +88,7 @@ impl Default for MlsSection {
         Self {
             cell: 0.1,
             level_gap: None,
+            statistic: crate::cli::Statistic::Mean,
         }
     }
 }
@@ -102,6 +105,10 @@ pub struct OutputSection {
     pub extent: Option<[f64; 4]>,
     #[serde(default = "default_nodata")]
     pub nodata: f32,
+    /// Metres: cells farther than this from every point are NoData. Default: none, every
+    /// cell inside the points' convex hull (or within the support radius of a point) gets
+    /// a value.
+    pub max_gap: Option<f64>,
 }
 
 fn default_nodata() -> f32 {
@@ -138,18 +145,22 @@ impl Default for TilingSection {
     }
 }
 
-/// The 1-based line of `key` in `[section]` of the job text, for error messages.
-fn line_of(text: &str, section: &str, key: &str) -> usize {
-    let mut in_section = false;
-    for (i, line) in text.lines().enumerate() {
-        let t = line.trim();
-        if t.starts_with('[') {
-            in_section = t.trim_matches(|c| c == '[' || c == ']').trim() == section;
-        } else if in_section && t.split('=').next().map(str::trim) == Some(key) {
-            return i + 1;
-        }
+/// The 1-based line of the value of `section.key` in the job text, from the TOML parser's
+/// spans (so a key given in an inline table or as a dotted key is found too), for error
+/// messages; `None` when the text does not set it.
+fn line_of(text: &str, section: &str, key: &str) -> Option<usize> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let value = doc.get_ref().get(section)?.get_ref().get(key)?;
+    Some(text[..value.span().start].matches('\n').count() + 1)
+}
+
+/// `path:line: section.key: message`, or `path: section.key: message` when the job text
+/// does not set the key.
+fn key_error(path: &Path, text: &str, section: &str, key: &str, msg: &str) -> anyhow::Error {
+    match line_of(text, section, key) {
+        Some(line) => anyhow::anyhow!("{}:{line}: {section}.{key}: {msg}", path.display()),
+        None => anyhow::anyhow!("{}: {section}.{key}: {msg}", path.display()),
     }
-    0
 }
 
 /// A job with everything resolved: paths, model, grid inputs.
@@ -168,21 +179,9 @@ struct Loaded {
 fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read job file", path.display()))?;
-    let job: Job = toml::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {}",
-            path.display(),
-            e.to_string().replace('\n', " ").trim()
-        )
-    })?;
+    let job: Job = toml::from_str(&text).map_err(|e| crate::config::toml_error(path, &e))?;
     let here = path.parent().unwrap_or(Path::new("."));
-    let err = |section: &str, key: &str, msg: String| {
-        anyhow::anyhow!(
-            "{}:{}: {section}.{key}: {msg}",
-            path.display(),
-            line_of(&text, section, key)
-        )
-    };
+    let err = |section: &str, key: &str, msg: String| key_error(path, &text, section, key, &msg);
     let o = &job.output;
     if !(o.resolution > 0.0 && o.resolution.is_finite()) {
         return Err(err(
@@ -235,7 +234,7 @@ fn load(path: &Path, out: Option<&Path>) -> Result<Loaded> {
     };
     let method: Method = match &job.model.method {
         Some(m) => m.parse().map_err(|e: String| err("model", "method", e))?,
-        None => Method::Adaptive,
+        None => Method::TwoScale,
     };
     crate::checks::job(&job, here).map_err(|e| err(e.section, e.key, e.message))?;
     let input = here.join(&job.input.path);
@@ -268,11 +267,15 @@ struct Plan {
     tiling: Tiling,
     members: Vec<Vec<usize>>,
     support: f64,
+    /// The map's footprint: cells inside it get a value however far the nearest point.
+    footprint: ConvexHull,
     fingerprint: u64,
     ingest_s: f64,
 }
 
-fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
+/// The job's plan, and its points as the training set the global stage learns from (whose
+/// spacing also sets the support radius here).
+fn plan(path: &Path, out: Option<&Path>) -> Result<(Plan, TrainingSet)> {
     let loaded = load(path, out)?;
     let start = Instant::now();
     let j = &loaded.job;
@@ -283,13 +286,11 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         mcap: McapOptions {
             topics: j.input.topics.clone(),
             target_frame: j.input.frame.clone(),
-            fixed: j
-                .input
-                .transform
-                .map(|v| Rigid::from_quaternion([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])),
+            fixed: j.input.transform.map(Rigid::from_pose),
         },
         cell: j.mls.cell,
         level_gap: j.mls.level_gap,
+        statistic: j.mls.statistic.into(),
         chunk: 1 << 20,
     };
     let (points, counts) = ingest(&loaded.input, &options)?;
@@ -313,35 +314,18 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
     };
     crate::checks::grid("output", key, extent, res, j.tiling.core)
         .and_then(|()| crate::checks::against_points(j, &points))
-        .map_err(|e| {
-            let line = line_of(&loaded.text, e.section, e.key);
-            anyhow::anyhow!(
-                "{}:{line}: {}.{}: {}",
-                path.display(),
-                e.section,
-                e.key,
-                e.message
-            )
-        })?;
+        .map_err(|e| key_error(path, &loaded.text, e.section, e.key, &e.message))?;
     let grid = RasterGrid::covering(extent, res);
-    // The support radius: the taper radius of the kernels the model may use.
-    let xy: Vec<[f64; 2]> = points.iter().map(|p| [p[0], p[1]]).collect();
-    let spacing = median_spacing(&xy).unwrap_or(res);
-    let sigma_max = loaded
-        .model
-        .adaptation
-        .sigma_max
-        .unwrap_or(AdaptationConfig::SIGMA_MAX_SPACINGS * spacing);
-    let support = loaded
-        .model
-        .taper_radius(loaded.method, sigma_max)
-        .unwrap_or(kerrain_model::SolverConfig::TAPER_FACTOR * sigma_max);
+    let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
+    let support = loaded.model.support_radius(loaded.method, whole.spacing());
+    let footprint = ConvexHull::of(points.iter().map(|p| [p[0], p[1]]));
     let buffer = match j.tiling.buffer {
-        Some(b) if b < support => bail!(
-            "{}:{}: tiling.buffer: {b} m is below the support radius {support:.3} m (the model's taper radius)",
-            path.display(),
-            line_of(&loaded.text, "tiling", "buffer")
-        ),
+        Some(b) if b < support => {
+            let msg = format!(
+                "{b} m is below the support radius {support:.3} m (the model's taper radius)"
+            );
+            return Err(key_error(path, &loaded.text, "tiling", "buffer", &msg));
+        }
         Some(b) => b,
         None => support,
     };
@@ -362,7 +346,7 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         env!("CARGO_PKG_VERSION")
     );
     let fingerprint = crate::checkpoint::fingerprint(&[&point_bytes, settings.as_bytes()]);
-    Ok(Plan {
+    let planned = Plan {
         loaded,
         points,
         counts,
@@ -370,9 +354,11 @@ fn plan(path: &Path, out: Option<&Path>) -> Result<Plan> {
         tiling,
         members,
         support,
+        footprint,
         fingerprint,
         ingest_s,
-    })
+    };
+    Ok((planned, whole))
 }
 
 /// Tile progress: an indicatif bar (tiles, points, ETA) when stderr is a terminal, one
@@ -439,9 +425,8 @@ impl TileProgress {
 /// predicts with the same model and tiles differ only by conditioning on their own points.
 /// Its independent parts run on the job's pool (`pool`), with the same result for any
 /// thread count.
-fn learn_global(p: &Plan, pool: &rayon::ThreadPool) -> Result<GlobalFit> {
+fn learn_global(p: &Plan, whole: TrainingSet, pool: &rayon::ThreadPool) -> Result<GlobalFit> {
     let input = p.loaded.input.display();
-    let whole = TrainingSet::new(&p.points).with_context(|| input.to_string())?;
     let par = kerrain_model::Par::rayon(pool.current_num_threads());
     pool.install(|| {
         GlobalFit::learn(
@@ -459,7 +444,7 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
     let window = tile.window_grid(&p.grid);
     let cells = window.len();
     let member = &p.members[tile.id];
-    let nan = || TileResult {
+    let mut result = TileResult {
         id: tile.id as u32,
         fingerprint: p.fingerprint,
         points: member.len() as u32,
@@ -467,53 +452,68 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
         var: vec![f32::NAN; cells],
     };
     let pts: Vec<[f64; 3]> = member.iter().map(|&i| p.points[i]).collect();
-    let Ok(train) = global.part(&pts) else {
-        return Ok(nan());
-    };
     let centres: Vec<[f64; 2]> = (0..window.rows)
         .flat_map(|r| (0..window.cols).map(move |c| (r, c)))
         .map(|(r, c)| window.centre(r, c))
         .collect();
-    // Cells farther than the support radius from every point: nothing can be said.
+    // Cells within the support radius of a point, and (for methods that fill gaps) every
+    // cell of the footprint; `output.max_gap` masks those farther from the data.
+    let fills_gaps = p.loaded.method == Method::TwoScale;
     let xy: Vec<[f64; 2]> = pts.iter().map(|q| [q[0], q[1]]).collect();
-    let index = GridIndex::new(&xy, train.spacing());
-    let supported: Vec<bool> = centres
+    let index = GridIndex::new(&xy, p.support / 4.0);
+    let max_gap = p.loaded.job.output.max_gap.unwrap_or(f64::INFINITY);
+    let wanted: Vec<bool> = centres
         .iter()
-        .map(|&c| index.any_within(c, p.support))
+        .map(|&c| {
+            let near = index.any_within(c, p.support.min(max_gap));
+            near || (fills_gaps && max_gap > p.support && p.footprint.contains(c))
+        })
         .collect();
     let queries: Vec<[f64; 2]> = centres
         .iter()
-        .zip(&supported)
-        .filter(|(_, s)| **s)
+        .zip(&wanted)
+        .filter(|(_, w)| **w)
         .map(|(c, _)| *c)
         .collect();
     if queries.is_empty() {
-        return Ok(nan());
+        return Ok(result);
     }
-    let out = predict(
-        &train,
-        Some(global),
-        &queries,
-        p.loaded.method,
-        &p.loaded.model,
-    )
-    .with_context(|| format!("tile {}", tile.id))?;
-    let mut result = nan();
+    let out = match global.part(&pts) {
+        Ok(train) => Some(
+            predict(
+                &train,
+                Some(global),
+                &queries,
+                p.loaded.method,
+                &p.loaded.model,
+            )
+            .with_context(|| format!("tile {}", tile.id))?,
+        ),
+        Err(_) => global.predict_without_points(&pts, &queries),
+    };
+    let Some(out) = out else {
+        return Ok(result);
+    };
     let var = out.var.unwrap_or_else(|| vec![f64::NAN; queries.len()]);
-    let mut k = 0;
-    for (cell, s) in supported.iter().enumerate() {
-        if *s {
-            result.mean[cell] = out.mean[k] as f32;
-            result.var[cell] = var[k] as f32;
-            k += 1;
+    let distance = out.parts.map(|parts| parts.distance);
+    let cells_wanted = wanted
+        .iter()
+        .enumerate()
+        .filter(|(_, w)| **w)
+        .map(|(cell, _)| cell);
+    for (k, cell) in cells_wanted.enumerate() {
+        if distance.as_ref().is_some_and(|d| d[k] > max_gap) {
+            continue;
         }
+        result.mean[cell] = out.mean[k] as f32;
+        result.var[cell] = var[k] as f32;
     }
     Ok(result)
 }
 
 pub fn run(a: &RunArgs) -> Result<()> {
     let total = Instant::now();
-    let p = plan(&a.job, a.out.as_deref())?;
+    let (p, whole) = plan(&a.job, a.out.as_deref())?;
     let out_dir = &p.loaded.out_dir;
     if let Some(t) = a.threads {
         crate::checks::threads("", "", t)
@@ -545,21 +545,25 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .map(|tile| load_tile(&p, tile).is_some())
         .collect();
     let reused = done.iter().filter(|d| **d).count();
+    let learn_start = Instant::now();
+    let global = if reused < n {
+        Some(learn_global(&p, whole, &pool)?)
+    } else {
+        None
+    };
+    let learn_s = learn_start.elapsed().as_secs_f64();
     let test = match &p.loaded.job.check.test {
         None => None,
         Some(t) => {
             let path = p.loaded.path.parent().unwrap_or(Path::new(".")).join(t);
             let pts = kerrain_io::xyz::read_points(&path)?;
-            Some(TestScore::new(path, &pts, &p.grid))
+            let noise_var = global
+                .as_ref()
+                .and_then(|g| g.noise_var())
+                .unwrap_or(f64::NAN);
+            Some(TestScore::new(path, &pts, &p.grid, &p.footprint, noise_var))
         }
     };
-    let learn_start = Instant::now();
-    let global = if reused < n {
-        Some(learn_global(&p, &pool)?)
-    } else {
-        None
-    };
-    let learn_s = learn_start.elapsed().as_secs_f64();
     let (grid, nodata) = (&p.grid, p.loaded.job.output.nodata);
     let mut output = RasterOutput::create(out.staging(), grid, p.loaded.crs, nodata, test)?;
     let written_tiles = AtomicUsize::new(0);
@@ -639,6 +643,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         "buffer_m": p.tiling.buffer,
         "overlap_cells": p.tiling.overlap,
         "max_overlap_disagreement_m": disagreement,
+        "p99_overlap_disagreement_m": stitcher.disagreement_quantile(0.99),
         "method": p.loaded.method.name(),
         "test": written.test,
         "peak_rss_mb": peak_rss_mb(),
@@ -672,22 +677,32 @@ fn load_tile(p: &Plan, tile: &Tile) -> Option<TileResult> {
 pub struct TestScore {
     path: PathBuf,
     points: usize,
-    /// `(row, col, z)` of the points inside the grid, by row.
-    cells: Vec<(usize, usize, f64)>,
+    /// `(row, col, z, inside the footprint)` of the points inside the grid, by row.
+    cells: Vec<(usize, usize, f64, bool)>,
     next: usize,
     scored: usize,
     sum: f64,
+    /// Noise variance of the model (NaN when unknown): a held-out point is a new
+    /// measurement, its variance the raster's plus the noise.
+    noise_var: f64,
+    covered: usize,
+    in_footprint: usize,
+    nodata_in_footprint: usize,
 }
 
 impl TestScore {
-    fn new(path: PathBuf, pts: &[[f64; 3]], g: &RasterGrid) -> Self {
-        let mut cells: Vec<(usize, usize, f64)> = pts
+    fn new(
+        path: PathBuf,
+        pts: &[[f64; 3]],
+        g: &RasterGrid,
+        footprint: &ConvexHull,
+        noise_var: f64,
+    ) -> Self {
+        let mut cells: Vec<(usize, usize, f64, bool)> = pts
             .iter()
             .filter_map(|q| {
-                let col = ((q[0] - g.left) / g.resolution).floor();
-                let row = ((g.top - q[1]) / g.resolution).floor();
-                let inside = col >= 0.0 && row >= 0.0 && col < g.cols as f64 && row < g.rows as f64;
-                inside.then_some((row as usize, col as usize, q[2]))
+                let hull = footprint.contains([q[0], q[1]]);
+                g.cell_of([q[0], q[1]]).map(|(row, col)| (row, col, q[2], hull))
             })
             .collect();
         // Stable: points of one row keep their file order, so the sum is reproducible.
@@ -699,15 +714,26 @@ impl TestScore {
             next: 0,
             scored: 0,
             sum: 0.0,
+            noise_var,
+            covered: 0,
+            in_footprint: 0,
+            nodata_in_footprint: 0,
         }
     }
 
     pub fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
-        while let Some(&(_, pc, z)) = self.cells.get(self.next).filter(|c| c.0 == r) {
-            if let Some((m, _)) = row[pc] {
-                // The raster stores f32: score what a reader of the file gets.
-                self.sum += (m as f32 as f64 - z).powi(2);
-                self.scored += 1;
+        while let Some(&(_, pc, z, hull)) = self.cells.get(self.next).filter(|c| c.0 == r) {
+            self.in_footprint += hull as usize;
+            match row[pc] {
+                Some((m, v)) => {
+                    // The raster stores f32: score what a reader of the file gets.
+                    let e2 = (m as f32 as f64 - z).powi(2);
+                    let var = v as f32 as f64 + self.noise_var;
+                    self.sum += e2;
+                    self.covered += (e2 <= 4.0 * var) as usize;
+                    self.scored += 1;
+                }
+                None => self.nodata_in_footprint += hull as usize,
             }
             self.next += 1;
         }
@@ -715,13 +741,17 @@ impl TestScore {
 
     pub fn report(self) -> serde_json::Value {
         let n = self.scored;
+        let per = |k: usize| if n > 0 { k as f64 / n as f64 } else { f64::NAN };
         serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
-                           "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN }})
+                           "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN },
+                           "coverage_2sd_with_noise": if self.noise_var.is_nan() { f64::NAN } else { per(self.covered) },
+                           "in_footprint": self.in_footprint,
+                           "nodata_in_footprint": self.nodata_in_footprint})
     }
 }
 
 pub fn status(a: &StatusArgs) -> Result<()> {
-    let p = plan(&a.job, a.out.as_deref())?;
+    let (p, _) = plan(&a.job, a.out.as_deref())?;
     let done = p
         .tiling
         .tiles

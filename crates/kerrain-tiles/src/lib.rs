@@ -5,7 +5,9 @@
 //!   and a *buffered extent* (window plus `buffer` metres: the points it learns from).
 //!   Tiles are addressed by id (row-major), independent of each other.
 //! * [`Stitcher`]: blends tile windows with weights that ramp linearly from the window edge
-//!   over `overlap` cells, normalised per cell — a partition of unity across every overlap.
+//!   over `2 * overlap` cells (the width of the band two neighbouring windows share, so each
+//!   weight is about 1/2 on the core edge), normalised per cell — a partition of unity
+//!   across every overlap.
 //!   Mean: the weighted mean. Variance: the variance of the weighted mixture,
 //!   `Σ w (var + (mean - blended)²)`, so disagreement between tiles raises the variance;
 //!   NaN where a tile had no variance (the interpolation baselines).
@@ -142,6 +144,21 @@ pub struct Stitcher {
     first: Vec<f64>,
     /// Largest |mean difference| between two tiles at one cell, before blending.
     disagreement: f64,
+    /// Those differences, counted in bins of [`DISAGREEMENT_BINS_PER_OCTAVE`] per octave
+    /// from [`DISAGREEMENT_SMALLEST`] m (bin 0: anything smaller).
+    disagreements: Vec<u64>,
+}
+
+/// Resolution of [`Stitcher::disagreement_quantile`]: 16 bins per octave, 4.4 % wide.
+const DISAGREEMENT_BINS_PER_OCTAVE: f64 = 16.0;
+const DISAGREEMENT_SMALLEST: f64 = 1e-6;
+
+fn disagreement_bin(d: f64) -> usize {
+    if d <= DISAGREEMENT_SMALLEST {
+        0
+    } else {
+        1 + (DISAGREEMENT_BINS_PER_OCTAVE * (d / DISAGREEMENT_SMALLEST).log2()).min(4096.0) as usize
+    }
 }
 
 impl Stitcher {
@@ -155,12 +172,14 @@ impl Stitcher {
             second: Vec::new(),
             first: Vec::new(),
             disagreement: 0.0,
+            disagreements: Vec::new(),
         }
     }
 
-    /// The blend weight of window cell `(r, c)` (window coordinates) of a window of
-    /// `rows x cols`: ramps from the window edge over `overlap` cells, except along the
-    /// grid's own border, where no neighbour takes over.
+    /// The blend weight of window cell `(r, c)` (window coordinates) of `tile`'s window:
+    /// ramps linearly from the window edge over `2 * overlap` cells (the band it shares with
+    /// its neighbour's window), except along the grid's own border, where no neighbour
+    /// takes over.
     fn weight(&self, tile: &Tile, r: usize, c: usize) -> f64 {
         let ramp = |i: usize, n: usize, at_low_border: bool, at_high_border: bool| {
             if self.overlap == 0 {
@@ -207,7 +226,13 @@ impl Stitcher {
                 let w = self.weight(tile, r, c);
                 let g = (r0 + r - self.base) * self.grid.cols + c0 + c;
                 if self.first[g].is_finite() {
-                    self.disagreement = self.disagreement.max((self.first[g] - m).abs());
+                    let d = (self.first[g] - m).abs();
+                    self.disagreement = self.disagreement.max(d);
+                    let bin = disagreement_bin(d);
+                    if self.disagreements.len() <= bin {
+                        self.disagreements.resize(bin + 1, 0);
+                    }
+                    self.disagreements[bin] += 1;
                 } else {
                     self.first[g] = m;
                 }
@@ -221,6 +246,24 @@ impl Stitcher {
     /// Largest absolute difference of two tiles' means at one cell, before blending (m).
     pub fn disagreement(&self) -> f64 {
         self.disagreement
+    }
+
+    /// The `q` quantile of the tiles' mean differences at overlap cells, before blending
+    /// (m): the upper edge of the histogram bin it falls in (at most 4.4 % above it), never
+    /// above the largest difference; 0 without overlaps.
+    pub fn disagreement_quantile(&self, q: f64) -> f64 {
+        let total: u64 = self.disagreements.iter().sum();
+        let target = (q * total as f64).ceil() as u64;
+        let mut seen = 0;
+        for (bin, &count) in self.disagreements.iter().enumerate() {
+            seen += count;
+            if seen >= target.max(1) {
+                let edge =
+                    DISAGREEMENT_SMALLEST * (bin as f64 / DISAGREEMENT_BINS_PER_OCTAVE).exp2();
+                return edge.min(self.disagreement);
+            }
+        }
+        0.0
     }
 
     /// `(mean, variance)` per cell of the rows from the first not yet taken up to `end`,
@@ -252,11 +295,6 @@ impl Stitcher {
         }
         self.base = end;
         out
-    }
-
-    /// All rows not taken yet.
-    pub fn finish(mut self) -> Vec<Option<(f64, f64)>> {
-        self.take_rows(self.grid.rows)
     }
 }
 
@@ -303,7 +341,7 @@ mod tests {
             s.add(t, &vec![2.5; n], &vec![0.25; n]);
         }
         assert_eq!(s.disagreement(), 0.0);
-        for v in s.finish() {
+        for v in s.take_rows(grid.rows) {
             let (m, var) = v.unwrap();
             assert!((m - 2.5).abs() < 1e-12 && (var - 0.25).abs() < 1e-12);
         }
@@ -315,11 +353,11 @@ mod tests {
             s.add(t, &vec![k as f32; n], &vec![0.0; n]);
         }
         assert_eq!(s.disagreement(), 1.0);
-        let out = s.finish();
+        let out = s.take_rows(tiling.grid.rows);
         assert!(out.iter().any(|v| v.unwrap().1 > 0.0));
     }
 
-    /// Rows taken as soon as no later tile reaches them equal the rows of one finish.
+    /// Rows taken as soon as no later tile reaches them equal the rows taken all at once.
     #[test]
     fn rows_taken_band_by_band_equal_the_whole() {
         let grid = RasterGrid::covering([0.0, 0.0, 11.0, 10.0], 1.0);
@@ -334,7 +372,7 @@ mod tests {
             let (m, v) = value(t);
             whole.add(t, &m, &v);
         }
-        let whole = whole.finish();
+        let whole = whole.take_rows(grid.rows);
         let mut banded = Stitcher::new(grid, 1);
         let mut rows = Vec::new();
         let per_row = grid.cols.div_ceil(3);

@@ -1,0 +1,501 @@
+//! The two-scale model (`--method adaptive`): a coarse GP that carries the terrain
+//! across gaps and slopes, the adaptive GP near the data, and a blend of the two whose
+//! weights and variances are fitted on artificial gaps cut into the training set.
+//!
+//! 1. Coarse trend: knots at the median height of blocks of `two_scale.block` spacings
+//!    (robust to a few outliers per block), a least-squares plane through them, and a
+//!    stationary GP on the knots' plane residuals (hyperparameters learned on the knots;
+//!    conditioned per window on large maps, [`CoarseField`]).
+//! 2. Fine model: `two_scale.fine` (Bounded Linear) on the heights; its posterior mean at
+//!    the training points is the denoised terrain `ŷ`.
+//! 3. Blend: `mean = (1 - w(d)) · TIN(ŷ) + w(d) · trend`, where `d` is the distance to the
+//!    nearest training point and `trend`, per distance bin, is the better on the artificial
+//!    gaps of two: the coarse trend itself, or TIN(ŷ) bent by the coarse trend's own
+//!    departure from linearity, `TIN(ŷ) + coarse - TIN(coarse at the data)` (the trend's
+//!    shape without its offsets from the data: block medians flatten ridges). Near data the
+//!    piecewise-linear surface through `ŷ` is hard to beat (dense ground lidar is almost
+//!    linear between points); deep in gaps a smooth curved trend often beats a flat
+//!    triangle, and sometimes does not (DESIGN-NOTES §4) — so `w(d)` and the choice are
+//!    fitted, not assumed ([`balanced_weight`], [`GapBlend::fit`]).
+//! 4. Calibration: on the same artificial gaps, per distance bin, the blend's squared
+//!    error `e² ≈ a + b δ²` (δ = TIN − coarse) gives the variance of a new measurement
+//!    there; at the data the fine GP's own variance.
+//!
+//! The artificial gaps: `GAP_ROUNDS` rounds of 10 % of the points at random plus
+//! `GAP_DISCS` discs and strips with radii from 2 spacings to 6 % of the set's bounding-box
+//! diagonal; the remaining points predict the removed ones with TIN and the coarse trend
+//! (re-conditioned, same hyperparameters). What is learned here is learned once per map
+//! ([`learn`]) and shared by its tiles ([`predict`]). Everything is seeded.
+
+mod blend;
+mod coarse;
+mod gaps;
+mod knots;
+mod params;
+
+use faer::Par;
+use kerrain_geom::{GridIndex, Xy};
+use kerrain_gp::stationary::StationaryFit;
+use kerrain_interp::{Interpolator, Tin};
+
+use blend::GapBlend;
+use coarse::{CoarseField, CoarseTrend};
+use gaps::GapBins;
+use knots::block_knots;
+use params::*;
+
+use crate::{
+    FittedGp, ModelConfig, ModelError, ModelOutput, Progress, Silent, TrainingSet, TwoScaleParts,
+    Wanted,
+};
+
+/// What the default model learns once from the whole map: the coarse trend and the gap
+/// blend. Tiles share it, so they differ only in the fine GP on their own points.
+pub(crate) struct TwoScaleFit {
+    coarse: CoarseField,
+    blend: GapBlend,
+    /// The coarse trend's knots (absolute `x, y` and block-median height): the data a tile
+    /// reaches across a gap wider than its own buffer.
+    knots: Vec<[f64; 3]>,
+}
+
+/// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is
+/// calibrated on all of `train` up to [`CALIBRATION_POINTS`], else on windows around
+/// seeded points; in the first case the fine GP fitted on all of `train` is handed back
+/// for reuse.
+pub(crate) fn learn<'t>(
+    train: &'t TrainingSet,
+    stationary: &StationaryFit,
+    cfg: &'t ModelConfig,
+    progress: &dyn Progress,
+    par: Par,
+) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
+    let block = cfg.two_scale.block * train.spacing;
+    let (knots, knot_z) = block_knots(train.index.points(), &train.z, block);
+    progress.message(&format!(
+        "adaptive: coarse trend over {} knots",
+        knots.len()
+    ));
+    let (hyper, evaluations) = CoarseTrend::learn(&knots, &knot_z, block, par)?;
+    progress.message(&format!(
+        "adaptive: coarse hyperparameters learned ({evaluations} likelihood evaluations); conditioning the trend"
+    ));
+    let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block, par)?;
+    let mut bins = GapBins::new();
+    let mut whole = None;
+    if train.len() <= CALIBRATION_POINTS {
+        let fine = FittedGp::fit_fine(train, stationary, cfg, progress)?;
+        bins.collect(train, &fine.denoised(), block, &hyper)?;
+        whole = Some(fine);
+    } else {
+        let windows = crate::patches(
+            &train.index,
+            CALIBRATION_WINDOWS,
+            CALIBRATION_WINDOW_POINTS,
+            GAP_SEED,
+        );
+        progress.message(&format!(
+            "adaptive: calibrating the gap blend on {} windows of {CALIBRATION_WINDOW_POINTS} points",
+            windows.len(),
+        ));
+        // Each window's gap errors on their own, pooled in window order.
+        let collected = kerrain_gp::par_map(par, &windows, |members| {
+            let points: Vec<[f64; 3]> = members.iter().map(|&i| train.absolute(i)).collect();
+            let part = TrainingSet::part_of(&points, &train.frame())?;
+            let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
+            let mut window_bins = GapBins::new();
+            window_bins.collect(&part, &fine.denoised(), block, &hyper)?;
+            Ok::<_, ModelError>(window_bins)
+        });
+        for window_bins in collected {
+            bins.append(window_bins?);
+        }
+    }
+    let blend = GapBlend::fit(&bins);
+    progress.message(&format!(
+        "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
+        stationary.hyper.signal_var.sqrt(),
+        stationary.hyper.noise_var.sqrt(),
+        hyper.signal_var.sqrt(),
+        hyper.length_scales[0],
+        hyper.length_scales[1],
+        hyper.noise_var.sqrt(),
+        coarse.windows.len(),
+        blend.describe(train.spacing)
+    ));
+    let knots = knots
+        .iter()
+        .zip(&knot_z)
+        .map(|(p, z)| [p[0] + train.origin[0], p[1] + train.origin[1], *z])
+        .collect();
+    Ok((
+        TwoScaleFit {
+            coarse,
+            blend,
+            knots,
+        },
+        whole,
+    ))
+}
+
+/// The default model at `queries` (absolute): the fine GP `fine` (fitted on `train`)
+/// blended with the map's coarse trend by `fit`'s gap blend.
+///
+/// When `train` is a part of the map (a tile), a query farther than the support radius
+/// from every point of the part lies in a gap wider than the part can see: the part's
+/// points are then joined by the map's knots outside the part's bounding box (block
+/// medians, [`TwoScaleFit::knots`]), so that TIN spans the gap from its far side, and the
+/// distance to the data there is measured to those knots too (an overestimate by at most
+/// a block's diagonal, in gaps wider than the support radius).
+pub(crate) fn predict(
+    train: &TrainingSet,
+    fit: &TwoScaleFit,
+    fine: FittedGp<'_>,
+    queries: &[Xy],
+    cfg: &ModelConfig,
+    progress: &dyn Progress,
+) -> Result<ModelOutput, ModelError> {
+    let noise_var = fine.noise_var();
+    let denoised = fine.denoised();
+    progress.message(&format!("adaptive: predicting {} points", queries.len()));
+    let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
+    let reach = cfg.support_radius(crate::Method::TwoScale, train.spacing);
+    let deep: Vec<bool> = local
+        .iter()
+        .map(|&q| train.part && !train.index.any_within(q, reach))
+        .collect();
+    let nearest: Vec<(usize, f64)> = local
+        .iter()
+        .zip(&deep)
+        .map(|(&q, &deep)| {
+            if deep {
+                (usize::MAX, f64::INFINITY)
+            } else {
+                train
+                    .index
+                    .nearest(q)
+                    .unwrap_or((usize::MAX, f64::INFINITY))
+            }
+        })
+        .collect();
+    // The gap blend starts at the data from the fine GP's variance at the nearest training
+    // point (exact, one selected inversion) and grows with the distance to the calibrated
+    // gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
+    // the gap variance the fine GP's own variance at every query.
+    let at_data = fine.variance_at_data();
+    let (mut out, gp_var) = if cfg.two_scale.gap_variance {
+        (fine.diagnostics(), None)
+    } else {
+        let mut out = fine.predict(queries, Wanted::Variance);
+        let var = out.var.take().expect("GP methods have variances");
+        (out, Some(var))
+    };
+    let points: Vec<[f64; 3]> = (0..train.len())
+        .map(|i| {
+            let [x, y, _] = train.absolute(i);
+            [x, y, denoised[i]]
+        })
+        .collect();
+    let deep_queries: Vec<Xy> = queries
+        .iter()
+        .zip(&deep)
+        .filter(|(_, &d)| d)
+        .map(|(q, _)| *q)
+        .collect();
+    let vertices = Vertices::of(
+        fit,
+        &points,
+        &at_data,
+        &deep_queries,
+        train.part.then_some(reach),
+        Some((train.origin, train.spacing)),
+    );
+    let mut blended = fit.blend_at(&vertices, queries, &nearest, noise_var, train.extent);
+    if let Some(var) = gp_var {
+        blended.var = var;
+    }
+    out.mean = blended.mean;
+    out.var = Some(blended.var);
+    out.parts = Some(blended.parts);
+    Ok(out)
+}
+
+/// The default model where a part of the map has too few points for a fine GP of its own
+/// (fewer than 3, or all at one spot): the map's knots and the part's own points carry the
+/// blend, each point with the first distance bin's variance.
+pub(crate) fn predict_without_fine(
+    fit: &TwoScaleFit,
+    points: &[[f64; 3]],
+    queries: &[Xy],
+    noise_var: f64,
+    extent: f64,
+) -> ModelOutput {
+    let at_data = vec![
+        fit.blend
+            .near_data_var()
+            .map_or(noise_var, |v| (v - noise_var).max(0.0));
+        points.len()
+    ];
+    let vertices = Vertices::of(fit, points, &at_data, &[], None, None);
+    let nearest = vec![(usize::MAX, f64::INFINITY); queries.len()];
+    let blended = fit.blend_at(&vertices, queries, &nearest, noise_var, extent);
+    ModelOutput {
+        mean: blended.mean,
+        var: Some(blended.var),
+        noise_var: Some(noise_var),
+        gp: None,
+        parts: Some(blended.parts),
+    }
+}
+
+/// What TIN interpolates between: the part's points (absolute `x, y` and denoised height)
+/// with their latent variance, and, when some query lies in a gap wider than the part can
+/// see, the map's knots outside the part's bounding box after them.
+struct Vertices {
+    xyz: Vec<[f64; 3]>,
+    /// Latent variance at each point (the knots have none: they are reached only in gaps).
+    at_data: Vec<f64>,
+    /// Local origin and index cell: the part's own when no knot joined it, so that TIN
+    /// sees the same coordinates as the part's fine GP.
+    frame: Option<(Xy, f64)>,
+}
+
+impl Vertices {
+    /// `points` and, for a part of the map (`reach`: its support radius), the map's knots
+    /// outside the points' bounding box within a margin of it: twice the support radius,
+    /// widened until every query in `deep` (farther than `reach` from the points) has its
+    /// nearest knot within half the margin, so that TIN reaches across the gap. Without
+    /// `reach`, every knot.
+    fn of(
+        fit: &TwoScaleFit,
+        points: &[[f64; 3]],
+        at_data: &[f64],
+        deep: &[Xy],
+        reach: Option<f64>,
+        frame: Option<(Xy, f64)>,
+    ) -> Self {
+        let mut xyz = points.to_vec();
+        let knots = &fit.knots;
+        match reach {
+            _ if knots.is_empty() => {}
+            None => xyz.extend(knots),
+            Some(reach) => {
+                let (lo, hi) = if points.is_empty() {
+                    ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2])
+                } else {
+                    kerrain_geom::bounds(points)
+                };
+                let within = |k: &[f64; 3], m: f64| {
+                    k[0] >= lo[0] - m && k[0] <= hi[0] + m && k[1] >= lo[1] - m && k[1] <= hi[1] + m
+                };
+                let mut margin = KNOT_MARGIN_REACHES * reach;
+                let chosen = loop {
+                    let chosen: Vec<[f64; 3]> = knots
+                        .iter()
+                        .filter(|k| !within(k, 0.0) && within(k, margin))
+                        .copied()
+                        .collect();
+                    if deep.is_empty() || chosen.len() == knots.len() {
+                        break chosen;
+                    }
+                    let xy: Vec<Xy> = chosen.iter().map(|k| [k[0], k[1]]).collect();
+                    let index = GridIndex::new(&xy, 0.125 * margin);
+                    let farthest = deep
+                        .iter()
+                        .map(|&q| index.nearest(q).map_or(f64::INFINITY, |(_, d)| d))
+                        .fold(0.0, f64::max);
+                    if 2.0 * farthest <= margin
+                        || chosen.len() == knots.iter().filter(|k| !within(k, 0.0)).count()
+                    {
+                        break chosen;
+                    }
+                    margin = (2.0 * farthest + reach).min(2.0 * margin.max(farthest));
+                };
+                xyz.extend(chosen);
+            }
+        }
+        let frame = frame.filter(|_| xyz.len() == points.len());
+        Self {
+            xyz,
+            at_data: at_data.to_vec(),
+            frame,
+        }
+    }
+}
+
+/// The blend's output at a set of queries.
+struct Blended {
+    mean: Vec<f64>,
+    var: Vec<f64>,
+    parts: TwoScaleParts,
+}
+
+impl TwoScaleFit {
+    /// The blend at absolute `queries` over `vertices`. `nearest`: the nearest training
+    /// point and its distance per query, `(usize::MAX, inf)` where it must be looked up
+    /// among all vertices (gaps). `extent`: the map's bounding-box diagonal, the length
+    /// over which an uncalibrated variance grows by the heights' variance.
+    fn blend_at(
+        &self,
+        vertices: &Vertices,
+        queries: &[Xy],
+        nearest: &[(usize, f64)],
+        noise_var: f64,
+        extent: f64,
+    ) -> Blended {
+        let n = vertices.xyz.len();
+        let (origin, cell) = vertices.frame.unwrap_or_else(|| {
+            let (lo, hi) = kerrain_geom::bounds(&vertices.xyz);
+            // About one vertex per cell of the index.
+            let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
+            let cell = (area / n.max(1) as f64).sqrt().max(1e-6);
+            ([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])], cell)
+        });
+        let local = |p: &[f64]| [p[0] - origin[0], p[1] - origin[1]];
+        let xy: Vec<Xy> = vertices.xyz.iter().map(|p| local(p)).collect();
+        let z: Vec<f64> = vertices.xyz.iter().map(|p| p[2]).collect();
+        let index = GridIndex::new(&xy, cell);
+        let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
+        let tin = Tin::new(&index, &z).predict(&qs);
+        let coarse_q = self.coarse.at_all(queries);
+        // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
+        let linear_coarse = self.blend.bends().then(|| {
+            let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
+            Tin::new(&index, &self.coarse.at_all(&at)).predict(&qs)
+        });
+        let spread = {
+            let m = z.iter().sum::<f64>() / n.max(1) as f64;
+            z.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n.max(1) as f64
+        };
+        let mut mean = Vec::with_capacity(qs.len());
+        let mut var = Vec::with_capacity(qs.len());
+        let mut weight = Vec::with_capacity(qs.len());
+        let mut distance = Vec::with_capacity(qs.len());
+        for (i, &q) in qs.iter().enumerate() {
+            let (j, d) = match nearest[i] {
+                (usize::MAX, _) => index.nearest(q).unwrap_or((usize::MAX, f64::INFINITY)),
+                found => found,
+            };
+            let data_var = vertices.at_data.get(j).copied().unwrap_or(0.0);
+            let exp = std::env::var("KEXP").unwrap_or_default();
+            let (noise_eff, at0) = if exp == "1" {
+                let near = self.blend.near_data_var().unwrap_or(f64::INFINITY);
+                let cap = self.blend.first_bin_var(tin[i] - coarse_q[i]).unwrap_or(f64::INFINITY);
+                (noise_var.min(near), (data_var + noise_var).min(cap))
+            } else {
+                (noise_var, data_var + noise_var)
+            };
+            let blend = self.blend.at(d, tin[i] - coarse_q[i], at0);
+            weight.push(blend.coarse + blend.bent);
+            let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
+            if let Some(linear) = &linear_coarse {
+                m += blend.bent * (coarse_q[i] - linear[i]);
+            }
+            mean.push(m);
+            // Too few points to calibrate on artificial gaps: the heights' own variance,
+            // reached at the map's extent, linearly in the distance.
+            let uncalibrated = if self.blend.is_fitted() {
+                0.0
+            } else {
+                spread.max(noise_var) * d / extent.max(f64::MIN_POSITIVE)
+            };
+            // Never below the fine GP's latent variance at the nearest point, nor zero.
+            let floor = if exp == "1" { MIN_LATENT_VARIANCE * noise_var.max(spread) } else { data_var.max(MIN_LATENT_VARIANCE * noise_var.max(spread)) };
+            var.push((blend.var - noise_eff + uncalibrated).max(floor));
+            distance.push(d);
+        }
+        Blended {
+            mean,
+            var,
+            parts: TwoScaleParts {
+                coarse: coarse_q,
+                tin,
+                weight,
+                distance,
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{predict, Method};
+
+    /// A smooth curved surface sampled on a jittered 1 m grid, minus a disc of radius 7 m.
+    fn curved_with_gap() -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+        let height = |x: f64, y: f64| 3.0 * (x / 9.0).sin() * (y / 11.0).cos() + 0.05 * x;
+        let (mut train, mut gap) = (Vec::new(), Vec::new());
+        for i in 0..40 {
+            for j in 0..40 {
+                let k = (i * 40 + j) as f64;
+                let x = i as f64 + 0.3 * (k * 1.7).sin();
+                let y = j as f64 + 0.3 * (k * 2.3).cos();
+                let p = [x + 500_000.0, y + 4_000_000.0, height(x, y)];
+                if (x - 20.0).hypot(y - 18.0) < 7.0 {
+                    gap.push(p);
+                } else {
+                    train.push(p);
+                }
+            }
+        }
+        (train, gap)
+    }
+
+    #[test]
+    fn beats_linear_interpolation_inside_a_gap_with_honest_variances() {
+        let (train, gap) = curved_with_gap();
+        let set = TrainingSet::new(&train).unwrap();
+        let queries: Vec<Xy> = gap.iter().map(|p| [p[0], p[1]]).collect();
+        let cfg = ModelConfig::default();
+        let mse = |mean: &[f64]| {
+            mean.iter()
+                .zip(&gap)
+                .map(|(m, p)| (m - p[2]).powi(2))
+                .sum::<f64>()
+                / gap.len() as f64
+        };
+        let tin = predict(&set, None, &queries, Method::Tin, &cfg).unwrap();
+        let ours = predict(&set, None, &queries, Method::TwoScale, &cfg).unwrap();
+        let (mse_tin, mse_ours) = (mse(&tin.mean), mse(&ours.mean));
+        assert!(
+            mse_ours < 0.8 * mse_tin,
+            "adaptive {mse_ours:.4} vs TIN {mse_tin:.4} in the gap"
+        );
+        // Noise-free truth: the latent variance alone must cover most of the errors. (It
+        // need not grow towards the middle here: on this smooth surface the coarse trend is
+        // best in the middle, and TIN and trend disagree most near the edge.)
+        let var = ours.var.unwrap();
+        let covered = gap
+            .iter()
+            .zip(&ours.mean)
+            .zip(&var)
+            .filter(|((p, m), v)| (*m - p[2]).abs() <= 2.0 * v.sqrt())
+            .count() as f64
+            / gap.len() as f64;
+        assert!(covered >= 0.8, "2-sigma coverage in the gap {covered:.3}");
+    }
+
+    /// The gap blend's variance at the data, `sigma_n² (1 - sigma_n² Z_ii)` from the sparse
+    /// factor's selected inverse, is the fine GP's exact predictive variance at its
+    /// training points (`k - kᵀ (K + sigma_n² I)⁻¹ k` by solves with the same factor).
+    #[test]
+    fn variances_at_the_data_are_the_exact_posterior_ones() {
+        let (train, _) = curved_with_gap();
+        let set = TrainingSet::new(&train).unwrap();
+        let mut cfg = ModelConfig::default();
+        cfg.solver.variance = crate::config::VarianceMode::Exact;
+        let stationary = crate::learn_stationary(&set, &cfg, Par::Seq).unwrap();
+        let fit = || FittedGp::fit_fine(&set, &stationary, &cfg, &Silent).unwrap();
+        let at_data = fit().variance_at_data();
+        let queries: Vec<Xy> = train.iter().map(|p| [p[0], p[1]]).collect();
+        let exact = fit().predict(&queries, Wanted::Variance).var.unwrap();
+        let noise = stationary.hyper.noise_var;
+        // The solves cancel sigma_f² (3.6e6 times the noise here) down to the variance: 6e-9
+        // of the noise apart.
+        for (i, (a, e)) in at_data.iter().zip(&exact).enumerate() {
+            assert!((a - e).abs() < 1e-6 * noise, "point {i}: {a:e} vs {e:e}");
+        }
+        assert!(at_data.iter().all(|v| *v > 0.0 && *v < noise));
+    }
+}
