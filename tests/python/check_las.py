@@ -97,6 +97,32 @@ def main():
             empty = os.path.join(tmp, "empty.%s" % ext)
             open(empty, "wb").close()
             cases.append((empty, ": truncated"))
+            if ext == "laz":
+                # Bytes flipped in the compressed points (before the chunk table): each
+                # case is a one-line error or points inside the header's bounds (give or
+                # take a scale step), never points outside them with exit 0.
+                head = laspy.read(good).header
+                lo, hi = np.asarray(head.mins) - 0.002, np.asarray(head.maxs) + 0.002
+                start, end = head.offset_to_point_data + 8, len(data) - 64
+                outcomes = {"error": 0, "inside": 0}
+                for k in range(24):
+                    at = start + (k * 7919) % (end - start)
+                    flip = bytearray(data)
+                    flip[at] ^= 0x5A
+                    flipped = os.path.join(tmp, "flipped.laz")
+                    open(flipped, "wb").write(bytes(flip))
+                    out = run(kerrain, "info", "--json", flipped)
+                    if out.returncode == 0:
+                        b = json.loads(out.stdout)["bounds"]
+                        if not (np.all(np.asarray(b[:3]) >= lo) and np.all(np.asarray(b[3:]) <= hi)):
+                            failures.append("flipped byte %d: exit 0 with bounds %s outside the header's" % (at, b))
+                        outcomes["inside"] += 1
+                    elif out.returncode == 1 and len(out.stderr.strip().splitlines()) == 1:
+                        outcomes["error"] += 1
+                    else:
+                        failures.append("flipped byte %d: exit %d, %s" % (at, out.returncode, out.stderr))
+                print("flipped LAZ bytes: %d one-line errors, %d reads inside the header's bounds"
+                      % (outcomes["error"], outcomes["inside"]))
             for path, needle in cases:
                 out = run(kerrain, "info", path)
                 lines = out.stderr.strip().splitlines()

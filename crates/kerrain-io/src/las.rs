@@ -371,7 +371,11 @@ impl PointReader for LasReader {
             .fill_points(want, &mut self.buffer)
             .map_err(|e| match e {
                 las::Error::Io(_) => truncated(&self.path, at),
-                e => IoError::new(&self.path, None, format!("point {at}: {e}")),
+                e => IoError::new(
+                    &self.path,
+                    None,
+                    format!("corrupt: decoding points {at}..{} failed: {e}", at + want),
+                ),
             })?;
         if n == 0 {
             return Err(truncated(&self.path, at));
