@@ -113,6 +113,7 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
     let mut mls = MlsReducer::new(o.cell, origin, o.level_gap, o.statistic);
     let mut counts = IngestCounts::default();
     while let Some(chunk) = reader.next_chunk(o.chunk.max(1))? {
+        crate::checks::points(file, counts.read, &chunk.xyz, o.cell, origin)?;
         counts.read += chunk.len() as u64;
         let mut pts = select(chunk, &o.classes, &o.drop_classes);
         pts.retain(inside);
@@ -128,13 +129,27 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
     let start = Instant::now();
     let fixed = match &a.fixed_transform {
         None => None,
-        Some(v) => Some(Rigid::from_pose(v.as_slice().try_into().map_err(|_| {
-            anyhow::anyhow!(
-                "--fixed-transform: need tx,ty,tz,qx,qy,qz,qw (7 numbers), got {}",
-                v.len()
+        Some(v) => {
+            let pose: [f64; 7] = v.as_slice().try_into().map_err(|_| {
+                anyhow::anyhow!(
+                    "--fixed-transform: need tx,ty,tz,qx,qy,qz,qw (7 numbers), got {}",
+                    v.len()
+                )
+            })?;
+            Rigid::checked(
+                [pose[0], pose[1], pose[2]],
+                [pose[3], pose[4], pose[5], pose[6]],
             )
-        })?)),
+            .map_err(|m| anyhow::anyhow!("--fixed-transform: {m}"))?;
+            Some(Rigid::from_pose(pose))
+        }
     };
+    if let Some(g) = a.level_gap {
+        anyhow::ensure!(
+            g > 0.0 && g.is_finite(),
+            "--level-gap: must be positive and finite, got {g}"
+        );
+    }
     let crop = match &a.crop {
         None => None,
         Some(c) => {
