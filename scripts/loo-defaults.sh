@@ -7,7 +7,8 @@
 # Usage: scripts/loo-defaults.sh [BLOCKS...]   (default: 3 4.5 6 9 12)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release --quiet
+[ -n "${KERRAIN:-}" ] || cargo build --release --quiet
+k=${KERRAIN:-target/release/kerrain}
 S=../shared/data
 blocks=("$@"); [ ${#blocks[@]} -gt 0 ] || blocks=(3 4.5 6 9 12)
 splits=(
@@ -21,7 +22,7 @@ for b in "${blocks[@]}"; do
   for entry in "${splits[@]}"; do
     IFS='|' read -r name dir <<<"$entry"
     [ -f "out/loo/$b/$name.json" ] && continue
-    target/release/kerrain eval --train "$dir/train.xyz" --test "$dir/test.xyz" --methods adaptive \
+    "$k" eval --train "$dir/train.xyz" --test "$dir/test.xyz" --methods adaptive \
       --config "out/loo/$b/config.toml" --out "out/loo/$b/$name" >/dev/null
   done
 done

@@ -84,8 +84,8 @@ impl CoarseTrend {
             .collect();
         let factor = SolverKind::Dense.factorize(&SeCov { xy: knots, hyper }, Par::Seq)?;
         let alpha = Posterior::new(factor, &r).alpha().to_vec();
-        // exp(-½ 6²) ≈ 1.5e-8 of the signal: beyond 6 length-scales a knot is ignored.
-        let reach = 6.0 * hyper.length_scales[0].max(hyper.length_scales[1]);
+        // Beyond `COARSE_REACH_LENGTHS` length-scales a knot is ignored.
+        let reach = COARSE_REACH_LENGTHS * hyper.length_scales[0].max(hyper.length_scales[1]);
         let cell = reach.max(1e-9);
         Ok(Self {
             index: GridIndex::new(knots, cell),

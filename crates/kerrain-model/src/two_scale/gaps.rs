@@ -11,6 +11,29 @@ use super::knots::block_knots;
 use super::params::*;
 use crate::{ModelError, TrainingSet};
 
+/// How an artificial gap removed a point (or kept it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum GapShape {
+    Kept,
+    /// One of the points removed at random.
+    Random,
+    Disc,
+    /// A strip like a scan shadow.
+    Strip,
+}
+
+impl GapShape {
+    /// The removed point's group within its round (the weights count each group the same).
+    fn group(self) -> usize {
+        match self {
+            GapShape::Kept => unreachable!("kept points are not scored"),
+            GapShape::Random => 0,
+            GapShape::Disc => 1,
+            GapShape::Strip => 2,
+        }
+    }
+}
+
 /// One removed point of an artificial gap: its distance to the kept points, the errors of
 /// TIN, of the coarse trend and of the bent TIN there, and its group — which round of which
 /// window, and which shape (random, disc or strip) removed it.
@@ -66,41 +89,48 @@ impl GapBins {
         // The largest gap follows this set's own size (a window's, not the map's).
         let (lo, hi) = kerrain_geom::bounds(xy);
         let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
-        let (r0, r1) = (2.0 * s, (0.06 * extent).max(2.0 * s));
+        let smallest = GAP_SMALLEST_SPACINGS * s;
+        let (r0, r1) = (smallest, (GAP_LARGEST_FRACTION * extent).max(smallest));
         for round in 0..GAP_ROUNDS {
             let seed = GAP_SEED + 2 * round as u64;
-            // 0: kept, 1: removed at random, 2: in a disc, 3: in a strip.
-            let mut removed = vec![0u8; n];
-            for i in seeded_subset(n, n / 10, seed) {
-                removed[i] = 1;
+            let mut removed = vec![GapShape::Kept; n];
+            for i in seeded_subset(n, n / GAP_RANDOM_DIVISOR, seed) {
+                removed[i] = GapShape::Random;
             }
             // `seeded_subset` is sorted (file order, often spatial order): the radii are
-            // permuted so that size and position are unrelated. Every other gap is a
-            // strip 4 r long and r wide at a scattered heading, the shape of a scan shadow.
+            // permuted (a stride coprime with the count) so that size and position are
+            // unrelated. Every other gap is a strip `GAP_STRIP_LENGTH` r long and r wide at a
+            // heading scattered by the golden ratio, the shape of a scan shadow.
             for (k, &c) in seeded_subset(n, GAP_DISCS.min(n), seed + 1)
                 .iter()
                 .enumerate()
             {
-                let step = (7 * k + round) % GAP_DISCS;
+                let step = (GAP_RADIUS_STRIDE * k + round) % GAP_DISCS;
                 let radius = r0 * (r1 / r0).powf(step as f64 / (GAP_DISCS - 1) as f64);
-                let heading =
-                    std::f64::consts::PI * ((k as f64 * 0.618_034 + round as f64 * 0.37) % 1.0);
+                let turn = k as f64 * GAP_HEADING_STEP + round as f64 * GAP_HEADING_ROUND;
+                let heading = std::f64::consts::PI * (turn % 1.0);
                 let (cos, sin) = (heading.cos(), heading.sin());
                 let strip = k % 2 == 1;
+                // A strip's corners lie within 2.06 r of its centre.
                 let reach = if strip { 2.1 * radius } else { radius };
+                let (half_length, half_width) = (0.5 * GAP_STRIP_LENGTH * radius, 0.5 * radius);
                 let centre = xy[c];
                 train.index.for_each_within(centre, reach, |j, _| {
                     let (dx, dy) = (xy[j][0] - centre[0], xy[j][1] - centre[1]);
                     let inside = !strip
-                        || ((dx * cos + dy * sin).abs() <= 2.0 * radius
-                            && (dy * cos - dx * sin).abs() <= 0.5 * radius);
+                        || ((dx * cos + dy * sin).abs() <= half_length
+                            && (dy * cos - dx * sin).abs() <= half_width);
                     if inside {
-                        removed[j] = if strip { 3 } else { 2 };
+                        removed[j] = if strip {
+                            GapShape::Strip
+                        } else {
+                            GapShape::Disc
+                        };
                     }
                 });
             }
-            let kept: Vec<usize> = (0..n).filter(|&i| removed[i] == 0).collect();
-            let gone: Vec<usize> = (0..n).filter(|&i| removed[i] != 0).collect();
+            let kept: Vec<usize> = (0..n).filter(|&i| removed[i] == GapShape::Kept).collect();
+            let gone: Vec<usize> = (0..n).filter(|&i| removed[i] != GapShape::Kept).collect();
             if kept.len() < 3 || gone.is_empty() {
                 continue;
             }
@@ -122,7 +152,7 @@ impl GapBins {
                     tin: tin[k] - train.z[i],
                     coarse: coarse[k] - train.z[i],
                     bent: tin[k] + coarse[k] - linear_coarse[k] - train.z[i],
-                    group: 3 * self.rounds + removed[i] as usize - 1,
+                    group: 3 * self.rounds + removed[i].group(),
                 });
             }
             self.rounds += 1;

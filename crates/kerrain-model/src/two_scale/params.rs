@@ -4,7 +4,20 @@
 pub(super) const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INFINITY];
 /// Fewest artificial-gap points a bin needs to be fitted.
 pub(super) const MIN_BIN_POINTS: usize = 20;
+/// Gaps (discs and strips, alternately) cut per round, with radii from
+/// `GAP_SMALLEST_SPACINGS` spacings to `GAP_LARGEST_FRACTION` of the set's bounding-box
+/// diagonal, log-spaced and permuted by `GAP_RADIUS_STRIDE` (coprime with `GAP_DISCS`).
 pub(super) const GAP_DISCS: usize = 16;
+pub(super) const GAP_SMALLEST_SPACINGS: f64 = 2.0;
+pub(super) const GAP_LARGEST_FRACTION: f64 = 0.06;
+pub(super) const GAP_RADIUS_STRIDE: usize = 7;
+/// Strip gaps: length in radii (width: one radius); headings step by the golden ratio's
+/// fraction of a half turn per gap and `GAP_HEADING_ROUND` per round.
+pub(super) const GAP_STRIP_LENGTH: f64 = 4.0;
+pub(super) const GAP_HEADING_STEP: f64 = 0.618_034;
+pub(super) const GAP_HEADING_ROUND: f64 = 0.37;
+/// Each round also removes one point in this many at random.
+pub(super) const GAP_RANDOM_DIVISOR: usize = 10;
 /// Independent rounds of artificial gaps (different seeds), pooled.
 pub(super) const GAP_ROUNDS: usize = 4;
 pub(super) const GAP_SEED: u64 = 0x6761_7073;
@@ -39,6 +52,9 @@ pub(super) const COARSE_SCOUT_KNOTS: usize = 250;
 pub(super) const COARSE_WINDOW_BLOCKS: f64 = 16.0;
 pub(super) const COARSE_RAMP_BLOCKS: f64 = 2.0;
 pub(super) const COARSE_MARGIN_BLOCKS: f64 = 4.0;
+/// A knot weighs on the coarse trend within this many length-scales (the longer one):
+/// beyond, its kernel is below exp(-18) = 1.5e-8 of the signal.
+pub(super) const COARSE_REACH_LENGTHS: f64 = 6.0;
 /// Lattice nodes per coarse length-scale (the shorter one) of [`CoarseField::at_all`].
 pub(super) const LATTICE_PER_LENGTH: f64 = 8.0;
 /// Side (nodes) of the chunks the lattice is evaluated in.
