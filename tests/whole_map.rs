@@ -77,22 +77,27 @@ fn a_gap_wider_than_a_tile_is_filled_with_a_variance_that_grows_into_it() {
             }
         }
     }
-    // Into the gap the variance grows: at the data (15.5 m from the centre), 4.5 m into
-    // the gap, then 9.5 and 14.5 m in, beyond the largest artificial gap (5 m). It also
-    // grows where TIN and the coarse trend disagree, so deep in it only both points are
-    // asked to be well above the one 4.5 m in.
-    let sd: Vec<f64> = [15.5, 10.5, 5.5, 0.5]
+    // Into the gap: at the data (15.5 m from the centre), then 4.5, 9.5 and 14.5 m in,
+    // beyond the largest artificial gap (5 m). The variance also grows where TIN and the
+    // coarse trend disagree, so along one ray it need not rise at every step; the deepest
+    // cell must be far less certain than the data, and every one must cover its error.
+    let ray = [15.5, 10.5, 5.5, 0.5];
+    let sd: Vec<f64> = ray
         .iter()
         .map(|&r| (var[at(30.0 + r, 30.0)] as f64).sqrt())
         .collect();
-    assert!(sd[0] < sd[1], "sd into the gap {sd:?}");
     assert!(
-        sd[2] > 1.5 * sd[1] && sd[3] > 1.5 * sd[1],
+        sd[0] < sd[1] && sd[3] > 20.0 * sd[0],
         "sd into the gap {sd:?}"
     );
-    // The centre is predicted from all sides, within its own 2 sd of the truth.
-    let e = mean[at(30.0, 30.0)] as f64 - height(30.5, 30.5);
-    assert!(e.abs() < 2.0 * sd[3], "centre error {e} with sd {}", sd[3]);
+    for (&r, &sd) in ray.iter().zip(&sd) {
+        let (x, y) = (30.0 + r, 30.0);
+        let e = mean[at(x, y)] as f64 - height(x.floor() + 0.5, y + 0.5);
+        assert!(
+            e.abs() < 2.0 * sd + 0.01,
+            "{r} m from the centre: error {e}, sd {sd}"
+        );
+    }
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(d.path("out/report.json")).unwrap()).unwrap();
     let (p99, max) = (

@@ -25,8 +25,8 @@ pub struct ModelConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TwoScaleConfig {
-    /// Side of the blocks whose medians are the coarse trend's knots (spacings).
-    /// 6: DESIGN-NOTES §4.
+    /// Side of the blocks whose medians are the coarse trend's knots (spacings). 6: chosen
+    /// leave-one-dataset-out over the real splits (docs/results/loo-defaults.md).
     pub block: f64,
     /// The paper's GP method that models the detail near the data (and denoises it).
     #[serde(with = "method_name")]

@@ -100,7 +100,7 @@ pub(super) fn relative_errors(bin: &[GapError], trend: Trend) -> Vec<RelativeErr
 
 /// `trend`'s weight in one distance bin (in `[0, MAX_WEIGHT]`) and the blend's error
 /// relative to TIN's there: the weight minimises the geometric mean over gap groups of the
-/// blend's squared error relative to TIN's — the statistic issue 4 scores across data sets —
+/// blend's squared error relative to TIN's — the statistic the real splits are scored by —
 /// so each group counts the same whatever the size of its errors, and a weight that halves
 /// one group's error while doubling another's gains nothing. Pooled least squares is ruled
 /// by the one group with the largest errors (jacksboro: 1.40 times TIN's MSE on the test),

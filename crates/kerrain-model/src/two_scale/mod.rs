@@ -1,31 +1,26 @@
-//! The two-scale model (`--method adaptive`): a coarse GP that carries the terrain
-//! across gaps and slopes, the adaptive GP near the data, and a blend of the two whose
-//! weights and variances are fitted on artificial gaps cut into the training set.
+//! The two-scale model (`--method adaptive`, [`crate::Method::TwoScale`]): a coarse GP
+//! that carries the terrain across gaps and slopes, the paper's adaptive GP near the data,
+//! and a blend of the two whose weights and variances are fitted on artificial gaps cut
+//! into the training set. The parts, one module each:
 //!
-//! 1. Coarse trend: knots at the median height of blocks of `two_scale.block` spacings
-//!    (robust to a few outliers per block), a least-squares plane through them, and a
-//!    stationary GP on the knots' plane residuals (hyperparameters learned on the knots;
-//!    conditioned per window on large maps, [`CoarseField`]).
-//! 2. Fine model: `two_scale.fine` (Bounded Linear) on the heights; its posterior mean at
-//!    the training points is the denoised terrain `ŷ`.
-//! 3. Blend: `mean = (1 - w(d)) · TIN(ŷ) + w(d) · trend`, where `d` is the distance to the
-//!    nearest training point and `trend`, per distance bin, is the better on the artificial
-//!    gaps of two: the coarse trend itself, or TIN(ŷ) bent by the coarse trend's own
-//!    departure from linearity, `TIN(ŷ) + coarse - TIN(coarse at the data)` (the trend's
-//!    shape without its offsets from the data: block medians flatten ridges). Near data the
-//!    piecewise-linear surface through `ŷ` is hard to beat (dense ground lidar is almost
-//!    linear between points); deep in gaps a smooth curved trend often beats a flat
-//!    triangle, and sometimes does not (DESIGN-NOTES §4) — so `w(d)` and the choice are
-//!    fitted, not assumed ([`balanced_weight`], [`GapBlend::fit`]).
-//! 4. Calibration: on the same artificial gaps, per distance bin, the blend's squared
-//!    error `e² ≈ a + b δ²` (δ = TIN − coarse) gives the variance of a new measurement
-//!    there; at the data the fine GP's own variance.
+//! 1. [`knots`]: one knot per block of `two_scale.block` spacings, at the block's mean
+//!    position and median height (robust to a few outliers per block).
+//! 2. [`coarse`]: a least-squares plane through the knots and a stationary GP on their
+//!    plane residuals, conditioned per window on large maps and read off a lattice.
+//! 3. The fine model, `two_scale.fine` (Bounded Linear) on the heights: its posterior mean
+//!    at the training points is the denoised terrain `ŷ` (crate root, `FittedGp`).
+//! 4. [`blend`]: `mean = (1 - w(d)) · TIN(ŷ) + w(d) · trend`, `d` the distance to the data
+//!    and `trend`, per distance bin, the coarse trend or TIN(ŷ) bent by it,
+//!    `TIN(ŷ) + coarse - TIN(coarse at the data)`; weight and trend per bin, and the
+//!    variance of a new measurement per bin and disagreement `δ = TIN - coarse`, fitted on
+//!    the errors that [`gaps`] measures where it removed points (random ones, discs,
+//!    strips like scan shadows). At the data the variance starts from the fine GP's.
+//! 5. Gaps wider than a tile sees: a tile joins the map's points thinned to one per spacing
+//!    from beyond its buffer, and deep in the gap TIN through those alone takes over, so
+//!    every cell of the footprint gets a value and neighbouring tiles agree ([`predict`]).
 //!
-//! The artificial gaps: `GAP_ROUNDS` rounds of 10 % of the points at random plus
-//! `GAP_DISCS` discs and strips with radii from 2 spacings to 6 % of the set's bounding-box
-//! diagonal; the remaining points predict the removed ones with TIN and the coarse trend
-//! (re-conditioned, same hyperparameters). What is learned here is learned once per map
-//! ([`learn`]) and shared by its tiles ([`predict`]). Everything is seeded.
+//! What is learned here is learned once per map ([`learn`]) and shared by its tiles; the
+//! tuning constants are in [`params`]. Everything is seeded.
 
 mod blend;
 mod coarse;
@@ -233,7 +228,11 @@ pub(crate) fn predict(
         &points,
         &at_data,
         &deep_queries,
-        train.part.then_some(reach),
+        if train.part {
+            Reach::Part(reach)
+        } else {
+            Reach::Own
+        },
         Some((train.origin, train.spacing)),
     );
     let mut blended = fit.blend_at(&vertices, queries, &nearest, noise_var, train.extent);
@@ -262,7 +261,7 @@ pub(crate) fn predict_without_fine(
             .map_or(noise_var, |v| (v - noise_var).max(0.0));
         points.len()
     ];
-    let vertices = Vertices::of(fit, points, &at_data, &[], None, None);
+    let vertices = Vertices::of(fit, points, &at_data, &[], Reach::All, None);
     let nearest = vec![(usize::MAX, f64::INFINITY); queries.len()];
     let blended = fit.blend_at(&vertices, queries, &nearest, noise_var, extent);
     ModelOutput {
@@ -293,18 +292,29 @@ struct Vertices {
     reach: f64,
 }
 
+/// Which of the map's thinned points a set of vertices reaches for.
+#[derive(Clone, Copy, Debug)]
+enum Reach {
+    /// None: the whole map, whose own points span every gap.
+    Own,
+    /// A part (tile) with this support radius: those beyond its box that its gaps need.
+    Part(f64),
+    /// All of them: a part without points of its own.
+    All,
+}
+
 impl Vertices {
-    /// `points` and, for a part of the map (`reach`: its support radius), the map's thinned
-    /// points outside the points' bounding box within a margin of it: twice the support radius,
-    /// widened until every query in `deep` (farther than `reach` from the points) has its
-    /// nearest knot within half the margin, so that TIN reaches across the gap. Without
-    /// `reach`, every knot.
+    /// `points` and, for a part of the map ([`Reach::Part`]), the map's thinned points
+    /// outside the points' bounding box within a margin of it: twice the support radius,
+    /// widened until every query in `deep` (farther than the support radius from the
+    /// points) has its nearest thinned point within half the margin, so that TIN reaches
+    /// across the gap.
     fn of(
         fit: &TwoScaleFit,
         points: &[[f64; 3]],
         at_data: &[f64],
         deep: &[Xy],
-        reach: Option<f64>,
+        reach: Reach,
         frame: Option<(Xy, f64)>,
     ) -> Self {
         let mut xyz = points.to_vec();
@@ -312,8 +322,9 @@ impl Vertices {
         let knots = &fit.gap_points;
         match reach {
             _ if knots.is_empty() => {}
-            None => xyz.extend(knots),
-            Some(reach) => {
+            Reach::Own => {}
+            Reach::All => xyz.extend(knots),
+            Reach::Part(reach) => {
                 let (lo, hi) = if points.is_empty() {
                     ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2])
                 } else {
@@ -361,7 +372,10 @@ impl Vertices {
             at_data: at_data.to_vec(),
             frame,
             gap_vertices,
-            reach: reach.unwrap_or(f64::INFINITY),
+            reach: match reach {
+                Reach::Part(r) => r,
+                _ => f64::INFINITY,
+            },
         }
     }
 }
