@@ -8,6 +8,7 @@
 //!   spacings, so a query visits a handful of cells and there is no tree to walk.
 //! * [`median_spacing`]: the typical point spacing, from which scale-free defaults derive;
 //!   [`bounds`]: the bounding box of a point set.
+//! * [`PlaneFit`]: the least-squares plane through points, from centred sums.
 //! * [`RasterGrid`]: the output raster's north-up, pixel-is-area grid.
 //! * [`MlsReducer`]: the multi-level surface reduction (per cell, the lowest point of the
 //!   lowest level), fed in chunks.
@@ -26,12 +27,14 @@
 mod hull;
 mod index;
 mod mls;
+mod plane;
 mod raster;
 mod sym2;
 
 pub use hull::ConvexHull;
 pub use index::{bounds, median_spacing, GridIndex};
 pub use mls::{MlsReducer, MlsStatistic};
+pub use plane::PlaneFit;
 pub use raster::RasterGrid;
 pub use sym2::{Eigen2, Sym2};
 

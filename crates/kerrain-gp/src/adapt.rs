@@ -16,7 +16,7 @@
 use std::sync::Arc;
 
 use faer::Par;
-use kerrain_geom::{GridIndex, Sym2, Xy};
+use kerrain_geom::{GridIndex, PlaneFit, Sym2, Xy};
 use serde::{Deserialize, Serialize};
 
 use crate::nonstationary::{KernelField, NonStationaryCov};
@@ -209,32 +209,17 @@ pub fn local_gradients(index: &GridIndex, y: &[f64], radius: f64) -> Vec<[f64; 2
         let mut g = [0.0, 0.0];
         let mut r = radius;
         for _ in 0..3 {
-            let (mut n, mut sx, mut sy, mut sz) = (0.0, 0.0, 0.0, 0.0);
-            index.for_each_within(p, r, |j, _| {
-                n += 1.0;
-                sx += pts[j][0] - p[0];
-                sy += pts[j][1] - p[1];
-                sz += y[j];
-            });
-            if n >= 3.0 {
-                let (mx, my, mz) = (sx / n, sy / n, sz / n);
-                let (mut cxx, mut cxy, mut cyy, mut cxz, mut cyz) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            // Offsets from `p`, so that the sums stay small.
+            let fit = PlaneFit::new(|add| {
                 index.for_each_within(p, r, |j, _| {
-                    let dx = pts[j][0] - p[0] - mx;
-                    let dy = pts[j][1] - p[1] - my;
-                    let dz = y[j] - mz;
-                    cxx += dx * dx;
-                    cxy += dx * dy;
-                    cyy += dy * dy;
-                    cxz += dx * dz;
-                    cyz += dy * dz;
-                });
-                let det = cxx * cyy - cxy * cxy;
-                // Collinear (or coincident) neighbourhoods have no plane.
-                if det > 1e-9 * (cxx + cyy).powi(2) && det > 0.0 {
-                    g = [(cyy * cxz - cxy * cyz) / det, (cxx * cyz - cxy * cxz) / det];
-                    break;
-                }
+                    add(pts[j][0] - p[0], pts[j][1] - p[1], y[j]);
+                })
+            });
+            let det = fit.det();
+            // Collinear (or coincident) neighbourhoods have no plane.
+            if fit.n >= 3.0 && det > 1e-9 * (fit.sxx + fit.syy).powi(2) && det > 0.0 {
+                g = fit.slopes();
+                break;
             }
             r *= 2.0;
         }

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use kerrain_geom::Xy;
+use kerrain_geom::{PlaneFit, Xy};
 
 /// One knot per occupied block of side `block`: the block's mean x, y and median z.
 pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64>) {
@@ -35,28 +35,15 @@ pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64
 
 /// Least-squares plane `z = c0 + c1 x + c2 y`; a constant when the points are collinear.
 pub(super) fn fit_plane(xy: &[Xy], z: &[f64]) -> [f64; 3] {
-    let n = xy.len() as f64;
-    let (mx, my) = (
-        xy.iter().map(|p| p[0]).sum::<f64>() / n,
-        xy.iter().map(|p| p[1]).sum::<f64>() / n,
-    );
-    let mz = z.iter().sum::<f64>() / n;
-    let (mut sxx, mut sxy, mut syy, mut sxz, mut syz) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for (p, &v) in xy.iter().zip(z) {
-        let (dx, dy, dz) = (p[0] - mx, p[1] - my, v - mz);
-        sxx += dx * dx;
-        sxy += dx * dy;
-        syy += dy * dy;
-        sxz += dx * dz;
-        syz += dy * dz;
+    let fit = PlaneFit::new(|add| {
+        for (p, &v) in xy.iter().zip(z) {
+            add(p[0], p[1], v);
+        }
+    });
+    if fit.det() <= 1e-12 * (fit.sxx * fit.syy).max(f64::MIN_POSITIVE) {
+        return [fit.mean[2], 0.0, 0.0];
     }
-    let det = sxx * syy - sxy * sxy;
-    if det <= 1e-12 * (sxx * syy).max(f64::MIN_POSITIVE) {
-        return [mz, 0.0, 0.0];
-    }
-    let a = (sxz * syy - syz * sxy) / det;
-    let b = (syz * sxx - sxz * sxy) / det;
-    [mz - a * mx - b * my, a, b]
+    fit.plane()
 }
 
 /// The least-squares plane through the knots; their mean height when fewer than 3.
