@@ -1,9 +1,8 @@
-//! `kerrain run`: determinism across thread counts, seams between tiles, resume after damage
-//! and after SIGKILL, and bad job files.
+//! `kerrain run`: determinism across thread counts, seams between tiles, resume after
+//! damaged checkpoints, and bad job files. Kills at chosen points of a run are in
+//! `hostile.rs`.
 
 use std::path::Path;
-use std::process::Command;
-use std::time::Duration;
 
 use crate::util::{kerrain, s, Dir};
 
@@ -94,27 +93,6 @@ fn nine_tiles_give_the_single_tile_rasters_within_a_millimetre() {
             })
             .fold(0.0f32, f32::max);
         assert!(worst <= tolerance, "{name}: max |tiled - single| = {worst}");
-    }
-}
-
-#[test]
-fn a_run_killed_at_any_point_resumes_to_the_same_bytes() {
-    let d = Dir::new("run-kill");
-    let job = job(&d, "");
-    let reference = d.path("reference");
-    run_ok(&job, &reference, "1");
-    for (k, ms) in [200u64, 900, 2500].iter().enumerate() {
-        let out = d.path(&format!("killed{k}"));
-        let mut child = Command::new(env!("CARGO_BIN_EXE_kerrain"))
-            .args(["run", s(&job), "--out", s(&out), "--threads", "1"])
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(Duration::from_millis(*ms));
-        child.kill().unwrap(); // SIGKILL on Unix
-        child.wait().unwrap();
-        run_ok(&job, &out, "2");
-        assert!(rasters(&reference) == rasters(&out), "killed after {ms} ms");
     }
 }
 
