@@ -26,7 +26,9 @@ pub struct ModelConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct TwoScaleConfig {
     /// Side of the blocks whose medians are the coarse trend's knots (spacings). 6: chosen
-    /// leave-one-dataset-out over the real splits (docs/results/loo-defaults.md).
+    /// leave one dataset out, the real splits pick 4.5 on five of six folds, but 4.5 more
+    /// than triples the MSE against truth on the synthetic campus
+    /// (docs/results/loo-defaults.md, docs/results/whole-map.md).
     pub block: f64,
     /// The paper's GP method that models the detail near the data (and denoises it).
     #[serde(with = "method_name")]
