@@ -41,16 +41,15 @@ pub struct TwoScaleConfig {
     /// `kerrain_gp::adapt::AdaptationParams::bounded_start`).
     pub bounded_start: bool,
     /// The fine GP's adaptation iterations (the paper's methods: `adaptation.max_iterations`).
-    /// 1: against 2, the six real splits' ratios moved by at most 0.002, the campus MSE
-    /// against truth by 0.5 %, the paper terrain's MSE fell at low noise and rose a little at
-    /// high noise, and each iteration is a factorisation and a selected inversion of every
-    /// tile (docs/MODEL.md).
+    /// 1: a second changes the real splits' ratios by at most 0.002 and costs a
+    /// factorisation and a selected inversion of every tile
+    /// (docs/results/default-model/design-history.md).
     pub iterations: usize,
     /// The fine GP's taper radius in units of `sigma_max` with the sparse solver, unless
     /// `solver.taper_factor` sets one for every method (the paper's methods:
     /// [`SolverConfig::TAPER_FACTOR`]). 2: the fine GP only denoises near the data (TIN and
-    /// the trend carry the gaps), and on the campus at 1/4 it took 0.56x the time of 3 with
-    /// MSE against truth 0.402 vs 0.470, the six real splits unchanged (docs/MODEL.md).
+    /// the trend carry the gaps), at about half the cost of 3 and no loss of accuracy
+    /// (docs/results/default-model/design-history.md).
     pub taper_factor: f64,
 }
 
@@ -188,8 +187,8 @@ impl Default for StationaryConfig {
 #[serde(rename_all = "lowercase")]
 pub enum LearningSample {
     /// A seeded random subset: at a map's scale, points far apart, so the fit sees
-    /// coarser structure than one tile of the map does (campus at 1/10: a fine noise sd
-    /// large enough to smooth kerbs away).
+    /// coarser structure than one tile of the map does (a fine noise large enough to
+    /// smooth kerbs away).
     Random,
     /// The nearest points around 4 seeded centres: the point density of the data itself.
     #[default]

@@ -1,5 +1,5 @@
-//! One interface over every method kerrain offers: the paper's GP variants and the
-//! interpolation baselines. A caller (a tile, the `predict` command, an experiment)
+//! One interface over every method kerrain offers: the paper's GP variants, the default
+//! two-scale model (module `two_scale`) and the interpolation baselines. A caller (a tile, the `predict` command, an experiment)
 //! hands over training points and query locations and gets means and, for the GP
 //! methods, latent variances back.
 //!
@@ -329,8 +329,8 @@ pub fn learn_stationary(
     if cfg.stationary.sample == LearningSample::Patches && xy.len() > max_points {
         // Patches are learned as independent GPs (a composite likelihood): they lie far
         // apart next to the length-scales, and 4 blocks of 250 cost a sixteenth of one
-        // GP on 1000 points per evaluation (campus at 1/10: 6.0 s -> 1.5 s; the six real
-        // splits' ratios change in the third decimal, scripts/real-splits.sh).
+        // GP on 1000 points per evaluation, for the same ratios on the real splits to the
+        // third decimal (docs/MODEL.md, "Stationary GP").
         let patches = patches(
             &train.index,
             LEARNING_PATCHES,

@@ -47,8 +47,7 @@ impl CoarseTrend {
             .collect();
         // Every start on a scouting subset, then only the best one on the full subset:
         // each likelihood evaluation costs the cube of the points, and most evaluations
-        // of a multi-start search are spent in basins that lose (campus: 187 evaluations
-        // on 1000 knots took 16 s of a 93 s run).
+        // of a multi-start search are spent in basins that lose.
         let scout = StationaryFitOptions {
             max_points: COARSE_SCOUT_KNOTS,
             ..Default::default()

@@ -37,8 +37,7 @@ pub(super) const MIN_VARIANCE_FRACTION: f64 = 0.01;
 /// fitted on all of them is reused for prediction), else on `CALIBRATION_WINDOWS` windows of
 /// the `CALIBRATION_WINDOW_POINTS` points nearest to seeded centres: the fine GP's factor is
 /// nearly dense within its taper radius, so its cost grows with the cube of a window's
-/// points (campus at 1/10, `scripts/bench-campus.sh 0.1`: 4 windows of 10,000 took 274 s, 8 of
-/// 2,500 take 8 s, from the progress lines' timestamps).
+/// points (docs/results/default-model/design-history.md).
 pub(super) const CALIBRATION_POINTS: usize = 40_000;
 pub(super) const CALIBRATION_WINDOWS: usize = 8;
 pub(super) const CALIBRATION_WINDOW_POINTS: usize = 2_500;
