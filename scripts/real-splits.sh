@@ -49,11 +49,12 @@ done
   echo "-0.37 to 3.2 in one distance bin): the pooled least-squares weight gave 1.40 here, the median"
   echo "over gap groups 1.20; the weights now minimise the geometric mean over groups of the error"
   echo "relative to TIN's, and TIN bent by the coarse trend's curvature (docs/MODEL.md, the default"
-  echo "model, 3-4) takes its random test points from TIN's 72.7 to 47.7. Autzen's"
+  echo "model, 4) takes its random test points from TIN's 72.7 to 47.7. Autzen's"
   echo "test shadows lie on the river bank, where errors grow faster with the distance to the data than"
-  echo "on the artificial gaps spread over the whole area: with variances fitted to the gaps' mean"
-  echo "squared error its 2-sigma coverage was 0.878; scaled so that 2 sigma covers 95 % of each"
-  echo "distance bin's gap errors (docs/MODEL.md, the default model, 5) it is inside 0.90."
+  echo "on the artificial gaps spread over the whole area: variances calibrated per group of the"
+  echo "TIN-trend disagreement alone cover 0.827 of its test points; with one line through all of a"
+  echo "bin's errors as a floor under them (docs/MODEL.md, the default model, 6) 0.914"
+  echo "(docs/results/whole-map.md)."
   echo
   echo "## Calibration: 2-sigma coverage (with noise) before and after"
   echo
