@@ -52,6 +52,15 @@ pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
             "is not a finite 32-bit float (|nodata| must be below 3.4e38)".into(),
         );
     }
+    if let Some(g) = o.max_gap {
+        if g.is_nan() || g <= 0.0 {
+            return fail(
+                "output",
+                "max_gap",
+                format!("must be a positive number of metres, got {g}"),
+            );
+        }
+    }
     if let Some(e) = o.extent {
         if !e.iter().all(|v| v.is_finite()) {
             return fail(

@@ -105,9 +105,9 @@ pub struct OutputSection {
     pub extent: Option<[f64; 4]>,
     #[serde(default = "default_nodata")]
     pub nodata: f32,
-    /// Metres: cells farther than this from every point are NoData. Default: none, every
-    /// cell inside the points' convex hull (or within the support radius of a point) gets
-    /// a value.
+    /// Metres: cells farther than this from every point are NoData. Default: none; with the
+    /// default model every cell inside the points' convex hull (or within the support
+    /// radius of a point) gets a value, with other methods those within the support radius.
     pub max_gap: Option<f64>,
 }
 
@@ -489,7 +489,7 @@ fn compute_tile(p: &Plan, global: &GlobalFit, tile: &Tile) -> Result<TileResult>
             )
             .with_context(|| format!("tile {}", tile.id))?,
         ),
-        Err(_) => global.predict_without_points(&pts, &queries),
+        Err(_) => global.predict_without_points(&pts, &queries, p.support),
     };
     let Some(out) = out else {
         return Ok(result);

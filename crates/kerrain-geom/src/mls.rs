@@ -2,7 +2,8 @@
 //! lowest level of a multi-level surface map, which drops tree tops and ceilings.
 //!
 //! Streaming: points arrive in chunks ([`MlsReducer::push`]); memory is one small list of
-//! levels per occupied cell, whatever the input size. Within a cell the points split into
+//! levels per occupied cell, whatever the input size (the median also keeps every height
+//! of a level, so its memory grows with the points). Within a cell the points split into
 //! levels wherever the vertical gap between consecutive heights exceeds `level_gap`; the
 //! output is one point per cell from its lowest level: its lowest point (default), the
 //! mean of its points, or their median height ([`MlsStatistic`]). Without `level_gap` the

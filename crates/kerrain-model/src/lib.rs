@@ -238,17 +238,26 @@ impl GlobalFit {
     }
 
     /// The learned measurement-noise variance (m²), for the GP methods.
+    /// For the default model, the noise its variances of a new measurement were calibrated
+    /// with (at most the learned one): what to add to the raster's latent variance.
     pub fn noise_var(&self) -> Option<f64> {
-        self.stationary.as_ref().map(|s| s.hyper.noise_var)
+        let learned = self.stationary.as_ref().map(|s| s.hyper.noise_var)?;
+        Some(
+            self.two_scale
+                .as_ref()
+                .map_or(learned, |t| t.effective_noise(learned)),
+        )
     }
 
     /// The default model at absolute `queries` of a part of the map whose `points` are too
     /// few for a training set of their own ([`GlobalFit::part`] fails): the map's coarse
     /// trend, gap blend and knots carry it. `None` for other methods, which need points.
+    /// `support`: the map's support radius (a tile's buffer).
     pub fn predict_without_points(
         &self,
         points: &[[f64; 3]],
         queries: &[Xy],
+        support: f64,
     ) -> Option<ModelOutput> {
         let fit = self.two_scale.as_ref()?;
         let noise_var = self.stationary.as_ref().map_or(0.0, |s| s.hyper.noise_var);
@@ -258,6 +267,7 @@ impl GlobalFit {
             queries,
             noise_var,
             self.frame.extent,
+            support,
         ))
     }
 }

@@ -210,15 +210,28 @@ impl GapBlend {
                 self.var_in(k, delta)
             }
         };
-        let k = self.distance.partition_point(|&x| x <= d);
+        if d.is_nan() || d <= 0.0 {
+            // At the data (or an undefined distance): the fine GP's variance.
+            return blend(self.weight[0], at_data);
+        }
+        let k = self.distance.partition_point(|&x| x <= d).max(1);
         if k == n {
             let last = var(n - 1);
             let (d_last, d_prev) = (self.distance[n - 1], self.distance[n - 2]);
-            let segment = (last - var(n - 2)) / (d_last - d_prev);
-            let slope = segment.max(last / d_last);
+            let segment = if d_last > d_prev {
+                (last - var(n - 2)) / (d_last - d_prev)
+            } else {
+                0.0
+            };
+            let slope = segment.max(last / d_last.max(f64::MIN_POSITIVE));
             return blend(self.weight[n - 1], last + slope * (d - d_last));
         }
-        let t = (d - self.distance[k - 1]) / (self.distance[k] - self.distance[k - 1]);
+        let width = self.distance[k] - self.distance[k - 1];
+        let t = if width > 0.0 {
+            (d - self.distance[k - 1]) / width
+        } else {
+            1.0
+        };
         let (w0, w1) = (self.weight[k - 1], self.weight[k]);
         blend(
             [0, 1].map(|j| w0[j] + t * (w1[j] - w0[j])),

@@ -155,7 +155,7 @@ pub(crate) fn learn<'t>(
 /// from every point of the part lies in a gap wider than the part can see: the part's
 /// points are then joined by the map's thinned points outside the part's bounding box
 /// ([`TwoScaleFit::gap_points`]), so that TIN spans the gap from its far side, and the
-/// distance to the data there is measured to those points too (an overestimate by at most
+/// distance to the data there is measured to those points too (block means: off by at most
 /// a block's diagonal, in gaps wider than the support radius). From one to two support
 /// radii into such a gap, TIN through the thinned points alone takes over: every tile that
 /// reaches the gap then interpolates between the same vertices.
@@ -242,6 +242,9 @@ pub(crate) fn predict(
     out.mean = blended.mean;
     out.var = Some(blended.var);
     out.parts = Some(blended.parts);
+    if cfg.two_scale.gap_variance {
+        out.noise_var = Some(fit.effective_noise(noise_var));
+    }
     Ok(out)
 }
 
@@ -254,6 +257,7 @@ pub(crate) fn predict_without_fine(
     queries: &[Xy],
     noise_var: f64,
     extent: f64,
+    reach: f64,
 ) -> ModelOutput {
     let at_data = vec![
         fit.blend
@@ -261,21 +265,21 @@ pub(crate) fn predict_without_fine(
             .map_or(noise_var, |v| (v - noise_var).max(0.0));
         points.len()
     ];
-    let vertices = Vertices::of(fit, points, &at_data, &[], Reach::All, None);
+    let vertices = Vertices::of(fit, points, &at_data, queries, Reach::Part(reach), None);
     let nearest = vec![(usize::MAX, f64::INFINITY); queries.len()];
     let blended = fit.blend_at(&vertices, queries, &nearest, noise_var, extent);
     ModelOutput {
         mean: blended.mean,
         var: Some(blended.var),
-        noise_var: Some(noise_var),
+        noise_var: Some(fit.effective_noise(noise_var)),
         gp: None,
         parts: Some(blended.parts),
     }
 }
 
 /// What TIN interpolates between: the part's points (absolute `x, y` and denoised height)
-/// with their latent variance, and, when some query lies in a gap wider than the part can
-/// see, the map's thinned points outside the part's bounding box after them.
+/// with their latent variance, and, for a part of the map, the map's thinned points around
+/// the part's bounding box after them (farther out where a gap needs it).
 struct Vertices {
     xyz: Vec<[f64; 3]>,
     /// Latent variance at each point (the thinned points have none: they are reached only
@@ -297,10 +301,9 @@ struct Vertices {
 enum Reach {
     /// None: the whole map, whose own points span every gap.
     Own,
-    /// A part (tile) with this support radius: those beyond its box that its gaps need.
+    /// A part (tile) with this support radius: those beyond its box that its gaps need
+    /// (the box of its points, or of its queries when it has none).
     Part(f64),
-    /// All of them: a part without points of its own.
-    All,
 }
 
 impl Vertices {
@@ -323,10 +326,9 @@ impl Vertices {
         match reach {
             _ if knots.is_empty() => {}
             Reach::Own => {}
-            Reach::All => xyz.extend(knots),
             Reach::Part(reach) => {
                 let (lo, hi) = if points.is_empty() {
-                    ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2])
+                    kerrain_geom::bounds(deep)
                 } else {
                     kerrain_geom::bounds(points)
                 };
@@ -354,7 +356,12 @@ impl Vertices {
                     {
                         break chosen;
                     }
-                    margin = (2.0 * farthest + reach).min(2.0 * margin.max(farthest));
+                    // No thinned point near at all: widen step by step rather than at once.
+                    margin = if farthest.is_finite() {
+                        (2.0 * farthest + reach).min(2.0 * margin.max(farthest))
+                    } else {
+                        2.0 * margin
+                    };
                 };
                 xyz.extend(chosen);
                 if !deep.is_empty() {
@@ -388,6 +395,14 @@ struct Blended {
 }
 
 impl TwoScaleFit {
+    /// The noise in the gap blend's variances of a new measurement: the learned one, but
+    /// never above what the artificial gaps measured one spacing from the data where TIN
+    /// and the coarse trend agree (noise and error together). A new measurement's variance
+    /// is the latent one plus this.
+    pub(crate) fn effective_noise(&self, noise_var: f64) -> f64 {
+        noise_var.min(self.blend.near_data_var().unwrap_or(f64::INFINITY))
+    }
+
     /// The blend at absolute `queries` over `vertices`. `nearest`: the nearest training
     /// point and its distance per query, `(usize::MAX, inf)` where it must be looked up
     /// among all vertices (gaps). `extent`: the map's bounding-box diagonal, the length
@@ -465,7 +480,7 @@ impl TwoScaleFit {
         // The noise in the gap blend's variances of a new measurement: the learned one, but
         // never above what the artificial gaps measured one spacing from the data where TIN
         // and the coarse trend agree (noise and error together).
-        let noise = noise_var.min(self.blend.near_data_var().unwrap_or(f64::INFINITY));
+        let noise = self.effective_noise(noise_var);
         let mut mean = Vec::with_capacity(qs.len());
         let mut var = Vec::with_capacity(qs.len());
         let mut weight = Vec::with_capacity(qs.len());
