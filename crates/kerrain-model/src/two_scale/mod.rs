@@ -335,14 +335,17 @@ impl Vertices {
                 let within = |k: &[f64; 3], m: f64| {
                     k[0] >= lo[0] - m && k[0] <= hi[0] + m && k[1] >= lo[1] - m && k[1] <= hi[1] + m
                 };
+                // The thinned points outside the box, found once; each pass widens the margin.
+                let outside: Vec<[f64; 3]> =
+                    knots.iter().filter(|k| !within(k, 0.0)).copied().collect();
                 let mut margin = KNOT_MARGIN_REACHES * reach;
                 let chosen = loop {
-                    let chosen: Vec<[f64; 3]> = knots
+                    let chosen: Vec<[f64; 3]> = outside
                         .iter()
-                        .filter(|k| !within(k, 0.0) && within(k, margin))
+                        .filter(|k| within(k, margin))
                         .copied()
                         .collect();
-                    if deep.is_empty() || chosen.len() == knots.len() {
+                    if deep.is_empty() || chosen.len() == outside.len() {
                         break chosen;
                     }
                     let xy: Vec<Xy> = chosen.iter().map(|k| [k[0], k[1]]).collect();
@@ -351,9 +354,7 @@ impl Vertices {
                         .iter()
                         .map(|&q| index.nearest(q).map_or(f64::INFINITY, |(_, d)| d))
                         .fold(0.0, f64::max);
-                    if 2.0 * farthest <= margin
-                        || chosen.len() == knots.iter().filter(|k| !within(k, 0.0)).count()
-                    {
+                    if 2.0 * farthest <= margin {
                         break chosen;
                     }
                     // No thinned point near at all: widen step by step rather than at once.
