@@ -51,6 +51,10 @@ pub struct TwoScaleConfig {
     /// the trend carry the gaps), at about half the cost of 3 and no loss of accuracy
     /// (docs/results/default-model/design-history.md).
     pub taper_factor: f64,
+    /// Seed of the artificial gaps and calibration windows the blend is fitted on. Another
+    /// seed draws other gaps: the spread of a map's figures over seeds is how much of them
+    /// is the draw (`scripts/seed-spread.sh`, docs/results/whole-map.md).
+    pub gap_seed: u64,
 }
 
 impl Default for TwoScaleConfig {
@@ -62,6 +66,7 @@ impl Default for TwoScaleConfig {
             bounded_start: true,
             iterations: 1,
             taper_factor: 2.0,
+            gap_seed: 0,
         }
     }
 }

@@ -73,10 +73,21 @@ impl TrainingSet {
         if let Some(index) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
             return Err(ModelError::NonFinite { index });
         }
+        // Points are kept in one canonical order (by x, then y, then z), so that everything
+        // drawn from them by index (seeded samples, sums) depends on the set, not on the
+        // order a reader or a tiling delivered it in.
+        let mut order: Vec<usize> = (0..points.len()).collect();
+        order.sort_unstable_by(|&a, &b| {
+            let (p, q) = (points[a], points[b]);
+            p[0].total_cmp(&q[0])
+                .then(p[1].total_cmp(&q[1]))
+                .then(p[2].total_cmp(&q[2]))
+        });
         let (lo, hi) = kerrain_geom::bounds(points);
         let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
-        let xy: Vec<Xy> = points
+        let xy: Vec<Xy> = order
             .iter()
+            .map(|&i| points[i])
             .map(|p| [p[0] - origin[0], p[1] - origin[1]])
             .collect();
         let spacing = match spacing {
@@ -84,7 +95,7 @@ impl TrainingSet {
             Some(_) => return Err(ModelError::Degenerate),
             None => median_spacing(&xy).ok_or(ModelError::Degenerate)?,
         };
-        let z: Vec<f64> = points.iter().map(|p| p[2]).collect();
+        let z: Vec<f64> = order.iter().map(|&i| points[i][2]).collect();
         let mean = z.iter().sum::<f64>() / z.len() as f64;
         Ok(Self {
             origin,

@@ -73,7 +73,7 @@ impl GapBins {
         }
     }
 
-    /// Cuts the artificial gaps into `train` and records the errors of TIN through the
+    /// Cuts the artificial gaps (drawn from `seed`) into `train` and records the errors of TIN through the
     /// remaining `denoised` heights and of the coarse trend re-conditioned on the
     /// remaining knots (hyperparameters `hyper`).
     pub(super) fn collect(
@@ -82,6 +82,7 @@ impl GapBins {
         denoised: &[f64],
         block: f64,
         hyper: &SeHyper,
+        seed: u64,
     ) -> Result<(), ModelError> {
         let xy = train.index.points();
         let n = xy.len();
@@ -92,16 +93,16 @@ impl GapBins {
         let smallest = GAP_SMALLEST_SPACINGS * s;
         let (r0, r1) = (smallest, (GAP_LARGEST_FRACTION * extent).max(smallest));
         for round in 0..GAP_ROUNDS {
-            let seed = GAP_SEED + 2 * round as u64;
+            let seed = seed.wrapping_add(2 * round as u64);
             let mut removed = vec![GapShape::Kept; n];
             for i in seeded_subset(n, n / GAP_RANDOM_DIVISOR, seed) {
                 removed[i] = GapShape::Random;
             }
-            // `seeded_subset` is sorted (file order, often spatial order): the radii are
+            // `seeded_subset` is sorted (the training set's order, by x): the radii are
             // permuted (a stride coprime with the count) so that size and position are
             // unrelated. Every other gap is a strip `GAP_STRIP_LENGTH` r long and r wide at a
             // heading scattered by the golden ratio, the shape of a scan shadow.
-            for (k, &c) in seeded_subset(n, GAP_DISCS.min(n), seed + 1)
+            for (k, &c) in seeded_subset(n, GAP_DISCS.min(n), seed.wrapping_add(1))
                 .iter()
                 .enumerate()
             {

@@ -71,6 +71,7 @@ pub(crate) fn learn<'t>(
     par: Par,
 ) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
     let block = cfg.two_scale.block * train.spacing;
+    let seed = GAP_SEED.wrapping_add(cfg.two_scale.gap_seed);
     let (knots, knot_z) = block_knots(train.index.points(), &train.z, block);
     progress.message(&format!(
         "adaptive: coarse trend over {} knots",
@@ -85,14 +86,14 @@ pub(crate) fn learn<'t>(
     let mut whole = None;
     if train.len() <= CALIBRATION_POINTS {
         let fine = FittedGp::fit_fine(train, stationary, cfg, progress)?;
-        bins.collect(train, &fine.denoised(), block, &hyper)?;
+        bins.collect(train, &fine.denoised(), block, &hyper, seed)?;
         whole = Some(fine);
     } else {
         let windows = crate::patches(
             &train.index,
             CALIBRATION_WINDOWS,
             CALIBRATION_WINDOW_POINTS,
-            GAP_SEED,
+            seed,
         );
         progress.message(&format!(
             "adaptive: calibrating the gap blend on {} windows of {CALIBRATION_WINDOW_POINTS} points",
@@ -104,7 +105,7 @@ pub(crate) fn learn<'t>(
             let part = TrainingSet::part_of(&points, &train.frame())?;
             let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
             let mut window_bins = GapBins::new();
-            window_bins.collect(&part, &fine.denoised(), block, &hyper)?;
+            window_bins.collect(&part, &fine.denoised(), block, &hyper, seed)?;
             Ok::<_, ModelError>(window_bins)
         });
         for window_bins in collected {
