@@ -31,7 +31,9 @@ pub fn paper_kernels(noise: f64, seed: u64, cfg: &ModelConfig) -> Result<Vec<u8>
         let gp = out.gp.as_ref().expect("GP methods report diagnostics");
         let y0 = GAP + row * (panel + GAP);
         let mut kernels = grid_panel(&data, side, side, PX, -0.5, 3.5);
-        for (i, p) in sample.train.iter().enumerate() {
+        // Per-training-point outputs follow the training set's own order.
+        let points: Vec<[f64; 3]> = (0..train.len()).map(|i| train.point(i)).collect();
+        for (i, p) in points.iter().enumerate() {
             if p[0] as usize % 2 == 1 || p[1] as usize % 2 == 1 {
                 continue;
             }
@@ -60,8 +62,13 @@ pub fn paper_kernels(noise: f64, seed: u64, cfg: &ModelConfig) -> Result<Vec<u8>
             y0,
         );
         if let Some(etas) = gp.trace.as_ref().and_then(|t| t.etas.last()) {
+            // Onto the grid's cells (removed cells stay NaN).
+            let mut cells = vec![f64::NAN; side * side];
+            for (p, eta) in points.iter().zip(etas) {
+                cells[p[1] as usize * side + p[0] as usize] = *eta;
+            }
             fig.blit(
-                &grid_panel(etas, side, side, PX, 0.0, 1.0),
+                &grid_panel(&cells, side, side, PX, 0.0, 1.0),
                 4 * GAP + 3 * panel,
                 y0,
             );

@@ -25,10 +25,9 @@ pub struct ModelConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TwoScaleConfig {
-    /// Side of the blocks whose medians are the coarse trend's knots (spacings). 6: chosen
-    /// leave one dataset out, the real splits pick 4.5 on five of six folds, but 4.5 more
-    /// than triples the MSE against truth on the synthetic campus
-    /// (docs/results/loo-defaults.md, docs/results/whole-map.md).
+    /// Side of the blocks whose medians are the coarse trend's knots (spacings). 4.5: chosen
+    /// leave one dataset out, every fold of the real splits picks it
+    /// (docs/results/loo-defaults.md).
     pub block: f64,
     /// The paper's GP method that models the detail near the data (and denoises it).
     #[serde(with = "method_name")]
@@ -60,7 +59,7 @@ pub struct TwoScaleConfig {
 impl Default for TwoScaleConfig {
     fn default() -> Self {
         Self {
-            block: 6.0,
+            block: 4.5,
             fine: crate::Method::BoundedLinear,
             gap_variance: true,
             bounded_start: true,
@@ -175,6 +174,10 @@ pub struct StationaryConfig {
     pub sample: LearningSample,
     /// Skip learning and use these (`signal_var`, `length_scales`, `noise_var`).
     pub fixed: Option<SeHyper>,
+    /// Seed of the learning sample (the patches' centres, or the random subset). Another
+    /// seed learns on other points: the spread of a map's figures over seeds is how much
+    /// of them is the draw (docs/results/whole-map.md).
+    pub seed: u64,
 }
 
 impl Default for StationaryConfig {
@@ -183,6 +186,7 @@ impl Default for StationaryConfig {
             max_points: 1000,
             sample: LearningSample::default(),
             fixed: None,
+            seed: 0,
         }
     }
 }

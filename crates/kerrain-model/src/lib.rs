@@ -144,8 +144,10 @@ impl TrainingSet {
         [q[0] - self.origin[0], q[1] - self.origin[1]]
     }
 
-    /// The absolute `x, y, z` of training point `i`.
-    fn absolute(&self, i: usize) -> [f64; 3] {
+    /// The absolute `x, y, z` of training point `i`, in the set's own order (by x, then y,
+    /// then z), which per-training-point outputs ([`GpDiagnostics::field`], the
+    /// adaptation trace) follow.
+    pub fn point(&self, i: usize) -> [f64; 3] {
         let p = self.index.points()[i];
         [p[0] + self.origin[0], p[1] + self.origin[1], self.z[i]]
     }
@@ -343,9 +345,11 @@ pub fn learn_stationary(
         });
     }
     let max_points = cfg.stationary.max_points;
+    let defaults = StationaryFitOptions::default();
     let opts = StationaryFitOptions {
         max_points,
-        ..Default::default()
+        seed: defaults.seed.wrapping_add(cfg.stationary.seed),
+        ..defaults
     };
     if cfg.stationary.sample == LearningSample::Patches && xy.len() > max_points {
         // Patches are learned as independent GPs (a composite likelihood): they lie far
@@ -356,7 +360,7 @@ pub fn learn_stationary(
             &train.index,
             LEARNING_PATCHES,
             max_points / LEARNING_PATCHES,
-            PATCH_SEED,
+            PATCH_SEED.wrapping_add(cfg.stationary.seed),
         );
         let (sxy, sy): (Vec<Xy>, Vec<f64>) =
             patches.iter().flatten().map(|&i| (xy[i], y[i])).unzip();

@@ -101,7 +101,7 @@ pub(crate) fn learn<'t>(
         ));
         // Each window's gap errors on their own, pooled in window order.
         let collected = kerrain_gp::par_map(par, &windows, |members| {
-            let points: Vec<[f64; 3]> = members.iter().map(|&i| train.absolute(i)).collect();
+            let points: Vec<[f64; 3]> = members.iter().map(|&i| train.point(i)).collect();
             let part = TrainingSet::part_of(&points, &train.frame())?;
             let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
             let mut window_bins = GapBins::new();
@@ -205,7 +205,7 @@ pub(crate) fn predict(
     };
     let points: Vec<[f64; 3]> = (0..train.len())
         .map(|i| {
-            let [x, y, _] = train.absolute(i);
+            let [x, y, _] = train.point(i);
             [x, y, denoised[i]]
         })
         .collect();
@@ -592,7 +592,13 @@ mod tests {
         let stationary = crate::learn_stationary(&set, &cfg, Par::Seq).unwrap();
         let fit = || FittedGp::fit_fine(&set, &stationary, &cfg, &Silent).unwrap();
         let at_data = fit().variance_at_data();
-        let queries: Vec<Xy> = train.iter().map(|p| [p[0], p[1]]).collect();
+        // `variance_at_data` is in the set's own (canonical) order.
+        let queries: Vec<Xy> = (0..set.len())
+            .map(|i| {
+                let p = set.point(i);
+                [p[0], p[1]]
+            })
+            .collect();
         let exact = fit().predict(&queries, Wanted::Variance).var.unwrap();
         let noise = stationary.hyper.noise_var;
         // The solves cancel sigma_f² (3.6e6 times the noise here) down to the variance: 6e-9
