@@ -45,15 +45,15 @@ done
   echo "Ratio = the default model's MSE / the best of TIN, IDW and the stationary GP on that split"
   echo "(the issue's target: geometric mean <= 0.9, no split above 1.0). Each split is one draw of"
   echo "test occlusions (4 shadow wedges and 2 rectangles) and the model one draw of artificial gaps:"
-  echo "both move single ratios by 10-40 % (docs/results/whole-map.md, \"How much is the draw\")."
+  echo "both move single ratios far (autzen 0.70-1.42; docs/results/whole-map.md, \"How much is the draw\")."
   echo "Jacksboro (an SRTM DEM, 75 m cells) is the one above 1.0: at its occluded test points 3-12"
   echo "spacings from the data the blend's trend is 1.4-1.7 times TIN's MSE, while on its own artificial"
   echo "gaps the bent TIN beats TIN in every distance bin; split again with seeds 1-3 the same data give"
-  echo "0.79-0.95 (scripts/split-spread.sh). Autzen's test shadows lie on the river bank, where errors"
+  echo "0.85-1.11 (scripts/split-spread.sh). Autzen's test shadows lie on the river bank, where errors"
   echo "grow faster with the distance to the data than on the artificial gaps spread over the whole area:"
   echo "variances calibrated per group of the TIN-trend disagreement alone cover too little there; with"
   echo "one line through all of a bin's errors as a floor under them (docs/MODEL.md, the default model,"
-  echo "6) they cover 0.935."
+  echo "6) they cover 0.946."
   echo
   echo "## Calibration: 2-sigma coverage (with noise) before and after"
   echo
