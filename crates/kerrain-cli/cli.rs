@@ -265,18 +265,7 @@ pub struct SynthArgs {
 }
 
 /// What the multi-level surface reduction keeps of a cell's lowest level (`mls.statistic`).
-#[derive(
-    clap::ValueEnum,
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    serde::Serialize,
-    serde::Deserialize,
-)]
-#[serde(rename_all = "lowercase")]
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Statistic {
     /// The mean position and height of its points.
     Mean,

@@ -12,7 +12,7 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
     }
     let mut opts = Fig3Options {
         seeds: a.seeds,
-        config: crate::config::load(a.config.as_deref())?,
+        config: kerrain_pipeline::config::load(a.config.as_deref())?,
         ..Default::default()
     };
     if !a.methods.is_empty() {

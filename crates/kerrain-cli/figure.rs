@@ -7,7 +7,7 @@ use kerrain_io::write_atomic;
 use crate::cli::FigureArgs;
 
 pub fn run(a: &FigureArgs) -> Result<()> {
-    let cfg = crate::config::load(a.config.as_deref())?;
+    let cfg = kerrain_pipeline::config::load(a.config.as_deref())?;
     let png = match (a.name.as_str(), &a.train) {
         ("paper-kernels", _) => figures::paper_kernels(a.noise, a.seed, &cfg)?,
         ("adaptive-parts", Some(train)) => {

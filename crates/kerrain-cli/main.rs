@@ -2,15 +2,12 @@
 //! errors as one line and maps them to exit codes (0 ok, 1 error, 2 usage).
 
 mod bench;
-mod checkpoint;
-mod checks;
 mod cli;
 mod config;
 mod eval;
 mod experiment;
 mod figure;
 mod ingest;
-mod outputs;
 mod predict;
 mod run;
 mod synth;
@@ -30,7 +27,7 @@ pub fn command_line() -> String {
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
-    outputs::ignore_sigxfsz();
+    kerrain_pipeline::outputs::ignore_sigxfsz();
     let result = match args.command {
         cli::Command::Predict(a) => predict::run(&a),
         cli::Command::Experiment(a) => experiment::run(&a),

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use kerrain_io::geotiff::Epsg;
 
-use crate::run::Job;
+use crate::job::Job;
 
 /// Largest raster side (cells).
 pub const RASTER_SIDE_MAX: f64 = (1u64 << 20) as f64;
