@@ -217,7 +217,7 @@ impl Default for StationaryFitOptions {
 }
 
 /// Learned hyperparameters.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StationaryFit {
     pub hyper: SeHyper,
     /// LML at `hyper` on the points used for learning.

@@ -66,7 +66,7 @@ impl Default for TwoScaleConfig {
     }
 }
 
-mod method_name {
+pub(crate) mod method_name {
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(m: &crate::Method, s: S) -> Result<S::Ok, S::Error> {

@@ -10,6 +10,7 @@
 
 mod config;
 mod method;
+mod saved;
 mod two_scale;
 
 pub use config::{
@@ -20,6 +21,7 @@ pub use config::{
 pub use faer::Par;
 pub use kerrain_gp::{AdaptationTrace, KernelField, SeHyper, StationaryFit};
 pub use method::Method;
+pub use saved::{fingerprint, SavedFit, MODEL_REVISION};
 
 use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
 use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, FieldSolver};
@@ -44,6 +46,12 @@ pub enum ModelError {
     NonFinite { index: usize },
     #[error(transparent)]
     Gp(#[from] GpError),
+    /// A [`GlobalFit`] used with another method or config than it was learned for.
+    #[error("the model was learned for {0}")]
+    ForeignFit(String),
+    /// A saved [`GlobalFit`] that cannot be read.
+    #[error("saved model: {0}")]
+    Saved(String),
 }
 
 /// Training points in a local frame, with the derived quantities every method needs.
@@ -145,7 +153,7 @@ impl TrainingSet {
 }
 
 /// The scale-setting quantities of a training set that every part of it must share.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 struct Frame {
     spacing: f64,
     mean: f64,
@@ -156,11 +164,18 @@ struct Frame {
 /// that every tile predicts with the same model and tiles agree where they overlap: the
 /// length unit (point spacing), the mean height, the stationary hyperparameters and, for
 /// the default model, its coarse trend and gap blend. Tiles then only condition on their
-/// own points ([`GlobalFit::part`], [`predict`]).
+/// own points ([`GlobalFit::part`], [`predict`]). Saved and loaded with its method and
+/// config (`saved.rs`).
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct GlobalFit {
     frame: Frame,
     stationary: Option<StationaryFit>,
     two_scale: Option<two_scale::TwoScaleFit>,
+    /// What it was learned for: [`predict`] refuses it for another method (but for a
+    /// stationary-only fit, which other GP methods complete) or another config.
+    #[serde(with = "config::method_name")]
+    method: Method,
+    config: ModelConfig,
 }
 
 impl GlobalFit {
@@ -200,6 +215,8 @@ impl GlobalFit {
             frame: whole.frame(),
             stationary: None,
             two_scale: None,
+            method,
+            config: cfg.clone(),
         };
         let fine = fit.complete(whole, method, cfg, progress, par)?;
         Ok((fit, fine))
@@ -413,6 +430,9 @@ pub fn predict_reporting(
     cfg: &ModelConfig,
     progress: &dyn Progress,
 ) -> Result<ModelOutput, ModelError> {
+    if let Some(g) = global {
+        g.check_for(method, cfg)?;
+    }
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
     let baseline = |m: Vec<f64>| ModelOutput {
         mean: m,
@@ -432,6 +452,8 @@ pub fn predict_reporting(
         frame: train.frame(),
         stationary: global.and_then(|g| g.stationary.clone()),
         two_scale: None,
+        method,
+        config: cfg.clone(),
     };
     let (global, fine) = match global {
         Some(g)

@@ -9,6 +9,7 @@ use super::params::*;
 /// Blend weights and predictive variance as functions of the distance to the data,
 /// piecewise linear between the fitted bins; beyond the last one the weights stay and the
 /// variance keeps growing.
+#[derive(serde::Serialize, serde::Deserialize)]
 pub(super) struct GapBlend {
     /// Median distance of each fitted bin's points (m), increasing.
     pub(super) distance: Vec<f64>,

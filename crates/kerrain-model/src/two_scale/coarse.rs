@@ -13,7 +13,10 @@ use super::knots::{fit_plane, knot_plane, plane_at};
 use super::params::*;
 use crate::ModelError;
 
-/// A plane plus a stationary GP conditioned on the knots.
+/// A plane plus a stationary GP conditioned on the knots. Saved as its parts, the index
+/// rebuilt from the knots on load.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
+#[serde(into = "TrendParts", from = "TrendParts")]
 pub(super) struct CoarseTrend {
     pub(super) index: GridIndex,
     pub(super) plane: [f64; 3],
@@ -85,14 +88,14 @@ impl CoarseTrend {
         let alpha = Posterior::new(factor, &r).alpha().to_vec();
         // Beyond `COARSE_REACH_LENGTHS` length-scales a knot is ignored.
         let reach = COARSE_REACH_LENGTHS * hyper.length_scales[0].max(hyper.length_scales[1]);
-        let cell = reach.max(1e-9);
-        Ok(Self {
-            index: GridIndex::new(knots, cell),
+        Ok(TrendParts {
+            knots: knots.to_vec(),
             plane,
             hyper,
             alpha,
             reach,
-        })
+        }
+        .into())
     }
 
     pub(super) fn at(&self, q: Xy) -> f64 {
@@ -143,6 +146,42 @@ impl CoarseTrend {
     }
 }
 
+/// What a [`CoarseTrend`] is made of: its knots (not their index), plane, hyperparameters,
+/// weights and reach.
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct TrendParts {
+    knots: Vec<Xy>,
+    plane: [f64; 3],
+    hyper: SeHyper,
+    alpha: Vec<f64>,
+    reach: f64,
+}
+
+impl From<TrendParts> for CoarseTrend {
+    fn from(p: TrendParts) -> Self {
+        Self {
+            index: GridIndex::new(&p.knots, p.reach.max(1e-9)),
+            plane: p.plane,
+            hyper: p.hyper,
+            alpha: p.alpha,
+            reach: p.reach,
+        }
+    }
+}
+
+impl From<CoarseTrend> for TrendParts {
+    fn from(t: CoarseTrend) -> Self {
+        Self {
+            knots: t.index.points().to_vec(),
+            plane: t.plane,
+            hyper: t.hyper,
+            alpha: t.alpha,
+            reach: t.reach,
+        }
+    }
+}
+
 /// A query's lattice cell (its lower-left node) and its position inside it, in `[0, 1)²`.
 type LatticeCell = ((i64, i64), (f64, f64));
 
@@ -152,6 +191,7 @@ type LatticeCell = ((i64, i64), (f64, f64));
 /// blended with its neighbours by weights that ramp linearly across a band around the
 /// window edges (a partition of unity). The lattice follows the knots, never a tiling,
 /// so every tile of a run sees the same trend.
+#[derive(serde::Serialize, serde::Deserialize)]
 pub(super) struct CoarseField {
     /// Absolute position of the knots' frame origin.
     pub(super) origin: Xy,

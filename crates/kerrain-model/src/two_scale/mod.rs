@@ -46,6 +46,7 @@ use crate::{
 
 /// What the default model learns once from the whole map: the coarse trend and the gap
 /// blend. Tiles share it, so they differ only in the fine GP on their own points.
+#[derive(serde::Serialize, serde::Deserialize)]
 pub(crate) struct TwoScaleFit {
     coarse: CoarseField,
     blend: GapBlend,

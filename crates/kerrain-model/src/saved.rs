@@ -1,0 +1,193 @@
+//! A [`GlobalFit`] as a file: `MAGIC`, a format version, the FNV-1a hash of the payload,
+//! then the payload in bincode (the method, the config, the caller's key of the data it
+//! was learned from and the fit). A file whose magic, version or hash does not match is
+//! an error, never a model; a fit is refused for another method or config.
+
+use crate::{GlobalFit, Method, ModelConfig, ModelError};
+
+/// The revision of the model's numerics: whatever a tile computes with the same points,
+/// window and saved model changes only with it. It must change whenever the numerics do
+/// (a test of kerrain-pipeline pins it to the hash of a reference tile's output), so that
+/// tiles computed by another revision are recomputed, never mixed into one raster.
+pub const MODEL_REVISION: u32 = 1;
+
+const MAGIC: &[u8; 8] = b"KRNMODEL";
+const FORMAT_VERSION: u32 = 1;
+/// Most bytes a saved model's payload is decoded into (bincode's bound on the lengths in
+/// it): the largest fit a map within the job limits learns is far below.
+const PAYLOAD_MAX: usize = 1 << 32;
+
+/// FNV-1a over `parts`, each followed by its length (so `["ab", "c"]` and `["a", "bc"]`
+/// differ).
+pub fn fingerprint(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for part in parts {
+        for &b in part.iter().chain(&(part.len() as u64).to_le_bytes()) {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// A fit read back from its file.
+pub struct SavedFit {
+    pub fit: GlobalFit,
+    /// The caller's key of the data the fit was learned from (given to [`GlobalFit::to_bytes`]).
+    pub data: u64,
+    /// The hash of the file's payload: the model's identity.
+    pub hash: u64,
+}
+
+#[derive(serde::Serialize)]
+struct PayloadRef<'a> {
+    revision: u32,
+    data: u64,
+    fit: &'a GlobalFit,
+}
+
+#[derive(serde::Deserialize)]
+struct Payload {
+    revision: u32,
+    data: u64,
+    fit: GlobalFit,
+}
+
+impl GlobalFit {
+    /// The method it was learned for.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// The config it was learned with.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// An error unless this fit serves `method` with `cfg`: learned with the same config,
+    /// and for the same method or as stationary hyperparameters only (which every GP
+    /// method completes from its training set).
+    pub fn check_for(&self, method: Method, cfg: &ModelConfig) -> Result<(), ModelError> {
+        if self.method != method && !(self.method == Method::Standard && method.is_gp()) {
+            return Err(ModelError::ForeignFit(format!(
+                "method {}, not {}",
+                self.method, method
+            )));
+        }
+        if self.config != *cfg {
+            return Err(ModelError::ForeignFit(format!(
+                "another model config (method {})",
+                self.method
+            )));
+        }
+        Ok(())
+    }
+
+    /// The file's bytes; `data` is the caller's key of the data it was learned from.
+    pub fn to_bytes(&self, data: u64) -> Vec<u8> {
+        let payload = PayloadRef {
+            revision: MODEL_REVISION,
+            data,
+            fit: self,
+        };
+        let body = bincode::serde::encode_to_vec(&payload, bincode::config::standard())
+            .expect("a fit serialises");
+        let mut out = MAGIC.to_vec();
+        out.extend(FORMAT_VERSION.to_le_bytes());
+        out.extend(fingerprint(&[&body]).to_le_bytes());
+        out.extend(body);
+        out
+    }
+
+    /// A fit from the bytes of [`GlobalFit::to_bytes`]; an error names what does not match.
+    pub fn from_bytes(bytes: &[u8]) -> Result<SavedFit, ModelError> {
+        let bad = |m: &str| ModelError::Saved(m.to_string());
+        let body = bytes
+            .strip_prefix(MAGIC.as_slice())
+            .ok_or_else(|| bad("not a kerrain model file"))?;
+        let (version, body) = body.split_at_checked(4).ok_or_else(|| bad("truncated"))?;
+        if version != FORMAT_VERSION.to_le_bytes() {
+            return Err(bad(&format!(
+                "format version {:?}, this kerrain reads {FORMAT_VERSION}",
+                version
+            )));
+        }
+        let (sum, body) = body.split_at_checked(8).ok_or_else(|| bad("truncated"))?;
+        let hash = fingerprint(&[body]);
+        if sum != hash.to_le_bytes() {
+            return Err(bad("its checksum does not match (truncated or damaged)"));
+        }
+        let config = bincode::config::standard().with_limit::<PAYLOAD_MAX>();
+        let (p, used): (Payload, usize) = bincode::serde::decode_from_slice(body, config)
+            .map_err(|e| bad(&format!("cannot decode: {e}")))?;
+        if used != body.len() {
+            return Err(bad("trailing bytes after the model"));
+        }
+        if p.revision != MODEL_REVISION {
+            return Err(bad(&format!(
+                "learned by model revision {}, this kerrain is revision {MODEL_REVISION}",
+                p.revision
+            )));
+        }
+        Ok(SavedFit {
+            fit: p.fit,
+            data: p.data,
+            hash,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{predict, Par, Silent, TrainingSet};
+
+    fn points() -> Vec<[f64; 3]> {
+        (0..400)
+            .map(|i| {
+                let (x, y) = ((i % 20) as f64 * 0.5, (i / 20) as f64 * 0.5);
+                [
+                    x,
+                    y,
+                    (0.3 * x).sin() + 0.1 * y + if x > 5.0 { 0.5 } else { 0.0 },
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_saved_fit_predicts_the_same_bytes_and_refuses_another_method_or_config() {
+        let pts = points();
+        let whole = TrainingSet::new(&pts).unwrap();
+        let cfg = ModelConfig::default();
+        let fit = GlobalFit::learn(&whole, Method::TwoScale, &cfg, &Silent, Par::Seq).unwrap();
+        let bytes = fit.to_bytes(42);
+        let saved = GlobalFit::from_bytes(&bytes).unwrap();
+        assert_eq!(saved.data, 42);
+        assert_eq!(saved.fit.to_bytes(42), bytes, "the round trip is exact");
+        let part = &pts[..200];
+        let queries: Vec<[f64; 2]> = (0..50).map(|i| [0.1 * i as f64, 2.2]).collect();
+        let run = |g: &GlobalFit| {
+            let train = g.part(part).unwrap();
+            let out = predict(&train, Some(g), &queries, Method::TwoScale, &cfg).unwrap();
+            (out.mean, out.var.unwrap())
+        };
+        assert_eq!(run(&fit), run(&saved.fit));
+        let train = saved.fit.part(part).unwrap();
+        let other = predict(&train, Some(&saved.fit), &queries, Method::Standard, &cfg);
+        assert!(matches!(other, Err(ModelError::ForeignFit(_))));
+        let mut cfg2 = cfg.clone();
+        cfg2.two_scale.block += 1.0;
+        let other = predict(&train, Some(&saved.fit), &queries, Method::TwoScale, &cfg2);
+        assert!(matches!(other, Err(ModelError::ForeignFit(_))));
+        // Damaged files are errors.
+        let mut bad = bytes.clone();
+        let last = bad.len() - 1;
+        bad[last] ^= 1;
+        assert!(matches!(
+            GlobalFit::from_bytes(&bad),
+            Err(ModelError::Saved(_))
+        ));
+        assert!(GlobalFit::from_bytes(&bytes[..bytes.len() / 2]).is_err());
+    }
+}
