@@ -26,9 +26,19 @@ pub enum Command {
     Figure(FigureArgs),
     /// Print benchmark figures (`sparse`: the solver stages, sparse and dense).
     Bench(BenchArgs),
-    /// Run a job file: ingest, tile, predict, stitch; elevation.tif, variance.tif, report.json.
+    /// Run a job file: plan, learn, tiles, stitch in one process; elevation.tif,
+    /// variance.tif, report.json.
     Run(RunArgs),
-    /// Report which tiles of a job are done and which are pending.
+    /// Stage 1 of a job: read and reduce the input, plan grid and tiles, store the points
+    /// bucketed by tile.
+    Plan(StatusArgs),
+    /// Stage 2: learn the global model from the plan's points and save it.
+    Learn(RunArgs),
+    /// Stage 3: compute one shard's tiles (--shard I/N, or an array job's variables).
+    Tiles(TilesArgs),
+    /// Stage 4: stitch the tiles' checkpoints into the rasters and report.
+    Stitch(RunArgs),
+    /// Report, per stage and tile, what of a job is done, missing or stale.
     Status(StatusArgs),
     /// Describe a point file: format, point count, bounds, CRS, classes.
     Info(InfoArgs),
@@ -46,6 +56,21 @@ pub struct RunArgs {
     /// Threads across tiles (overrides `tiling.threads`; 0 = all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+}
+
+#[derive(Args, Debug)]
+pub struct TilesArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Shard I of N (0-based), e.g. 0/4. Default: from SLURM_ARRAY_TASK_ID and
+    /// SLURM_ARRAY_TASK_COUNT, AWS_BATCH_JOB_ARRAY_INDEX and AWS_BATCH_JOB_ARRAY_SIZE, or
+    /// JOB_COMPLETION_INDEX (Kubernetes) with --shard-count; else every tile.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// The number of shards where the engine gives only an index (Kubernetes Indexed
+    /// Jobs: the Job's completions); also KERRAIN_SHARD_COUNT.
+    #[arg(long)]
+    pub shard_count: Option<usize>,
 }
 
 #[derive(Args, Debug)]

@@ -1,5 +1,6 @@
-//! `kerrain run JOB` and `kerrain status JOB` (the job itself is `kerrain_pipeline`): the
-//! arguments, and progress drawn as an indicatif bar on a terminal, plain lines otherwise.
+//! The job commands (`run`, `plan`, `learn`, `tiles`, `stitch`, `status`; the stages
+//! themselves are `kerrain_pipeline::run`): their arguments, and progress drawn as an
+//! indicatif bar on a terminal, plain lines otherwise.
 
 use std::io::IsTerminal;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -9,13 +10,39 @@ use std::time::Instant;
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use kerrain_model::Progress;
+use kerrain_pipeline::shard::Shard;
 use kerrain_pipeline::Observer;
 
-use crate::cli::{RunArgs, StatusArgs};
+use crate::cli::{RunArgs, StatusArgs, TilesArgs};
 use crate::predict::StderrProgress;
 
 pub fn run(a: &RunArgs) -> Result<()> {
     kerrain_pipeline::run::run(&a.job, a.out.as_deref(), a.threads, &TileProgress::new())
+}
+
+pub fn plan(a: &StatusArgs) -> Result<()> {
+    kerrain_pipeline::run::plan_stage(&a.job, a.out.as_deref(), &TileProgress::new())
+}
+
+pub fn learn(a: &RunArgs) -> Result<()> {
+    kerrain_pipeline::run::learn_stage(&a.job, a.out.as_deref(), a.threads, &TileProgress::new())
+}
+
+pub fn tiles(a: &TilesArgs) -> Result<()> {
+    let explicit = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let shard = Shard::from_env(explicit, a.shard_count)?;
+    let r = &a.run;
+    kerrain_pipeline::run::tiles_stage(
+        &r.job,
+        r.out.as_deref(),
+        r.threads,
+        shard,
+        &TileProgress::new(),
+    )
+}
+
+pub fn stitch(a: &RunArgs) -> Result<()> {
+    kerrain_pipeline::run::stitch_stage(&a.job, a.out.as_deref(), a.threads, &TileProgress::new())
 }
 
 pub fn status(a: &StatusArgs) -> Result<()> {

@@ -1,26 +1,16 @@
 //! Tile checkpoints of `kerrain run`: `tiles/tile-NNNNN.bin` in the output directory,
 //! `MAGIC`, a format version, an FNV-1a checksum of the payload, then the payload (the
-//! tile's id, the job's fingerprint, its mean and variance in bincode). A checkpoint whose
-//! checksum, version, id, fingerprint or size does not match is recomputed, never used.
+//! tile's id, its checkpoint key (`tiles.rs`), its mean and variance in bincode). A
+//! checkpoint whose checksum, version, id, key or size does not match is recomputed, never
+//! used.
 
 use std::path::{Path, PathBuf};
 
+use kerrain_model::fingerprint;
 use serde::{Deserialize, Serialize};
 
-/// FNV-1a over everything that decides a tile's result.
-pub fn fingerprint(parts: &[&[u8]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for part in parts {
-        for &b in part.iter().chain(&(part.len() as u64).to_le_bytes()) {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x100_0000_01b3);
-        }
-    }
-    h
-}
-
 const MAGIC: &[u8; 8] = b"KRNTILE\0";
-const FORMAT_VERSION: u32 = 2;
+const FORMAT_VERSION: u32 = 3;
 /// Most bytes a checkpoint's payload is decoded into (bincode's own bound on the lengths
 /// inside it); a tile of the largest side allowed (`checks::TILE_SIDE_MAX`) fits.
 const PAYLOAD_MAX: usize = 1 << 30;
@@ -29,6 +19,7 @@ const PAYLOAD_MAX: usize = 1 << 30;
 #[derive(Serialize, Deserialize)]
 pub struct TileResult {
     pub id: u32,
+    /// The tile's checkpoint key.
     pub fingerprint: u64,
     pub points: u32,
     pub mean: Vec<f32>,

@@ -37,7 +37,7 @@ pub struct IngestOptions {
 }
 
 /// Counts of the ingest stage.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct IngestCounts {
     pub read: u64,
     pub kept: u64,

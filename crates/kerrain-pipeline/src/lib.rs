@@ -1,15 +1,22 @@
-//! kerrain's map jobs as a library: the job file ([`job`]), its limits ([`checks`]), the
-//! ingest stage ([`ingest`]), the tiled run with checkpoints ([`run`], [`checkpoint`]) and
-//! what it writes ([`outputs`]). Front ends (the `kerrain` binary) parse arguments and
-//! draw progress through an [`Observer`].
+//! kerrain's map jobs as a library: the job file ([`job`]) and its limits ([`checks`]),
+//! and the stages over one output directory, each a function front ends call ([`run`]):
+//! [`plan`] (ingest, grid, tiling, the reduced points in a store bucketed by tile),
+//! [`learn`] (the global model, saved), [`tiles`] (one shard's tiles, [`shard`];
+//! [`checkpoint`]s), [`stitch`] (the rasters and report, [`outputs`]). The `kerrain`
+//! binary parses arguments and draws progress through an [`Observer`].
 
 pub mod checkpoint;
 pub mod checks;
 pub mod config;
 pub mod ingest;
 pub mod job;
+pub mod learn;
 pub mod outputs;
+pub mod plan;
 pub mod run;
+pub mod shard;
+pub mod stitch;
+pub mod tiles;
 
 /// Where a job reports what it does; the front end decides how to show it.
 pub trait Observer: kerrain_model::Progress {

@@ -24,7 +24,7 @@ use anyhow::{bail, Context, Result};
 use kerrain_geom::RasterGrid;
 use kerrain_io::geotiff::{self, Epsg};
 
-use crate::run::TestScore;
+use crate::stitch::TestScore;
 
 /// The files of one output set, in the order a reader would look for them.
 pub const SET_FILES: [&str; 5] = [
@@ -74,13 +74,20 @@ pub struct OutputDir {
     dir: PathBuf,
     staging: PathBuf,
     committed: bool,
-    _lock: File,
+    _lock: DirLock,
 }
 
-impl OutputDir {
-    /// Creates `dir` (and `dir/tiles`), takes its lock, removes what dead runs left and
-    /// makes a fresh staging directory.
-    pub fn open(dir: &Path) -> Result<Self> {
+/// A lock on an output directory (`.kerrain.lock`, `flock`): exclusive for the stages
+/// that write shared files (plan, learn, stitch, run), shared for tile workers, which
+/// write only their own tiles' checkpoints and may run side by side.
+pub struct DirLock {
+    _file: File,
+}
+
+impl DirLock {
+    /// Creates `dir` and takes its lock; an exclusive holder also removes what dead runs
+    /// left (every staged set but the current one, temporary files).
+    pub fn take(dir: &Path, exclusive: bool) -> Result<Self> {
         let ctx = || format!("{}: cannot create the output directory", dir.display());
         std::fs::create_dir_all(dir.join("tiles")).with_context(ctx)?;
         std::fs::create_dir_all(dir.join(SETS)).with_context(ctx)?;
@@ -92,8 +99,13 @@ impl OutputDir {
             .truncate(false)
             .open(&lock_path)
             .with_context(|| format!("{}: cannot open the lock file", lock_path.display()))?;
+        let mode = if exclusive {
+            libc::LOCK_EX
+        } else {
+            libc::LOCK_SH
+        };
         // SAFETY: flock on a file descriptor this process owns.
-        if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        if unsafe { libc::flock(lock.as_raw_fd(), mode | libc::LOCK_NB) } != 0 {
             let holder = std::fs::read_to_string(&lock_path).unwrap_or_default();
             bail!(
                 "{}: another kerrain run (pid {}) is writing this output directory; wait for it to finish",
@@ -101,10 +113,20 @@ impl OutputDir {
                 holder.trim()
             );
         }
-        lock.set_len(0)?;
-        write!(lock, "{}", std::process::id())?;
-        let current = std::fs::read_link(dir.join(CURRENT)).ok();
-        remove_dead(dir, current.as_deref())?;
+        if exclusive {
+            lock.set_len(0)?;
+            write!(lock, "{}", std::process::id())?;
+            let current = std::fs::read_link(dir.join(CURRENT)).ok();
+            remove_dead(dir, current.as_deref())?;
+        }
+        Ok(Self { _file: lock })
+    }
+}
+
+impl OutputDir {
+    /// Makes a fresh staging directory in `dir`, held by `lock` (exclusive).
+    pub fn open(dir: &Path, lock: DirLock) -> Result<Self> {
+        let ctx = || format!("{}: cannot create the output directory", dir.display());
         let nanos = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
@@ -191,7 +213,7 @@ fn remove_dead(dir: &Path, keep: Option<&Path>) -> Result<()> {
             }
         }
     }
-    for d in [dir.to_path_buf(), dir.join("tiles")] {
+    for d in ["", "tiles", "plan", "model", "shards"].map(|sub| dir.join(sub)) {
         let Ok(entries) = std::fs::read_dir(&d) else {
             continue;
         };

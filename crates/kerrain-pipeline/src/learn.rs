@@ -1,0 +1,118 @@
+//! The learn stage: the global model (spacing, mean, stationary hyperparameters, the
+//! default model's coarse trend and gap blend) learned once from the plan's points and
+//! saved as `model/model.bin` (kerrain-model's versioned file: method, config, the hash of
+//! the points it was learned from, the fit). Skipped when the saved model was learned from
+//! these points for this method and config.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use kerrain_model::{GlobalFit, Par, TrainingSet};
+
+use crate::job::Loaded;
+use crate::plan::Planned;
+use crate::Observer;
+
+/// A saved model read back.
+pub struct Model {
+    pub path: PathBuf,
+    pub fit: GlobalFit,
+    /// The hash of the saved payload: part of every tile's checkpoint key.
+    pub hash: u64,
+    /// The hash of the points it was learned from.
+    pub data: u64,
+    /// Seconds the learning took (0 when the saved model was reused).
+    pub seconds: f64,
+}
+
+pub fn model_path(out: &Path) -> PathBuf {
+    out.join("model").join("model.bin")
+}
+
+impl Model {
+    /// The saved model in `out`: `Ok(None)` when there is none.
+    pub fn read(out: &Path) -> Result<Option<Self>> {
+        let path = model_path(out);
+        let bytes = match std::fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e).with_context(|| format!("{}: cannot read", path.display())),
+        };
+        let saved = GlobalFit::from_bytes(&bytes).with_context(|| path.display().to_string())?;
+        Ok(Some(Self {
+            path,
+            fit: saved.fit,
+            hash: saved.hash,
+            data: saved.data,
+            seconds: 0.0,
+        }))
+    }
+
+    /// Whether this model was learned from `plan`'s points for `loaded`'s method and config.
+    pub fn is_for(&self, loaded: &Loaded, plan: &Planned) -> bool {
+        self.data == plan.manifest.points_hash && self.check_for(loaded).is_ok()
+    }
+
+    /// The saved model of `loaded`'s job, refused when it was learned from other points or
+    /// for another method or config.
+    pub fn for_job(loaded: &Loaded, plan: &Planned) -> Result<Self> {
+        let Some(m) = Self::read(&loaded.out_dir)? else {
+            bail!(
+                "{}: no model; run `kerrain learn {}` first",
+                model_path(&loaded.out_dir).display(),
+                loaded.path.display()
+            );
+        };
+        if m.data != plan.manifest.points_hash {
+            bail!(
+                "{}: learned from other points than the plan's; run `kerrain learn {}` again",
+                m.path.display(),
+                loaded.path.display()
+            );
+        }
+        m.check_for(loaded)?;
+        Ok(m)
+    }
+}
+
+/// The learn stage on `pool` (its independent parts in parallel, the same result for any
+/// thread count).
+pub fn learn(
+    loaded: &Loaded,
+    plan: &Planned,
+    pool: &rayon::ThreadPool,
+    obs: &dyn Observer,
+) -> Result<Model> {
+    if let Ok(Some(m)) = Model::read(&loaded.out_dir) {
+        if m.is_for(loaded, plan) {
+            obs.line(&format!("learn: up to date ({})", m.path.display()));
+            return Ok(m);
+        }
+    }
+    let start = Instant::now();
+    let points = plan.points()?;
+    let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
+    drop(points);
+    let par = Par::rayon(pool.current_num_threads());
+    let fit = pool
+        .install(|| GlobalFit::learn(&whole, loaded.method, &loaded.model, obs, par))
+        .with_context(|| format!("{}: learning the model", loaded.input.display()))?;
+    drop(whole);
+    let path = model_path(&loaded.out_dir);
+    std::fs::create_dir_all(path.parent().expect("a parent"))
+        .with_context(|| format!("{}: cannot create", path.display()))?;
+    let bytes = fit.to_bytes(plan.manifest.points_hash);
+    kerrain_io::write_atomic(&path, |w| w.write_all(&bytes))?;
+    let seconds = start.elapsed().as_secs_f64();
+    obs.line(&format!(
+        "learn: {} ({} bytes, {seconds:.1} s)",
+        path.display(),
+        bytes.len()
+    ));
+    // Read back, so that every stage computes with the bytes on disk.
+    let mut m = Model::read(&loaded.out_dir)?.context("the model just written")?;
+    m.seconds = seconds;
+    Ok(m)
+}

@@ -1,0 +1,440 @@
+//! The plan stage: the input read once and reduced, the grid, the support radius, the
+//! tiling, and the reduced points in a store under `plan/` in the output directory:
+//!
+//! - `points-<hash>.bin`: every reduced point in reduction order (what `learn` reads);
+//! - `buckets-<hash>.bin`: each tile's points (window plus buffer) one after the other,
+//!   so a tile reads its own bucket and nothing else;
+//! - `manifest.json`: the plan key, the input's size and modification time, the grid,
+//!   the tiling, the footprint and each tile's bucket (offset, count), naming the two
+//!   files by their hashes. Written last, by one rename: a plan killed at any instant
+//!   leaves the previous manifest and the files it names intact.
+//!
+//! The later stages read the manifest, never the input; they refuse a manifest whose plan
+//! key is not the job's (another job, or an input changed since).
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use kerrain_geom::{ConvexHull, RasterGrid, Xy};
+use kerrain_io::mcap::{McapOptions, Rigid};
+use kerrain_model::{fingerprint, TrainingSet};
+use kerrain_tiles::{Tile, Tiling};
+use serde::{Deserialize, Serialize};
+
+use crate::ingest::{ingest, IngestCounts, IngestOptions};
+use crate::job::{key_error, Loaded};
+use crate::Observer;
+
+/// Version of the manifest and of the point files' layout.
+const PLAN_FORMAT: u32 = 1;
+const POINTS_MAGIC: &[u8; 8] = b"KRNPNTS\0";
+/// Bytes of one stored point (`x, y, z` as little-endian f64).
+const POINT_BYTES: usize = 24;
+const HEADER_BYTES: usize = 8 + 4 + 8;
+/// The reader's chunk when ingesting (points).
+const INGEST_CHUNK: usize = 1 << 20;
+
+/// The input file as the plan saw it: a change of size or modification time makes the
+/// plan stale without reading the file.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InputStamp {
+    pub path: PathBuf,
+    pub bytes: u64,
+    pub modified_ns: u128,
+}
+
+impl InputStamp {
+    pub fn of(path: &Path) -> Result<Self> {
+        let meta =
+            std::fs::metadata(path).with_context(|| format!("{}: cannot read", path.display()))?;
+        let modified_ns = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos());
+        Ok(Self {
+            path: path.to_path_buf(),
+            bytes: meta.len(),
+            modified_ns,
+        })
+    }
+}
+
+/// One tile's bucket in the buckets file.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct Bucket {
+    /// Index of its first point in the buckets file.
+    pub first: u64,
+    pub count: u64,
+}
+
+/// What the plan stage wrote (`plan/manifest.json`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub format: u32,
+    /// [`plan_key`] of the job that made it.
+    pub key: u64,
+    pub input: InputStamp,
+    pub counts: IngestCounts,
+    /// Reduced points and the hash of their bytes (the key of what `learn` learns from).
+    pub points: u64,
+    pub points_hash: u64,
+    pub buckets_hash: u64,
+    pub extent: [f64; 4],
+    pub resolution: f64,
+    /// Tile core side and overlap (cells), buffer and support radius (m).
+    pub core: usize,
+    pub overlap: usize,
+    pub buffer: f64,
+    pub support: f64,
+    /// The map's footprint (convex hull of the points), counter-clockwise.
+    pub footprint: Vec<Xy>,
+    pub buckets: Vec<Bucket>,
+    pub seconds: f64,
+}
+
+/// The plan read back: the manifest and what it describes.
+pub struct Planned {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+    pub grid: RasterGrid,
+    pub tiling: Tiling,
+    /// Cells inside it get a value however far the nearest point (with the default model).
+    pub footprint: ConvexHull,
+}
+
+/// The key of everything the plan depends on: the input (path, size, modification time),
+/// the reduction, the grid, the tiling and the model (the support radius comes from it).
+/// Output-only settings (crs, nodata, max_gap, `[check]`, threads) are not in it.
+pub fn plan_key(loaded: &Loaded) -> Result<u64> {
+    let j = &loaded.job;
+    let stamp = InputStamp::of(&loaded.input)?;
+    let settings = format!(
+        "{PLAN_FORMAT}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{}|{:?}|{}|{}",
+        j.input,
+        j.mls,
+        j.output.resolution,
+        j.output.extent,
+        j.tiling.core,
+        j.tiling.buffer,
+        stamp.path,
+        stamp.bytes,
+        loaded.model,
+        loaded.method.name(),
+        stamp.modified_ns
+    );
+    Ok(fingerprint(&[settings.as_bytes()]))
+}
+
+fn manifest_path(out: &Path) -> PathBuf {
+    out.join("plan").join("manifest.json")
+}
+
+impl Planned {
+    /// The plan in `out`, if there is one of this format: `Ok(None)` when missing.
+    pub fn read(out: &Path) -> Result<Option<Self>> {
+        let path = manifest_path(out);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e).with_context(|| format!("{}: cannot read", path.display())),
+        };
+        let manifest: Manifest = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a plan manifest", path.display()))?;
+        if manifest.format != PLAN_FORMAT {
+            bail!(
+                "{}: plan format {}, this kerrain writes {PLAN_FORMAT}: run `kerrain plan` again",
+                path.display(),
+                manifest.format
+            );
+        }
+        let grid = RasterGrid::covering(manifest.extent, manifest.resolution);
+        let tiling = Tiling::new(grid, manifest.core, manifest.overlap, manifest.buffer);
+        if tiling.tiles.len() != manifest.buckets.len() {
+            bail!(
+                "{}: {} buckets for {} tiles",
+                path.display(),
+                manifest.buckets.len(),
+                tiling.tiles.len()
+            );
+        }
+        let footprint = ConvexHull::of(manifest.footprint.iter().copied());
+        Ok(Some(Self {
+            dir: out.to_path_buf(),
+            manifest,
+            grid,
+            tiling,
+            footprint,
+        }))
+    }
+
+    /// The plan in `loaded`'s output directory, refused unless this job made it from the
+    /// input as it is now.
+    pub fn for_job(loaded: &Loaded) -> Result<Self> {
+        let out = &loaded.out_dir;
+        let Some(p) = Self::read(out)? else {
+            bail!(
+                "{}: no plan; run `kerrain plan {}` first",
+                out.display(),
+                loaded.path.display()
+            );
+        };
+        if p.manifest.key != plan_key(loaded)? {
+            bail!(
+                "{}: planned by another job or from another version of {} (plan key differs); run `kerrain plan {}` again",
+                manifest_path(out).display(),
+                loaded.input.display(),
+                loaded.path.display()
+            );
+        }
+        Ok(p)
+    }
+
+    fn file(&self, kind: &str, hash: u64) -> PathBuf {
+        self.dir
+            .join("plan")
+            .join(format!("{kind}-{hash:016x}.bin"))
+    }
+
+    /// Every reduced point, in reduction order, checked against the manifest's hash.
+    pub fn points(&self) -> Result<Vec<[f64; 3]>> {
+        let path = self.file("points", self.manifest.points_hash);
+        let bytes = std::fs::read(&path)
+            .with_context(|| format!("{}: cannot read the plan's points", path.display()))?;
+        let body = check_header(&path, &bytes, self.manifest.points)?;
+        if fingerprint(&[body]) != self.manifest.points_hash {
+            bail!(
+                "{}: does not match the manifest's hash; run `kerrain plan` again",
+                path.display()
+            );
+        }
+        Ok(decode_points(body))
+    }
+
+    /// The points of `tile` (its window plus buffer), read from its bucket alone.
+    pub fn tile_points(&self, tile: &Tile) -> Result<Vec<[f64; 3]>> {
+        let b = self.manifest.buckets[tile.id];
+        let path = self.file("buckets", self.manifest.buckets_hash);
+        let ctx = || format!("{}: cannot read tile {}'s bucket", path.display(), tile.id);
+        let mut f = File::open(&path).with_context(ctx)?;
+        let mut header = [0u8; HEADER_BYTES];
+        f.read_exact(&mut header).with_context(ctx)?;
+        let total = u64::from_le_bytes(header[12..20].try_into().expect("8 bytes"));
+        let end = b.first.checked_add(b.count);
+        if &header[..8] != POINTS_MAGIC || end.is_none_or(|e| e > total) {
+            bail!("{}: not the buckets file of this plan", path.display());
+        }
+        f.seek(SeekFrom::Start(
+            HEADER_BYTES as u64 + b.first * POINT_BYTES as u64,
+        ))
+        .with_context(ctx)?;
+        let mut body = vec![0u8; b.count as usize * POINT_BYTES];
+        f.read_exact(&mut body).with_context(ctx)?;
+        Ok(decode_points(&body))
+    }
+
+    /// Points per tile (the shard balance's weights).
+    pub fn tile_counts(&self) -> Vec<u64> {
+        self.manifest.buckets.iter().map(|b| b.count).collect()
+    }
+}
+
+fn check_header<'b>(path: &Path, bytes: &'b [u8], points: u64) -> Result<&'b [u8]> {
+    let ok = bytes.len() >= HEADER_BYTES
+        && &bytes[..8] == POINTS_MAGIC
+        && bytes[8..12] == PLAN_FORMAT.to_le_bytes()
+        && bytes[12..20] == points.to_le_bytes()
+        && (bytes.len() - HEADER_BYTES) as u64 == points * POINT_BYTES as u64;
+    if !ok {
+        bail!(
+            "{}: not a complete point file of this plan; run `kerrain plan` again",
+            path.display()
+        );
+    }
+    Ok(&bytes[HEADER_BYTES..])
+}
+
+fn decode_points(body: &[u8]) -> Vec<[f64; 3]> {
+    body.chunks_exact(POINT_BYTES)
+        .map(|c| {
+            let v = |k: usize| f64::from_le_bytes(c[8 * k..8 * k + 8].try_into().expect("8 bytes"));
+            [v(0), v(1), v(2)]
+        })
+        .collect()
+}
+
+fn encode_points<'a>(points: impl Iterator<Item = &'a [f64; 3]>, out: &mut Vec<u8>) {
+    for p in points {
+        for v in p {
+            out.extend(v.to_le_bytes());
+        }
+    }
+}
+
+/// Writes a point file (header, then `body`) atomically.
+fn write_points_file(path: &Path, points: u64, body: &[u8]) -> Result<()> {
+    kerrain_io::write_atomic(path, |w| {
+        w.write_all(POINTS_MAGIC)?;
+        w.write_all(&PLAN_FORMAT.to_le_bytes())?;
+        w.write_all(&points.to_le_bytes())?;
+        w.write_all(body)
+    })?;
+    Ok(())
+}
+
+/// This job's plan in its output directory when it is up to date (same plan key, files
+/// intact): then the plan stage has nothing to do.
+pub fn current(loaded: &Loaded) -> Result<Option<Planned>> {
+    let key = plan_key(loaded)?;
+    Ok(Planned::read(&loaded.out_dir)
+        .ok()
+        .flatten()
+        .filter(|p| p.manifest.key == key && p.points().is_ok()))
+}
+
+/// A plan computed, not yet written: the reduced points, their tiles and the manifest.
+pub struct Prepared {
+    points: Vec<[f64; 3]>,
+    members: Vec<Vec<usize>>,
+    manifest: Manifest,
+}
+
+/// Reads and reduces the input and plans the grid and the tiles (nothing is written).
+pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
+    let start = Instant::now();
+    let key = plan_key(loaded)?;
+    let stamp = InputStamp::of(&loaded.input)?;
+    let j = &loaded.job;
+    let options = IngestOptions {
+        classes: j.input.classes.clone(),
+        drop_classes: j.input.drop_classes.clone(),
+        crop: None,
+        mcap: McapOptions {
+            topics: j.input.topics.clone(),
+            target_frame: j.input.frame.clone(),
+            fixed: j.input.transform.map(Rigid::from_pose),
+        },
+        cell: j.mls.cell,
+        level_gap: j.mls.level_gap,
+        statistic: j.mls.statistic.into(),
+        chunk: INGEST_CHUNK,
+    };
+    let (points, counts) = ingest(&loaded.input, &options)?;
+    if points.len() < 3 {
+        bail!(
+            "{}: {} points after reduction, need 3",
+            loaded.input.display(),
+            points.len()
+        );
+    }
+    let res = j.output.resolution;
+    let extent = j.output.extent.unwrap_or_else(|| {
+        let (lo, hi) = kerrain_geom::bounds(&points);
+        RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
+    });
+    let key_name = if j.output.extent.is_some() {
+        "extent"
+    } else {
+        "resolution"
+    };
+    let err = |e: crate::checks::KeyError| {
+        key_error(&loaded.path, &loaded.text, e.section, e.key, &e.message)
+    };
+    crate::checks::grid("output", key_name, extent, res, j.tiling.core)
+        .and_then(|()| crate::checks::against_points(j, &points))
+        .map_err(err)?;
+    let grid = RasterGrid::covering(extent, res);
+    let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
+    let support = loaded.model.support_radius(loaded.method, whole.spacing());
+    drop(whole);
+    let footprint = ConvexHull::of(points.iter().map(|p| [p[0], p[1]]));
+    let (core, overlap, buffer) = crate::tiles::tiling_of(loaded, support)?;
+    let tiling = Tiling::new(grid, core, overlap, buffer);
+    let members = tiling.assign(&points);
+    let manifest = Manifest {
+        format: PLAN_FORMAT,
+        key,
+        input: stamp,
+        counts,
+        points: points.len() as u64,
+        points_hash: 0,
+        buckets_hash: 0,
+        extent,
+        resolution: res,
+        core,
+        overlap,
+        buffer,
+        support,
+        footprint: footprint.vertices().to_vec(),
+        buckets: Vec::new(),
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok(Prepared {
+        points,
+        members,
+        manifest,
+    })
+}
+
+impl Prepared {
+    /// Writes the store and then the manifest into `out` (held by the caller's exclusive
+    /// lock), removes earlier plans' point files and reads the plan back, so that every
+    /// later stage starts from the bytes on disk.
+    pub fn write(self, out: &Path, obs: &dyn Observer) -> Result<Planned> {
+        let Prepared {
+            points,
+            members,
+            mut manifest,
+        } = self;
+        let plan_dir = out.join("plan");
+        std::fs::create_dir_all(&plan_dir)
+            .with_context(|| format!("{}: cannot create", plan_dir.display()))?;
+        let mut body = Vec::with_capacity(points.len() * POINT_BYTES);
+        encode_points(points.iter(), &mut body);
+        manifest.points_hash = fingerprint(&[&body]);
+        let points_path = plan_dir.join(format!("points-{:016x}.bin", manifest.points_hash));
+        write_points_file(&points_path, points.len() as u64, &body)?;
+        body.clear();
+        let mut first = 0u64;
+        for m in &members {
+            encode_points(m.iter().map(|&i| &points[i]), &mut body);
+            manifest.buckets.push(Bucket {
+                first,
+                count: m.len() as u64,
+            });
+            first += m.len() as u64;
+        }
+        drop(members);
+        manifest.buckets_hash = fingerprint(&[&body]);
+        let buckets_path = plan_dir.join(format!("buckets-{:016x}.bin", manifest.buckets_hash));
+        write_points_file(&buckets_path, first, &body)?;
+        drop(body);
+        let text = serde_json::to_string_pretty(&manifest)? + "\n";
+        kerrain_io::write_atomic(&manifest_path(out), |w| w.write_all(text.as_bytes()))?;
+        // Point files of earlier plans are garbage once the manifest names the new ones.
+        let keep = [points_path, buckets_path];
+        for e in std::fs::read_dir(&plan_dir)?.flatten() {
+            let p = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.ends_with(".bin") && !keep.contains(&p) {
+                let _ = std::fs::remove_file(&p);
+            }
+        }
+        let planned = Planned::read(out)?.context("the plan just written")?;
+        obs.line(&format!(
+            "plan: {} points ({} read), grid {} x {} at {} m, {} tiles, buffer {:.2} m",
+            manifest.points,
+            manifest.counts.read,
+            planned.grid.cols,
+            planned.grid.rows,
+            planned.grid.resolution,
+            planned.tiling.tiles.len(),
+            manifest.buffer
+        ));
+        Ok(planned)
+    }
+}
