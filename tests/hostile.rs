@@ -22,7 +22,11 @@ fn fails(out: &Output, needles: &[&str]) -> String {
     assert_eq!(out.status.code(), Some(1), "exit code; stderr: {all}");
     let errors: Vec<&str> = all
         .lines()
-        .filter(|l| !l.starts_with("kerrain: tile ") && !l.starts_with("kerrain: run: "))
+        .filter(|l| {
+            !["tile ", "run: ", "plan: ", "learn: ", "tiles: ", "stitch: "]
+                .iter()
+                .any(|p| l.starts_with(&format!("kerrain: {p}")))
+        })
         .collect();
     assert_eq!(errors.len(), 1, "one error line: {all}");
     let err = errors[0].to_string();

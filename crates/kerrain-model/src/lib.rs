@@ -430,7 +430,8 @@ pub fn predict_reporting(
     cfg: &ModelConfig,
     progress: &dyn Progress,
 ) -> Result<ModelOutput, ModelError> {
-    if let Some(g) = global {
+    // The baselines take nothing from a fit.
+    if let Some(g) = global.filter(|_| method.is_gp()) {
         g.check_for(method, cfg)?;
     }
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();

@@ -28,3 +28,17 @@ pub trait Observer: kerrain_model::Progress {
     fn tile_done(&self, id: usize, points: usize);
     fn tiles_end(&self);
 }
+
+/// Shows nothing (tests, front ends that report otherwise).
+pub struct Quiet;
+
+impl kerrain_model::Progress for Quiet {
+    fn message(&self, _: &str) {}
+}
+
+impl Observer for Quiet {
+    fn line(&self, _: &str) {}
+    fn tiles_begin(&self, _: usize, _: usize) {}
+    fn tile_done(&self, _: usize, _: usize) {}
+    fn tiles_end(&self) {}
+}

@@ -60,13 +60,18 @@ struct TileContext<'a> {
 
 /// The checkpoint key of `tile` with `points`.
 fn tile_key(c: &TileContext, tile: &Tile, points: &[[f64; 3]]) -> u64 {
+    tile_key_at(c, tile, points, MODEL_REVISION)
+}
+
+/// [`tile_key`] as a model of `revision` would make it.
+fn tile_key_at(c: &TileContext, tile: &Tile, points: &[[f64; 3]], revision: u32) -> u64 {
     let mut pts = Vec::with_capacity(points.len() * 24);
     for v in points.iter().flatten() {
         pts.extend(v.to_le_bytes());
     }
     let m = &c.plan.manifest;
     let setting = format!(
-        "{MODEL_REVISION}|{:016x}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
+        "{revision}|{:016x}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
         c.model.hash,
         tile.window,
         m.extent,
@@ -157,6 +162,16 @@ pub enum TileState {
 /// The state and checkpoint key of every tile of the plan with `model` (reads each
 /// tile's bucket, never the input).
 pub fn states(loaded: &Loaded, plan: &Planned, model: &Model) -> Result<Vec<(TileState, u64)>> {
+    states_at(loaded, plan, model, MODEL_REVISION)
+}
+
+/// [`states`] as a kerrain of model `revision` would see them.
+pub fn states_at(
+    loaded: &Loaded,
+    plan: &Planned,
+    model: &Model,
+    revision: u32,
+) -> Result<Vec<(TileState, u64)>> {
     let c = TileContext {
         loaded,
         plan,
@@ -166,7 +181,7 @@ pub fn states(loaded: &Loaded, plan: &Planned, model: &Model) -> Result<Vec<(Til
         .tiles
         .iter()
         .map(|tile| {
-            let key = tile_key(&c, tile, &plan.tile_points(tile)?);
+            let key = tile_key_at(&c, tile, &plan.tile_points(tile)?, revision);
             let path = checkpoint::path(&plan.dir, tile.id);
             if !path.exists() {
                 return Ok((TileState::Missing, key));
