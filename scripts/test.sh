@@ -8,6 +8,10 @@
 #      LAS/LAZ files written by laspy (check_las.py), PointCloud2 MCAP files written by
 #      mcap-ros2-support (check_mcap.py), and GDAL reading the rasters of `kerrain run
 #      pipelines/ci.toml` (check_geotiff.py; needs gdal-bin, installed here when missing).
+#   4. The staged pipeline on a real one-node Slurm started by scripts/slurm/test.sh
+#      (installs slurmctld, slurmd, slurm-client and munge when missing): plan -> learn ->
+#      a 4-task array of `kerrain tiles` -> stitch, byte-identical to `kerrain run`, also
+#      after two array tasks are cancelled and the array is resubmitted.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! command -v gdalinfo >/dev/null; then
@@ -22,4 +26,5 @@ python3 tests/python/check_sklearn.py target/release/kerrain
 python3 tests/python/check_las.py target/release/kerrain
 python3 tests/python/check_mcap.py target/release/kerrain
 python3 tests/python/check_geotiff.py target/release/kerrain pipelines/ci.toml
+scripts/slurm/test.sh target/release/kerrain
 echo "all tests passed"

@@ -45,6 +45,13 @@ fn fail(section: &'static str, key: &'static str, message: String) -> Result<(),
 /// limits where the extent is given, `check.test` present. `here` is the job's directory.
 pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
     let o = &job.output;
+    if o.max_cells == 0 || o.max_cells as f64 > RASTER_CELLS_MAX {
+        return fail(
+            "output",
+            "max_cells",
+            format!("must be 1..={RASTER_CELLS_MAX}, got {}", o.max_cells),
+        );
+    }
     if !o.nodata.is_finite() {
         return fail(
             "output",
@@ -69,7 +76,7 @@ pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
                 format!("has a non-finite number: {e:?}"),
             );
         }
-        grid("output", "extent", e, o.resolution, job.tiling.core)?;
+        grid("output", "extent", e, o.resolution, job)?;
     }
     if let Some(b) = job.tiling.buffer {
         if !(b >= 0.0 && b.is_finite()) {
@@ -79,17 +86,6 @@ pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
                 format!("must be a finite number of metres, got {b}"),
             );
         }
-    }
-    let core_cells = job.tiling.core / o.resolution;
-    if core_cells.round() > TILE_SIDE_MAX {
-        return fail(
-            "output",
-            "resolution",
-            format!(
-                "{} m makes tiles of tiling.core = {} m {core_cells:.3e} cells wide, above the limit of {TILE_SIDE_MAX} cells per tile side",
-                o.resolution, job.tiling.core
-            ),
-        );
     }
     threads("tiling", "threads", job.tiling.threads)?;
     if let Some(g) = job.mls.level_gap {
@@ -134,6 +130,24 @@ pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
     Ok(())
 }
 
+/// Tiles of `tiling.core` within [`TILE_SIDE_MAX`] cells per side at the job's resolution
+/// (part of [`grid`]; on its own where the raster's extent is not known before reading).
+pub fn tile_side(job: &Job) -> Result<(), KeyError> {
+    let o = &job.output;
+    let core_cells = job.tiling.core / o.resolution;
+    if core_cells.round() > TILE_SIDE_MAX {
+        return fail(
+            "output",
+            "resolution",
+            format!(
+                "{} m makes tiles of tiling.core = {} m {core_cells:.3e} cells wide, above the limit of {TILE_SIDE_MAX} cells per tile side",
+                o.resolution, job.tiling.core
+            ),
+        );
+    }
+    Ok(())
+}
+
 /// A thread count within [`THREADS_MAX`] (0 = all cores).
 pub fn threads(section: &'static str, key: &'static str, n: usize) -> Result<(), KeyError> {
     if n > THREADS_MAX {
@@ -146,16 +160,17 @@ pub fn threads(section: &'static str, key: &'static str, n: usize) -> Result<(),
     Ok(())
 }
 
-/// The raster over `extent` at `resolution` with tiles of `core` m within the limits;
-/// `section.key` is what the error names (the extent when the job gives one, else the
-/// resolution).
+/// The raster over `extent` at `resolution` with the job's tiles within the limits and
+/// `output.max_cells`; `section.key` is what the error names (the extent when the job
+/// gives one, else the resolution).
 pub fn grid(
     section: &'static str,
     key: &'static str,
     extent: [f64; 4],
     resolution: f64,
-    core: f64,
+    job: &Job,
 ) -> Result<(), KeyError> {
+    let core = job.tiling.core;
     let cols = ((extent[2] - extent[0]) / resolution).ceil();
     let rows = ((extent[3] - extent[1]) / resolution).ceil();
     if !(cols <= RASTER_SIDE_MAX && rows <= RASTER_SIDE_MAX) {
@@ -163,7 +178,7 @@ pub fn grid(
             section,
             key,
             format!(
-                "the raster would be {cols:.3e} x {rows:.3e} cells of {resolution} m, above the limit of {RASTER_SIDE_MAX} cells per side"
+                "the raster would be {rows:.3e} rows x {cols:.3e} cols of {resolution} m, above the limit of {RASTER_SIDE_MAX} cells per side"
             ),
         );
     }
@@ -172,11 +187,23 @@ pub fn grid(
             section,
             key,
             format!(
-                "the raster would be {cols} x {rows} = {:.3e} cells of {resolution} m, above the limit of {RASTER_CELLS_MAX:.3e} cells",
+                "the raster would be {rows} rows x {cols} cols = {:.3e} cells of {resolution} m, above the limit of {RASTER_CELLS_MAX:.3e} cells",
                 cols * rows
             ),
         );
     }
+    let max = job.output.max_cells;
+    if cols * rows > max as f64 {
+        return fail(
+            section,
+            key,
+            format!(
+                "the raster would be {rows} rows x {cols} cols = {:.3e} cells of {resolution} m, above output.max_cells = {max}",
+                cols * rows
+            ),
+        );
+    }
+    tile_side(job)?;
     let held = (core / resolution).round().max(1.0) * 2.0 * cols;
     if held > STITCH_CELLS_MAX {
         return fail(

@@ -112,10 +112,18 @@ pub struct OutputSection {
     /// default model every cell inside the points' convex hull (or within the support
     /// radius of a point) gets a value, with other methods those within the support radius.
     pub max_gap: Option<f64>,
+    /// Most cells of the raster (rows x cols), checked before anything is computed (from
+    /// the extent, the input's declared bounds, or the reduced points' bounds).
+    #[serde(default = "default_max_cells")]
+    pub max_cells: u64,
 }
 
 fn default_nodata() -> f32 {
     -9999.0
+}
+
+fn default_max_cells() -> u64 {
+    crate::checks::RASTER_CELLS_MAX as u64
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]

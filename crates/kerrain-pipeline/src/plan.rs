@@ -323,6 +323,29 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
         statistic: j.mls.statistic.into(),
         chunk: INGEST_CHUNK,
     };
+    let err = |e: crate::checks::KeyError| {
+        key_error(&loaded.path, &loaded.text, e.section, e.key, &e.message)
+    };
+    let res = j.output.resolution;
+    // The raster's size from the bounds the input declares (LAS/LAZ headers), before the
+    // input is read; the points' own bounds are checked again after the reduction.
+    if j.output.extent.is_none() {
+        let reader = kerrain_io::points::open_with(&loaded.input, &options.mcap)?;
+        let usable = |b: &[f64; 6]| b.iter().all(|v| v.is_finite()) && b[0] <= b[3] && b[1] <= b[4];
+        match reader.declared_bounds().filter(usable) {
+            Some(b) => {
+                let extent = RasterGrid::snapped([b[0], b[1], b[3], b[4]], res);
+                crate::checks::grid("output", "resolution", extent, res, j).map_err(|e| {
+                    anyhow::anyhow!(
+                        "{} (from the header bounds of {})",
+                        err(e),
+                        loaded.input.display()
+                    )
+                })?;
+            }
+            None => crate::checks::tile_side(j).map_err(err)?,
+        }
+    }
     let (points, counts) = ingest(&loaded.input, &options)?;
     if points.len() < 3 {
         bail!(
@@ -331,7 +354,6 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
             points.len()
         );
     }
-    let res = j.output.resolution;
     let extent = j.output.extent.unwrap_or_else(|| {
         let (lo, hi) = kerrain_geom::bounds(&points);
         RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
@@ -341,10 +363,7 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
     } else {
         "resolution"
     };
-    let err = |e: crate::checks::KeyError| {
-        key_error(&loaded.path, &loaded.text, e.section, e.key, &e.message)
-    };
-    crate::checks::grid("output", key_name, extent, res, j.tiling.core)
+    crate::checks::grid("output", key_name, extent, res, j)
         .and_then(|()| crate::checks::against_points(j, &points))
         .map_err(err)?;
     let grid = RasterGrid::covering(extent, res);

@@ -152,3 +152,39 @@ fn shards_of_the_campus_scene_are_balanced_by_points() {
     );
     assert!(ratio <= 1.15, "max/mean {ratio}");
 }
+
+#[test]
+fn a_raster_too_large_fails_before_anything_is_computed_naming_rows_and_cols() {
+    let d = Dir::new("cells");
+    let out = d.0.join("out");
+    // An extent (or a LAS header's bounds) gives the raster's size before anything is read.
+    let typo = ci_job(
+        &d,
+        "typo.toml",
+        "extent = [515378.6, 4918348.4, 515381.7, 4918352.4]",
+        "",
+    )
+    .to_string_lossy()
+    .into_owned();
+    let text = std::fs::read_to_string(&typo)
+        .unwrap()
+        .replace("resolution = 0.1", "resolution = 1e-6");
+    std::fs::write(&typo, text).unwrap();
+    let start = std::time::Instant::now();
+    let err = run::run(Path::new(&typo), Some(&out), None, &Quiet).unwrap_err();
+    let msg = format!("{err:#}");
+    println!(
+        "resolution = 1e-6: failed after {:.3} s: {msg}",
+        start.elapsed().as_secs_f64()
+    );
+    assert!(msg.contains("4.000e6 rows x 3.100e6 cols"), "{msg}");
+    assert!(!out.exists(), "nothing written");
+    let small = ci_job(&d, "small.toml", "max_cells = 100", "");
+    let err = run::run(&small, Some(&out), None, &Quiet).unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("40 rows x 31 cols") && msg.contains("above output.max_cells = 100"),
+        "{msg}"
+    );
+    assert!(!out.exists(), "nothing written");
+}
