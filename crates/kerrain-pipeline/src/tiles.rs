@@ -247,9 +247,6 @@ fn write_record(out: &Path, r: &ShardRecord) -> Result<()> {
     Ok(())
 }
 
-/// A tile to compute: the tile, its points and its checkpoint key.
-type Todo<'a> = (&'a Tile, Vec<[f64; 3]>, u64);
-
 /// What the tiles stage did.
 pub struct TilesDone {
     pub tiles: usize,
@@ -292,31 +289,34 @@ pub fn tiles(
         plan,
         model,
     };
-    let todo: Vec<Todo> = mine
+    // The tiles without a valid checkpoint (each bucket is read again when its tile is
+    // computed, so only the tiles in flight hold points).
+    let todo: Vec<&Tile> = mine
         .iter()
-        .map(|&tile| -> Result<Option<Todo>> {
-            let pts = plan.tile_points(tile)?;
-            let key = tile_key(&c, tile, &pts);
+        .map(|&tile| -> Result<Option<&Tile>> {
+            let key = tile_key(&c, tile, &plan.tile_points(tile)?);
             let cells = tile.window_grid(&plan.grid).len();
             let path = checkpoint::path(&plan.dir, tile.id);
             Ok(checkpoint::load(&path, tile.id, key, cells)
                 .is_none()
-                .then_some((tile, pts, key)))
+                .then_some(tile))
         })
         .filter_map(Result::transpose)
         .collect::<Result<_>>()?;
     let reused = mine.len() - todo.len();
     obs.tiles_begin(mine.len(), reused);
     for &tile in &mine {
-        if !todo.iter().any(|(t, _, _)| t.id == tile.id) {
+        if !todo.iter().any(|t| t.id == tile.id) {
             obs.tile_done(tile.id, plan.manifest.buckets[tile.id].count as usize);
         }
     }
     let written = AtomicUsize::new(0);
     pool.install(|| {
         todo.par_iter()
-            .map(|(tile, pts, key)| -> Result<()> {
-                let t = compute_tile(&c, tile, pts, *key)?;
+            .map(|&tile| -> Result<()> {
+                let pts = plan.tile_points(tile)?;
+                let key = tile_key(&c, tile, &pts);
+                let t = compute_tile(&c, tile, &pts, key)?;
                 let path = checkpoint::path(&plan.dir, tile.id);
                 kerrain_io::write_atomic(&path, |w| w.write_all(&checkpoint::encode(&t)))?;
                 outputs::kill_after_tiles(written.fetch_add(1, Ordering::SeqCst) + 1);
