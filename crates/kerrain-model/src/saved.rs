@@ -59,6 +59,12 @@ impl GlobalFit {
         self.method
     }
 
+    /// The median point spacing (m) of the points it was learned from: the length unit of
+    /// its map (what the support radius derives from).
+    pub fn spacing(&self) -> f64 {
+        self.frame.spacing
+    }
+
     /// The config it was learned with.
     pub fn config(&self) -> &ModelConfig {
         &self.config

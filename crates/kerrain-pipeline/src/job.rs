@@ -133,6 +133,10 @@ pub struct ModelSection {
     pub preset: Option<PathBuf>,
     /// Default `adaptive`.
     pub method: Option<String>,
+    /// Keep the saved model (`model/model.bin`) while its method and config are the job's,
+    /// even when the points changed: new points then recompute only the tiles whose
+    /// buffers they reach (`kerrain run --keep-model` sets it too).
+    pub keep: bool,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]

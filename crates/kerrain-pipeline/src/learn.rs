@@ -50,9 +50,14 @@ impl Model {
         }))
     }
 
-    /// Whether this model was learned from `plan`'s points for `loaded`'s method and config.
+    /// Whether this model serves `plan` for `loaded`'s method and config: learned from its
+    /// points, or the model the plan was made to keep (`model.keep`).
     pub fn is_for(&self, loaded: &Loaded, plan: &Planned) -> bool {
-        self.data == plan.manifest.points_hash && self.check_for(loaded).is_ok()
+        self.serves(plan) && self.check_for(loaded).is_ok()
+    }
+
+    fn serves(&self, plan: &Planned) -> bool {
+        self.data == plan.manifest.points_hash || plan.manifest.kept_model == Some(self.hash)
     }
 
     /// The saved model of `loaded`'s job, refused when it was learned from other points or
@@ -65,7 +70,7 @@ impl Model {
                 loaded.path.display()
             );
         };
-        if m.data != plan.manifest.points_hash {
+        if !m.serves(plan) {
             bail!(
                 "{}: learned from other points than the plan's; run `kerrain learn {}` again",
                 m.path.display(),
@@ -87,7 +92,12 @@ pub fn learn(
 ) -> Result<Model> {
     if let Ok(Some(m)) = Model::read(&loaded.out_dir) {
         if m.is_for(loaded, plan) {
-            obs.line(&format!("learn: up to date ({})", m.path.display()));
+            let how = if m.data == plan.manifest.points_hash {
+                "up to date"
+            } else {
+                "kept (model.keep), learned from other points"
+            };
+            obs.line(&format!("learn: {how} ({})", m.path.display()));
             return Ok(m);
         }
     }

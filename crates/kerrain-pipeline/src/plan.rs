@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ingest::{ingest, IngestCounts, IngestOptions};
 use crate::job::{key_error, Loaded};
+use crate::learn::Model;
 use crate::Observer;
 
 /// Version of the manifest and of the point files' layout.
@@ -93,6 +94,10 @@ pub struct Manifest {
     pub support: f64,
     /// The map's footprint (convex hull of the points), counter-clockwise.
     pub footprint: Vec<Xy>,
+    /// The hash of the saved model the plan was made for when the job keeps its model
+    /// (`model.keep`): the support radius is that model's, and tiles accept it although it
+    /// was learned from other points.
+    pub kept_model: Option<u64>,
     pub buckets: Vec<Bucket>,
     pub seconds: f64,
 }
@@ -128,6 +133,18 @@ pub fn plan_key(loaded: &Loaded) -> Result<u64> {
         stamp.modified_ns
     );
     Ok(fingerprint(&[settings.as_bytes()]))
+}
+
+/// The saved model a job with `model.keep` keeps: the one in its output directory, if it
+/// was learned for the job's method and config.
+pub fn kept_model(loaded: &Loaded) -> Option<Model> {
+    if !loaded.job.model.keep {
+        return None;
+    }
+    Model::read(&loaded.out_dir)
+        .ok()
+        .flatten()
+        .filter(|m| m.check_for(loaded).is_ok())
 }
 
 fn manifest_path(out: &Path) -> PathBuf {
@@ -183,7 +200,7 @@ impl Planned {
                 loaded.path.display()
             );
         };
-        if p.manifest.key != plan_key(loaded)? {
+        if p.manifest.key != plan_key(loaded)? || !p.keeps(loaded) {
             bail!(
                 "{}: planned by another job or from another version of {} (plan key differs); run `kerrain plan {}` again",
                 manifest_path(out).display(),
@@ -235,6 +252,14 @@ impl Planned {
         let mut body = vec![0u8; b.count as usize * POINT_BYTES];
         f.read_exact(&mut body).with_context(ctx)?;
         Ok(decode_points(&body))
+    }
+
+    /// Whether the plan was made with the model `loaded` keeps (`model.keep`), or from the
+    /// points that model was learned from (the same support radius either way).
+    pub fn keeps(&self, loaded: &Loaded) -> bool {
+        kept_model(loaded).is_none_or(|m| {
+            self.manifest.kept_model == Some(m.hash) || m.data == self.manifest.points_hash
+        })
     }
 
     /// Points per tile (the shard balance's weights).
@@ -293,7 +318,7 @@ pub fn current(loaded: &Loaded) -> Result<Option<Planned>> {
     Ok(Planned::read(&loaded.out_dir)
         .ok()
         .flatten()
-        .filter(|p| p.manifest.key == key && p.points().is_ok()))
+        .filter(|p| p.manifest.key == key && p.keeps(loaded) && p.points().is_ok()))
 }
 
 /// A plan computed, not yet written: the reduced points, their tiles and the manifest.
@@ -367,9 +392,14 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
         .and_then(|()| crate::checks::against_points(j, &points))
         .map_err(err)?;
     let grid = RasterGrid::covering(extent, res);
-    let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
-    let support = loaded.model.support_radius(loaded.method, whole.spacing());
-    drop(whole);
+    let kept = kept_model(loaded);
+    let spacing = match &kept {
+        Some(m) => m.fit.spacing(),
+        None => TrainingSet::new(&points)
+            .with_context(|| loaded.input.display().to_string())?
+            .spacing(),
+    };
+    let support = loaded.model.support_radius(loaded.method, spacing);
     let footprint = ConvexHull::of(points.iter().map(|p| [p[0], p[1]]));
     let (core, overlap, buffer) = crate::tiles::tiling_of(loaded, support)?;
     let tiling = Tiling::new(grid, core, overlap, buffer);
@@ -389,6 +419,7 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
         buffer,
         support,
         footprint: footprint.vertices().to_vec(),
+        kept_model: kept.map(|m| m.hash),
         buckets: Vec::new(),
         seconds: start.elapsed().as_secs_f64(),
     };

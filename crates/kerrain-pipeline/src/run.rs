@@ -147,7 +147,7 @@ pub fn status(job: &Path, out: Option<&Path>) -> Result<String> {
         return Ok(lines.join("\n"));
     };
     let n = plan.tiling.tiles.len();
-    if plan.manifest.key != plan::plan_key(&loaded)? {
+    if plan.manifest.key != plan::plan_key(&loaded)? || !plan.keeps(&loaded) {
         lines.push(format!(
             "{name}: plan: stale (another job, or {} changed since)",
             loaded.input.display()

@@ -2,7 +2,7 @@
 //! saved model, and checkpointed (`tiles/tile-NNNNN.bin`, temp + rename) as soon as it is
 //! done. A tile's checkpoint key is made of what decides its result: its points (with the
 //! buffer), its window, the saved model's hash, [`MODEL_REVISION`], the support radius,
-//! `output.max_gap` and the footprint; output-only settings (crs, nodata, `[check]`,
+//! `output.max_gap` and which of its cells lie in the footprint; output-only settings (crs, nodata, `[check]`,
 //! threads, previews) are not in it, so changing them reuses every tile.
 
 use std::io::Write;
@@ -71,16 +71,17 @@ fn tile_key_at(c: &TileContext, tile: &Tile, points: &[[f64; 3]], revision: u32)
     }
     let m = &c.plan.manifest;
     let setting = format!(
-        "{revision}|{:016x}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
-        c.model.hash,
-        tile.window,
-        m.extent,
-        m.resolution,
-        m.support,
-        c.loaded.job.output.max_gap,
-        m.footprint
+        "{revision}|{:016x}|{:?}|{:?}|{:?}|{:?}|{:?}",
+        c.model.hash, tile.window, m.extent, m.resolution, m.support, c.loaded.job.output.max_gap
     );
-    fingerprint(&[&pts, setting.as_bytes()])
+    // The footprint only as far as it decides the window's cells, so that the footprint
+    // growing elsewhere keeps the tile.
+    let window = tile.window_grid(&c.plan.grid);
+    let inside: Vec<u8> = (0..window.rows)
+        .flat_map(|r| (0..window.cols).map(move |col| (r, col)))
+        .map(|(r, col)| c.plan.footprint.contains(window.centre(r, col)) as u8)
+        .collect();
+    fingerprint(&[&pts, setting.as_bytes(), &inside])
 }
 
 /// The mean and variance of `tile`'s window from its `points`: cells within the support

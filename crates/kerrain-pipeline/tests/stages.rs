@@ -188,3 +188,57 @@ fn a_raster_too_large_fails_before_anything_is_computed_naming_rows_and_cols() {
     );
     assert!(!out.exists(), "nothing written");
 }
+
+#[test]
+fn new_points_in_one_corner_recompute_only_the_tiles_they_reach_with_a_kept_model() {
+    let d = Dir::new("incremental");
+    let out = d.0.join("out");
+    let text = std::fs::read_to_string(repo().join("tests/data/lone_star_crop.xyz")).unwrap();
+    std::fs::write(d.0.join("points.xyz"), &text).unwrap();
+    let job = d.0.join("job.toml");
+    std::fs::write(
+        &job,
+        "[input]\npath = \"points.xyz\"\n[output]\ndir = \"out\"\nresolution = 0.1\ncrs = \"EPSG:32612\"\nextent = [515378.6, 4918348.4, 515381.7, 4918352.4]\n[model]\nkeep = true\n[tiling]\ncore = 1.5\n",
+    )
+    .unwrap();
+    run::run(&job, Some(&out), Some(1), &Quiet).unwrap();
+    let model = report(&out)["model"].clone();
+    // A new scan of the south-west corner: every point there measured again 0.3 m lower
+    // (each cell's lowest point changes).
+    let pts: Vec<[f64; 3]> = text
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let corner: Vec<String> = pts
+        .iter()
+        .filter(|p| p[0] < 515379.1 && p[1] < 4918348.9)
+        .map(|p| format!("{} {} {}", p[0], p[1], p[2] - 0.3))
+        .collect();
+    assert!(!corner.is_empty());
+    std::fs::write(
+        d.0.join("points.xyz"),
+        format!("{text}{}\n", corner.join("\n")),
+    )
+    .unwrap();
+    run::run(&job, Some(&out), Some(1), &Quiet).unwrap();
+    let r = report(&out);
+    let reused = r["tiles_reused"].as_u64().unwrap();
+    println!("{} corner points: {reused} of 9 tiles reused", corner.len());
+    assert!(reused > 0 && reused < 9, "{reused} of 9 reused");
+    assert_eq!(r["model"], model, "the kept model");
+    let incremental: Vec<Vec<u8>> = ["elevation.tif", "variance.tif"]
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
+    // Every tile computed from scratch with the same model gives the same bytes.
+    std::fs::remove_dir_all(out.join("tiles")).unwrap();
+    run::run(&job, Some(&out), Some(1), &Quiet).unwrap();
+    assert_eq!(report(&out)["tiles_reused"], 0);
+    for (k, f) in ["elevation.tif", "variance.tif"].iter().enumerate() {
+        assert!(std::fs::read(out.join(f)).unwrap() == incremental[k], "{f}");
+    }
+}
