@@ -113,7 +113,9 @@ array=$(sbatch --parsable --array=0-3 --job-name=kerrain-tiles \
   --wrap "$(printf %q "$K") tiles $W/job.toml --out $W/staged --threads 1")
 cancelled=()
 for _ in $(seq 600); do
-  mapfile -t running < <(squeue -h -r -t R -j "$array" -o %i)
+  # Running, and past their start: each has written its shard record (task k is shard k).
+  mapfile -t running < <(squeue -h -r -t R -j "$array" -o %i |
+    while read -r id; do [ -f "$W/staged/shards/${id#*_}-of-4.json" ] && echo "$id"; done)
   if [ "${#running[@]}" -ge 2 ]; then
     cancelled=("${running[@]:0:2}")
     scancel "${cancelled[@]}"
@@ -124,6 +126,12 @@ done
 [ "${#cancelled[@]}" = 2 ] || { echo "slurm: two tasks never ran at once" >&2; exit 1; }
 for _ in $(seq 600); do
   [ -z "$(squeue -h -r -j "$array" -o %i)" ] && break
+  sleep 0.2
+done
+# A cancelled task's process may outlive its place in the queue for a moment: wait until no
+# worker holds the output directory's (shared) lock.
+for _ in $(seq 300); do
+  flock -n -x "$W/staged/.kerrain.lock" true && break
   sleep 0.2
 done
 echo "slurm: cancelled ${cancelled[*]} while running"

@@ -195,9 +195,10 @@ pub fn status(job: &Path, out: Option<&Path>) -> Result<String> {
     let report = std::fs::read_to_string(loaded.out_dir.join("report.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-    let current = report.is_some_and(|r| {
-        r["set_key"].as_str() == Some(crate::stitch::set_key(&loaded, &keys).as_str())
-    });
+    let current = done == n
+        && report.is_some_and(|r| {
+            r["set_key"].as_str() == Some(crate::stitch::set_key(&loaded, &keys).as_str())
+        });
     lines.push(format!(
         "{name}: stitch: {}",
         if current { "done" } else { "pending" }

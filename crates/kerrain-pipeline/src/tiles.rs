@@ -365,7 +365,7 @@ pub fn missing_error(plan: &Planned, states: &[TileState]) -> Result<()> {
             let state = records
                 .iter()
                 .find(|(r, _)| r.count == n && r.index == s)
-                .map_or("never started", |(r, _)| {
+                .map_or("no record: not started", |(r, _)| {
                     if r.finished {
                         "finished, tiles since stale"
                     } else {
