@@ -14,7 +14,7 @@ pub const MODEL_REVISION: u32 = 1;
 const MAGIC: &[u8; 8] = b"KRNMODEL";
 const FORMAT_VERSION: u32 = 1;
 /// Most bytes a saved model's payload is decoded into (bincode's bound on the lengths in
-/// it): the largest fit a map within the job limits learns is far below.
+/// it; the payload's hash is checked before it is decoded).
 const PAYLOAD_MAX: usize = 1 << 32;
 
 /// FNV-1a over `parts`, each followed by its length (so `["ab", "c"]` and `["a", "bc"]`
