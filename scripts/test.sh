@@ -6,12 +6,17 @@
 #      "mutation: N cases (...): E clean errors, K Ok, 0 panics, ...").
 #   3. The independent checks on the release binary: scikit-learn (check_sklearn.py) and
 #      LAS/LAZ files written by laspy (check_las.py), PointCloud2 MCAP files written by
-#      mcap-ros2-support (check_mcap.py), and GDAL reading the rasters of `kerrain run
-#      pipelines/ci.toml` (check_geotiff.py; needs gdal-bin, installed here when missing).
+#      mcap-ros2-support (check_mcap.py), GDAL reading the rasters of `kerrain run
+#      pipelines/ci.toml` (check_geotiff.py; needs gdal-bin, installed here when missing) and
+#      GDAL's COG validator on them and on a 1584 x 784 map (check_cog.py; runs with Debian's
+#      python3 for its python3-gdal, installed here when missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! command -v gdalinfo >/dev/null; then
   (apt-get update -qq && apt-get install -y -qq gdal-bin) >/dev/null || sudo apt-get install -y -qq gdal-bin
+fi
+if ! /usr/bin/python3 -c "import osgeo_utils.samples.validate_cloud_optimized_geotiff" 2>/dev/null; then
+  (apt-get update -qq && apt-get install -y -qq python3-gdal) >/dev/null || sudo apt-get install -y -qq python3-gdal
 fi
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 mkdir -p target
@@ -22,4 +27,5 @@ python3 tests/python/check_sklearn.py target/release/kerrain
 python3 tests/python/check_las.py target/release/kerrain
 python3 tests/python/check_mcap.py target/release/kerrain
 python3 tests/python/check_geotiff.py target/release/kerrain pipelines/ci.toml
+/usr/bin/python3 tests/python/check_cog.py target/release/kerrain pipelines/ci.toml
 echo "all tests passed"

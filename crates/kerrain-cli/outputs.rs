@@ -24,7 +24,7 @@ use anyhow::{bail, Context, Result};
 use kerrain_geom::RasterGrid;
 use kerrain_io::geotiff::{self, Epsg};
 
-use crate::run::TestScore;
+use crate::run::{OutputSection, TestScore};
 
 /// The files of one output set, in the order a reader would look for them.
 pub const SET_FILES: [&str; 5] = [
@@ -34,6 +34,8 @@ pub const SET_FILES: [&str; 5] = [
     "variance.png",
     "report.json",
 ];
+/// Files of a set that only some jobs write (`output.std`).
+pub const OPTIONAL_FILES: [&str; 1] = ["std.tif"];
 const SETS: &str = ".sets";
 const CURRENT: &str = ".current";
 const LOCK: &str = ".kerrain.lock";
@@ -126,8 +128,9 @@ impl OutputDir {
     }
 
     /// Switches the output directory to the staged set: one rename of `.current`, then
-    /// each name of [`SET_FILES`] made a link into `.current` where it is not one yet, then
-    /// the previous set removed.
+    /// each name of [`SET_FILES`] (and of [`OPTIONAL_FILES`] the set has) made a link into
+    /// `.current` where it is not one yet, the links of optional files the set lacks
+    /// removed, then the previous set removed.
     pub fn commit(mut self) -> Result<()> {
         for name in SET_FILES {
             let p = self.staging.join(name);
@@ -144,7 +147,18 @@ impl OutputDir {
         symlink(&target, &tmp).with_context(|| err(&tmp))?;
         std::fs::rename(&tmp, self.dir.join(CURRENT)).with_context(|| err(&tmp))?;
         self.committed = true;
-        for name in SET_FILES {
+        for name in OPTIONAL_FILES {
+            if !self.staging.join(name).is_file() {
+                let at = self.dir.join(name);
+                if std::fs::read_link(&at).is_ok() {
+                    std::fs::remove_file(&at).with_context(|| err(&at))?;
+                }
+            }
+        }
+        let present = OPTIONAL_FILES
+            .into_iter()
+            .filter(|name| self.staging.join(name).is_file());
+        for name in SET_FILES.into_iter().chain(present) {
             let link = Path::new(CURRENT).join(name);
             let at = self.dir.join(name);
             if std::fs::read_link(&at).is_ok_and(|l| l == link) {
@@ -218,6 +232,7 @@ const PREVIEW_MAX: usize = 2048;
 pub struct RasterOutput {
     elevation: geotiff::GeoTiffWriter,
     variance: geotiff::GeoTiffWriter,
+    std: Option<geotiff::GeoTiffWriter>,
     nodata: f32,
     cols: usize,
     rows_done: usize,
@@ -234,22 +249,26 @@ pub struct Written {
 }
 
 impl RasterOutput {
-    /// Writers of the rasters in `dir` (the output set being staged).
+    /// Writers of the rasters in `dir` (the output set being staged), as `output` asks.
     pub fn create(
         dir: &Path,
         grid: &RasterGrid,
         crs: Epsg,
-        nodata: f32,
+        output: &OutputSection,
         test: Option<TestScore>,
     ) -> Result<Self> {
+        let nodata = output.nodata;
+        let writer = |name: &str, description: &str, unit: &str| {
+            geotiff::GeoTiffWriter::create(&dir.join(name), grid, crs, nodata)
+                .map(|w| w.layout(output.format).describe(description, unit))
+        };
         Ok(Self {
-            elevation: geotiff::GeoTiffWriter::create(
-                &dir.join("elevation.tif"),
-                grid,
-                crs,
-                nodata,
-            )?,
-            variance: geotiff::GeoTiffWriter::create(&dir.join("variance.tif"), grid, crs, nodata)?,
+            elevation: writer("elevation.tif", "elevation", "m")?,
+            variance: writer("variance.tif", "variance", "m2")?,
+            std: output
+                .std
+                .then(|| writer("std.tif", "standard deviation", "m"))
+                .transpose()?,
             nodata,
             cols: grid.cols,
             rows_done: 0,
@@ -277,6 +296,16 @@ impl RasterOutput {
         }
         self.elevation.push_rows(&elevation)?;
         self.variance.push_rows(&variance)?;
+        if let Some(w) = &mut self.std {
+            let sd: Vec<f32> = cells
+                .iter()
+                .map(|c| match c {
+                    Some((_, v)) if !v.is_nan() => v.sqrt() as f32,
+                    _ => nodata,
+                })
+                .collect();
+            w.push_rows(&sd)?;
+        }
         self.valid += cells.iter().filter(|c| c.is_some()).count();
         for (k, row) in cells.chunks(self.cols).enumerate() {
             let r = self.rows_done + k;
@@ -298,6 +327,9 @@ impl RasterOutput {
         self.elevation.finish()?;
         kill_at("elevation-written");
         self.variance.finish()?;
+        if let Some(w) = self.std {
+            w.finish()?;
+        }
         let cols = grid.cols.div_ceil(self.step);
         let rows = grid.rows.div_ceil(self.step);
         write_previews(

@@ -109,6 +109,12 @@ pub struct OutputSection {
     /// default model every cell inside the points' convex hull (or within the support
     /// radius of a point) gets a value, with other methods those within the support radius.
     pub max_gap: Option<f64>,
+    /// `cog` (default: Cloud-Optimized GeoTIFF with overviews) or `gtiff` (no overviews).
+    #[serde(default)]
+    pub format: kerrain_io::geotiff::Layout,
+    /// Also write `std.tif`, the standard deviation (m).
+    #[serde(default)]
+    pub std: bool,
 }
 
 fn default_nodata() -> f32 {
@@ -564,8 +570,14 @@ pub fn run(a: &RunArgs) -> Result<()> {
             Some(TestScore::new(path, &pts, &p.grid, &p.footprint, noise_var))
         }
     };
-    let (grid, nodata) = (&p.grid, p.loaded.job.output.nodata);
-    let mut output = RasterOutput::create(out.staging(), grid, p.loaded.crs, nodata, test)?;
+    let grid = &p.grid;
+    let mut output = RasterOutput::create(
+        out.staging(),
+        grid,
+        p.loaded.crs,
+        &p.loaded.job.output,
+        test,
+    )?;
     let written_tiles = AtomicUsize::new(0);
     let (mut predict_s, mut stitch_s) = (0.0, 0.0);
     let progress = TileProgress::new(n, reused);

@@ -4,13 +4,15 @@
 //! decoder (tests/run.rs).
 
 use std::fs::File;
-use std::io::{BufWriter, Read, Seek, Write};
+use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use flate2::write::ZlibEncoder;
 use kerrain_geom::RasterGrid;
-use tiff::encoder::TiffEncoder;
-use tiff::tags::Tag;
+use tiff::decoder::ifd::Entry;
+use tiff::encoder::{TiffEncoder, TiffKind};
+use tiff::tags::{Tag, Type};
+use tiff::Directory;
 
 use crate::{write_atomic, IoError};
 
@@ -75,28 +77,95 @@ impl Epsg {
 /// Side of the square tiles (pixels), a multiple of 16 as TIFF requires.
 pub const TILE: usize = 256;
 
+/// GDAL's band metadata tag (XML: description and unit per band), not named by the `tiff`
+/// crate.
+const GDAL_METADATA: Tag = Tag::Unknown(42112);
+
+/// Largest file written as classic TIFF, whose offsets are 32-bit; larger ones are BigTIFF.
+const CLASSIC_MAX: u64 = u32::MAX as u64;
+
+/// How the file is laid out (a job's `output.format`: `cog` or `gtiff`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Layout {
+    /// Cloud-Optimized GeoTIFF: the raster and its overviews (each half the size of the one
+    /// before, rounding up, down to the first that fits in one tile; each cell the mean of
+    /// the valid raster cells under it), every IFD at the start of the file in that order,
+    /// then the tiles of the smallest overview first and the raster's last, each tile
+    /// framed by its size before and its last 4 bytes after, as GDAL's COG driver writes
+    /// and declares in the structural metadata that precedes the first IFD.
+    #[default]
+    Cog,
+    /// The raster only, no overviews (the same layout otherwise).
+    #[serde(rename = "gtiff")]
+    Plain,
+}
+
+/// What the band holds, written as GDAL band metadata (`gdalinfo` shows it as the band's
+/// description and unit).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BandInfo {
+    pub description: String,
+    pub unit: String,
+}
+
+/// One level of the pyramid: level 0 is the raster, level k + 1 halves level k.
+struct Level {
+    cols: usize,
+    rows: usize,
+    /// Rows received but not yet cut into tiles (fewer than `TILE`).
+    band: Vec<f32>,
+    rows_done: usize,
+    /// Each compressed tile's (offset, length) in the spill file, row-major.
+    tiles: Vec<(u64, u64)>,
+    /// The next level's row being built: per cell, the sum and count of the valid raster
+    /// cells under it (empty for the last level).
+    next: Vec<(f64, u64)>,
+}
+
+fn levels(grid: &RasterGrid, layout: Layout) -> Vec<Level> {
+    let mut dims = vec![(grid.cols, grid.rows)];
+    while let Some(&(c, r)) = dims.last() {
+        if layout == Layout::Plain || c.max(r) <= TILE {
+            break;
+        }
+        dims.push((c.div_ceil(2), r.div_ceil(2)));
+    }
+    (0..dims.len())
+        .map(|k| Level {
+            cols: dims[k].0,
+            rows: dims[k].1,
+            band: Vec::new(),
+            rows_done: 0,
+            tiles: Vec::new(),
+            next: dims.get(k + 1).map_or(Vec::new(), |d| vec![(0.0, 0); d.0]),
+        })
+        .collect()
+}
+
 /// Writes a tiled Float32 GeoTIFF row band by row band, so a raster never has to be held
 /// whole: rows arrive in order ([`GeoTiffWriter::push_rows`]); each completed band of
 /// `TILE` rows is cut into `TILE x TILE` tiles (cells past the raster edge hold `nodata`),
-/// DEFLATE-compressed and spilled to a temporary file. [`GeoTiffWriter::finish`] writes
-/// the file — the `tiff` crate's directory encoder writes the tags, the tiles are copied
-/// in one by one (its image encoder writes strips only) — under a temporary name and
-/// renames it into place. Dropped unfinished, it leaves nothing behind.
+/// DEFLATE-compressed with the floating-point predictor and spilled to a temporary file;
+/// overview rows are averaged from the rows as they arrive and spilled the same way, so
+/// memory is two bands of the raster's width at most. [`GeoTiffWriter::finish`] writes the
+/// file ([`Layout`]) — the `tiff` crate's directory encoder writes the header and the IFDs,
+/// whose values and tiles follow them — under a temporary name and renames it into place.
+/// Dropped unfinished, it leaves nothing behind.
 pub struct GeoTiffWriter {
     path: PathBuf,
     grid: RasterGrid,
     crs: Epsg,
     nodata: f32,
+    band_info: Option<BandInfo>,
     spill_path: PathBuf,
     spill: BufWriter<File>,
-    /// Length of each compressed tile in the spill file, in file order.
-    tiles: Vec<u64>,
-    /// Rows received but not yet compressed (fewer than `TILE`).
-    band: Vec<f32>,
-    rows_done: usize,
+    spilled: u64,
+    levels: Vec<Level>,
 }
 
 impl GeoTiffWriter {
+    /// A writer of a [`Layout::Cog`] file without band metadata.
     pub fn create(path: &Path, grid: &RasterGrid, crs: Epsg, nodata: f32) -> Result<Self, IoError> {
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
@@ -110,12 +179,31 @@ impl GeoTiffWriter {
             grid: *grid,
             crs,
             nodata,
+            band_info: None,
             spill_path,
             spill: BufWriter::new(spill),
-            tiles: Vec::new(),
-            band: Vec::with_capacity(TILE * grid.cols),
-            rows_done: 0,
+            spilled: 0,
+            levels: levels(grid, Layout::Cog),
         })
+    }
+
+    /// The file's layout; set before the first rows.
+    pub fn layout(mut self, layout: Layout) -> Self {
+        assert_eq!(
+            self.levels[0].rows_done, 0,
+            "layout set before the first rows"
+        );
+        self.levels = levels(&self.grid, layout);
+        self
+    }
+
+    /// The band's description and unit (e.g. `elevation`, `m`).
+    pub fn describe(mut self, description: &str, unit: &str) -> Self {
+        self.band_info = Some(BandInfo {
+            description: description.to_string(),
+            unit: unit.to_string(),
+        });
+        self
     }
 
     /// Appends whole rows (row-major, `grid.cols` values each) below those already given.
@@ -123,76 +211,138 @@ impl GeoTiffWriter {
         let cols = self.grid.cols;
         assert_eq!(rows.len() % cols, 0, "whole rows");
         let n = rows.len() / cols;
-        if self.rows_done + n > self.grid.rows {
+        let done = self.levels[0].rows_done;
+        if done + n > self.grid.rows {
             return Err(IoError::new(
                 &self.path,
                 None,
-                format!(
-                    "{} rows given for a raster of {}",
-                    self.rows_done + n,
-                    self.grid.rows
-                ),
+                format!("{} rows given for a raster of {}", done + n, self.grid.rows),
             ));
         }
         for row in rows.chunks(cols) {
-            self.band.extend_from_slice(row);
-            self.rows_done += 1;
-            if self.band.len() == TILE * cols || self.rows_done == self.grid.rows {
-                self.flush_band()?;
-            }
+            self.push_row(0, row, None)?;
         }
         Ok(())
     }
 
-    fn flush_band(&mut self) -> Result<(), IoError> {
-        let cols = self.grid.cols;
-        let rows = self.band.len() / cols;
+    /// Adds a row to level `k`: `values` as stored, `sums` the (sum, count) of valid raster
+    /// cells under each (`None` on the raster itself, where a cell is its own sum).
+    fn push_row(
+        &mut self,
+        k: usize,
+        values: &[f32],
+        sums: Option<&[(f64, u64)]>,
+    ) -> Result<(), IoError> {
+        let nodata = self.nodata;
+        let level = &mut self.levels[k];
+        level.band.extend_from_slice(values);
+        level.rows_done += 1;
+        let band_done = level.band.len() == TILE * level.cols || level.rows_done == level.rows;
+        let has_next = !level.next.is_empty();
+        if has_next {
+            for (c, &v) in values.iter().enumerate() {
+                let (s, n) = match sums {
+                    Some(s) => s[c],
+                    None if !v.is_nan() && v != nodata => (f64::from(v), 1),
+                    None => (0.0, 0),
+                };
+                let acc = &mut level.next[c / 2];
+                acc.0 += s;
+                acc.1 += n;
+            }
+        }
+        let next_done = has_next && (level.rows_done.is_multiple_of(2) || level.rows_done == level.rows);
+        if band_done {
+            self.flush_band(k)?;
+        }
+        if next_done {
+            let width = self.levels[k].next.len();
+            let sums = std::mem::replace(&mut self.levels[k].next, vec![(0.0, 0); width]);
+            let values: Vec<f32> = sums
+                .iter()
+                .map(|&(s, n)| {
+                    if n == 0 {
+                        nodata
+                    } else {
+                        (s / n as f64) as f32
+                    }
+                })
+                .collect();
+            self.push_row(k + 1, &values, Some(&sums))?;
+        }
+        Ok(())
+    }
+
+    /// Cuts level `k`'s band into tiles, compresses and spills them.
+    fn flush_band(&mut self, k: usize) -> Result<(), IoError> {
+        let level = &mut self.levels[k];
+        let cols = level.cols;
+        let rows = level.band.len() / cols;
         let mut tile = vec![self.nodata; TILE * TILE];
-        let mut raw = Vec::with_capacity(4 * TILE * TILE);
         for tx in 0..cols.div_ceil(TILE) {
             tile.fill(self.nodata);
             let (c0, c1) = (tx * TILE, ((tx + 1) * TILE).min(cols));
             for r in 0..rows {
                 tile[r * TILE..r * TILE + c1 - c0]
-                    .copy_from_slice(&self.band[r * cols + c0..r * cols + c1]);
+                    .copy_from_slice(&level.band[r * cols + c0..r * cols + c1]);
             }
-            raw.clear();
-            // The directory encoder writes the file in native byte order.
-            raw.extend(tile.iter().flat_map(|v| v.to_ne_bytes()));
-            // Level 1 (fast): the default level 6 makes writing several times slower for
-            // files only a few percent smaller (docs/results/performance.md).
-            let mut z = ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
-            let packed = z.write_all(&raw).and_then(|_| z.finish());
-            let packed = packed.map_err(|e| IoError::os(&self.spill_path, e))?;
+            let packed = compress(&tile).map_err(|e| IoError::os(&self.spill_path, e))?;
             self.spill
                 .write_all(&packed)
                 .map_err(|e| IoError::os(&self.spill_path, e))?;
-            self.tiles.push(packed.len() as u64);
+            level.tiles.push((self.spilled, packed.len() as u64));
+            self.spilled += packed.len() as u64;
         }
-        self.band.clear();
+        level.band.clear();
         Ok(())
     }
 
-    /// Writes the GeoTIFF (atomically) once every row has been given.
-    pub fn finish(mut self) -> Result<(), IoError> {
-        if self.rows_done != self.grid.rows {
+    /// Writes the GeoTIFF (atomically) once every row has been given: classic TIFF, or
+    /// BigTIFF when the file would pass 4 GiB.
+    pub fn finish(self) -> Result<(), IoError> {
+        self.write_out(false)
+    }
+
+    fn write_out(mut self, force_big: bool) -> Result<(), IoError> {
+        let done = self.levels[0].rows_done;
+        if done != self.grid.rows {
             return Err(IoError::new(
                 &self.path,
                 None,
-                format!("only {} of {} rows given", self.rows_done, self.grid.rows),
+                format!("only {done} of {} rows given", self.grid.rows),
             ));
         }
         let spill_err = |e| IoError::os(&self.spill_path, e);
         self.spill.flush().map_err(spill_err)?;
         let mut spill = File::open(&self.spill_path).map_err(spill_err)?;
-        let (grid, crs, nodata, tiles) = (self.grid, self.crs, self.nodata, &self.tiles);
-        let path = self.path.clone();
-        write_atomic(&path, |w| {
-            let blobs = tiles.iter().map(|&len| {
+        let head = Head {
+            grid: self.grid,
+            crs: self.crs,
+            nodata: self.nodata,
+            band_info: self.band_info.clone(),
+        };
+        let sizes: Vec<LevelSize> = self
+            .levels
+            .iter()
+            .map(|l| LevelSize {
+                cols: l.cols,
+                rows: l.rows,
+                tiles: l.tiles.iter().map(|t| t.1).collect(),
+            })
+            .collect();
+        let spans: Vec<Vec<(u64, u64)>> = self.levels.iter().map(|l| l.tiles.clone()).collect();
+        let mut plan = FilePlan::new(&head, &sizes, false);
+        if force_big || plan.end > CLASSIC_MAX {
+            plan = FilePlan::new(&head, &sizes, true);
+        }
+        write_atomic(&self.path, |w| {
+            write_file(w, &plan, |k, t| {
+                let (offset, len) = spans[k][t];
                 let mut blob = vec![0u8; len as usize];
-                spill.read_exact(&mut blob).map(|_| blob)
-            });
-            assemble(w, &grid, crs, nodata, blobs).map_err(std::io::Error::other)
+                spill.seek(SeekFrom::Start(offset))?;
+                spill.read_exact(&mut blob)?;
+                Ok(blob)
+            })
         })
     }
 }
@@ -203,50 +353,146 @@ impl Drop for GeoTiffWriter {
     }
 }
 
-/// Writes the TIFF: header, the compressed tiles `blobs` (row-major), then the tags.
-fn assemble<W: Write + Seek>(
-    w: W,
-    grid: &RasterGrid,
+/// A tile as stored: each row through the floating-point predictor (TIFF predictor 3: the
+/// row's values as big-endian bytes split into byte planes, most significant first, each
+/// byte then replaced by its difference from the one before), then zlib.
+fn compress(tile: &[f32]) -> std::io::Result<Vec<u8>> {
+    let mut raw = vec![0u8; 4 * tile.len()];
+    for (row, out) in tile.chunks(TILE).zip(raw.chunks_mut(4 * TILE)) {
+        let n = row.len();
+        for (i, v) in row.iter().enumerate() {
+            for (j, b) in v.to_be_bytes().into_iter().enumerate() {
+                out[j * n + i] = b;
+            }
+        }
+        for i in (1..out.len()).rev() {
+            out[i] = out[i].wrapping_sub(out[i - 1]);
+        }
+    }
+    // Level 1 (fast): the default level 6 makes writing several times slower for files
+    // only a few percent smaller (docs/results/performance.md).
+    let mut z = ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+    z.write_all(&raw)?;
+    z.finish()
+}
+
+/// What every IFD describes, whatever the level.
+struct Head {
+    grid: RasterGrid,
     crs: Epsg,
     nodata: f32,
-    blobs: impl Iterator<Item = std::io::Result<Vec<u8>>>,
-) -> Result<(), String> {
-    let err = |e: tiff::TiffError| e.to_string();
-    let mut enc = TiffEncoder::new(w).map_err(err)?;
-    let mut dir = enc.image_directory().map_err(err)?;
-    let (mut offsets, mut counts) = (Vec::new(), Vec::new());
-    for blob in blobs {
-        let blob = blob.map_err(|e| e.to_string())?;
-        let offset = dir.write_data(&blob[..]).map_err(err)?;
-        offsets.push(u32::try_from(offset).map_err(|_| "raster over 4 GB".to_string())?);
-        counts.push(blob.len() as u32);
+    band_info: Option<BandInfo>,
+}
+
+/// A level's size and its compressed tiles' lengths (row-major).
+struct LevelSize {
+    cols: usize,
+    rows: usize,
+    tiles: Vec<u64>,
+}
+
+/// One TIFF field: its tag, type, count and value bytes (native byte order, as the
+/// `tiff` crate writes the header).
+struct Field {
+    tag: Tag,
+    ty: Type,
+    count: u64,
+    bytes: Vec<u8>,
+}
+
+impl Field {
+    fn shorts(tag: Tag, v: &[u16]) -> Self {
+        let bytes = v.iter().flat_map(|x| x.to_ne_bytes()).collect();
+        Self {
+            tag,
+            ty: Type::SHORT,
+            count: v.len() as u64,
+            bytes,
+        }
     }
-    dir.write_tag(Tag::ImageWidth, grid.cols as u32)
-        .map_err(err)?;
-    dir.write_tag(Tag::ImageLength, grid.rows as u32)
-        .map_err(err)?;
-    dir.write_tag(Tag::BitsPerSample, 32u16).map_err(err)?;
-    dir.write_tag(Tag::Compression, 8u16).map_err(err)?; // DEFLATE (zlib)
-    dir.write_tag(Tag::PhotometricInterpretation, 1u16)
-        .map_err(err)?; // BlackIsZero
-    dir.write_tag(Tag::SamplesPerPixel, 1u16).map_err(err)?;
-    dir.write_tag(Tag::PlanarConfiguration, 1u16).map_err(err)?;
-    dir.write_tag(Tag::TileWidth, TILE as u32).map_err(err)?;
-    dir.write_tag(Tag::TileLength, TILE as u32).map_err(err)?;
-    dir.write_tag(Tag::TileOffsets, &offsets[..]).map_err(err)?;
-    dir.write_tag(Tag::TileByteCounts, &counts[..])
-        .map_err(err)?;
-    dir.write_tag(Tag::SampleFormat, 3u16).map_err(err)?; // IEEE float
-    dir.write_tag(
-        Tag::Unknown(33550),
-        &[grid.resolution, grid.resolution, 0.0][..],
-    )
-    .map_err(err)?;
-    dir.write_tag(
-        Tag::Unknown(33922),
-        &[0.0, 0.0, 0.0, grid.left, grid.top, 0.0][..],
-    )
-    .map_err(err)?;
+    fn long(tag: Tag, v: u32) -> Self {
+        Self {
+            tag,
+            ty: Type::LONG,
+            count: 1,
+            bytes: v.to_ne_bytes().to_vec(),
+        }
+    }
+    fn doubles(tag: Tag, v: &[f64]) -> Self {
+        let bytes = v.iter().flat_map(|x| x.to_ne_bytes()).collect();
+        Self {
+            tag,
+            ty: Type::DOUBLE,
+            count: v.len() as u64,
+            bytes,
+        }
+    }
+    fn ascii(tag: Tag, s: &str) -> Self {
+        let mut bytes = s.as_bytes().to_vec();
+        bytes.push(0);
+        Self {
+            tag,
+            ty: Type::ASCII,
+            count: bytes.len() as u64,
+            bytes,
+        }
+    }
+    /// Offsets or byte counts: LONG in classic TIFF, LONG8 in BigTIFF.
+    fn offsets(tag: Tag, v: &[u64], big: bool) -> Self {
+        let (ty, bytes) = if big {
+            (
+                Type::LONG8,
+                v.iter().flat_map(|x| x.to_ne_bytes()).collect(),
+            )
+        } else {
+            let narrow = v.iter().flat_map(|&x| (x as u32).to_ne_bytes());
+            (Type::LONG, narrow.collect())
+        };
+        Self {
+            tag,
+            ty,
+            count: v.len() as u64,
+            bytes,
+        }
+    }
+}
+
+/// The fields of level `k`'s IFD, with its tiles at `offsets`.
+fn fields(head: &Head, k: usize, level: &LevelSize, offsets: &[u64], big: bool) -> Vec<Field> {
+    let mut f = vec![
+        Field::long(Tag::ImageWidth, level.cols as u32),
+        Field::long(Tag::ImageLength, level.rows as u32),
+        Field::shorts(Tag::BitsPerSample, &[32]),
+        Field::shorts(Tag::Compression, &[8]), // DEFLATE (zlib)
+        Field::shorts(Tag::PhotometricInterpretation, &[1]), // BlackIsZero
+        Field::shorts(Tag::SamplesPerPixel, &[1]),
+        Field::shorts(Tag::PlanarConfiguration, &[1]),
+        Field::shorts(Tag::Predictor, &[3]), // floating point
+        Field::long(Tag::TileWidth, TILE as u32),
+        Field::long(Tag::TileLength, TILE as u32),
+        Field::offsets(Tag::TileOffsets, offsets, big),
+        Field::offsets(Tag::TileByteCounts, &level.tiles, big),
+        Field::shorts(Tag::SampleFormat, &[3]), // IEEE float
+    ];
+    let nodata = if head.nodata.is_nan() {
+        "nan".to_string()
+    } else {
+        format!("{}", head.nodata)
+    };
+    f.push(Field::ascii(Tag::GdalNodata, &nodata));
+    if k > 0 {
+        f.push(Field::long(Tag::NewSubfileType, 1)); // a reduced-resolution image
+        return f;
+    }
+    let (g, crs) = (&head.grid, head.crs);
+    f.push(Field::doubles(
+        Tag::ModelPixelScaleTag,
+        &[g.resolution, g.resolution, 0.0],
+    ));
+    f.push(Field::doubles(
+        Tag::ModelTiepointTag,
+        &[0.0, 0.0, 0.0, g.left, g.top, 0.0],
+    ));
     // GeoKeyDirectory: version 1.1.0, then (key, location 0 = inline, count 1, value).
     let (model, crs_key) = if crs.is_geographic() {
         (2u16, 2048u16)
@@ -259,15 +505,209 @@ fn assemble<W: Write + Seek>(
         1025, 0, 1, 1, // GTRasterTypeGeoKey = RasterPixelIsArea
         crs_key, 0, 1, crs.0, // ProjectedCSTypeGeoKey or GeographicTypeGeoKey
     ];
-    dir.write_tag(Tag::Unknown(34735), &keys[..]).map_err(err)?;
-    let nodata_text = if nodata.is_nan() {
-        "nan".to_string()
-    } else {
-        format!("{nodata}")
+    f.push(Field::shorts(Tag::GeoKeyDirectoryTag, &keys));
+    if let Some(b) = &head.band_info {
+        f.push(Field::ascii(GDAL_METADATA, &gdal_metadata(b)));
+    }
+    f
+}
+
+/// GDAL's band metadata XML: the band's description and unit.
+fn gdal_metadata(b: &BandInfo) -> String {
+    let esc = |s: &str| {
+        s.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
     };
-    dir.write_tag(Tag::Unknown(42113), nodata_text.as_str())
-        .map_err(err)?;
-    dir.finish().map_err(err)?;
+    format!(
+        "<GDALMetadata>\n  <Item name=\"DESCRIPTION\" sample=\"0\" role=\"description\">{}</Item>\n  <Item name=\"UNITTYPE\" sample=\"0\" role=\"unittype\">{}</Item>\n</GDALMetadata>\n",
+        esc(&b.description),
+        esc(&b.unit)
+    )
+}
+
+/// GDAL's structural metadata, between the header and the first IFD: what a reader may
+/// rely on (IFDs first, tiles row-major, each framed by its size and its last 4 bytes).
+fn structural_metadata() -> Vec<u8> {
+    let mut body = "LAYOUT=IFDS_BEFORE_DATA\nBLOCK_ORDER=ROW_MAJOR\nBLOCK_LEADER=SIZE_AS_UINT4\nBLOCK_TRAILER=LAST_4_BYTES_REPEATED\nKNOWN_INCOMPATIBLE_EDITION=NO\n".to_string();
+    let first = |n: usize| format!("GDAL_STRUCTURAL_METADATA_SIZE={n:06} bytes\n");
+    // The first IFD must start on an even offset.
+    if (first(body.len()).len() + body.len()) % 2 == 1 {
+        body.push(' ');
+    }
+    (first(body.len()) + &body).into_bytes()
+}
+
+/// Bytes of the size before each tile and of the last 4 bytes repeated after it.
+const FRAME: u64 = 4;
+
+/// Where everything goes: the structural metadata, each level's IFD (raster first), the
+/// IFDs' out-of-line values, then the tiles, smallest overview first.
+struct FilePlan {
+    big: bool,
+    ghost: Vec<u8>,
+    /// Per level: its IFD's fields (tile offsets filled in) and the IFD's offset.
+    ifds: Vec<(Vec<Field>, u64)>,
+    /// Where the IFDs' out-of-line values start.
+    values_at: u64,
+    /// Per level, its tiles' offsets.
+    tile_at: Vec<Vec<u64>>,
+    end: u64,
+}
+
+impl FilePlan {
+    fn new(head: &Head, levels: &[LevelSize], big: bool) -> Self {
+        let (header, entry, count_field, next_field) =
+            if big { (16, 20, 8, 8) } else { (8, 12, 2, 4) };
+        let inline = if big { 8 } else { 4 };
+        let ghost = structural_metadata();
+        let measure = |tile_at: &[Vec<u64>]| -> Vec<Vec<Field>> {
+            let f = |(k, l): (usize, &LevelSize)| fields(head, k, l, &tile_at[k], big);
+            levels.iter().enumerate().map(f).collect()
+        };
+        let zeros: Vec<Vec<u64>> = levels.iter().map(|l| vec![0; l.tiles.len()]).collect();
+        let shapes = measure(&zeros);
+        // The first IFD right after the structural metadata, the others on a 4-byte
+        // boundary (as the directory encoder pads before what a directory writes).
+        let mut at = header + ghost.len() as u64;
+        let mut ifd_at = Vec::new();
+        for f in &shapes {
+            if !ifd_at.is_empty() {
+                at = at.next_multiple_of(4);
+            }
+            ifd_at.push(at);
+            at += count_field + entry * f.len() as u64 + next_field;
+        }
+        let values_at = at.next_multiple_of(8);
+        let out_of_line = |f: &Field| {
+            if f.bytes.len() > inline {
+                (f.bytes.len() as u64).next_multiple_of(2)
+            } else {
+                0
+            }
+        };
+        at = values_at + shapes.iter().flatten().map(out_of_line).sum::<u64>();
+        let mut tile_at = zeros;
+        for (k, l) in levels.iter().enumerate().rev() {
+            for (t, &len) in l.tiles.iter().enumerate() {
+                tile_at[k][t] = at + FRAME;
+                at += len + 2 * FRAME;
+            }
+        }
+        let ifds = measure(&tile_at).into_iter().zip(ifd_at).collect();
+        Self {
+            big,
+            ghost,
+            ifds,
+            values_at,
+            tile_at,
+            end: at,
+        }
+    }
+}
+
+/// Writes the planned file; `tile(k, t)` gives level `k`'s `t`-th compressed tile.
+fn write_file<W: Write + Seek>(
+    w: &mut W,
+    plan: &FilePlan,
+    tile: impl FnMut(usize, usize) -> std::io::Result<Vec<u8>>,
+) -> std::io::Result<()> {
+    if plan.big {
+        let enc = TiffEncoder::new_big(&mut *w).map_err(std::io::Error::other)?;
+        write_ifds(enc, plan)?;
+    } else {
+        let enc = TiffEncoder::new(&mut *w).map_err(std::io::Error::other)?;
+        write_ifds(enc, plan)?;
+    }
+    write_values_and_tiles(w, plan, tile)
+}
+
+/// The header (by the encoder), the structural metadata and the IFDs, whose out-of-line
+/// values point past the last IFD.
+fn write_ifds<W: Write + Seek, K: TiffKind>(
+    mut enc: TiffEncoder<W, K>,
+    plan: &FilePlan,
+) -> std::io::Result<()> {
+    let err = std::io::Error::other;
+    let inline = if plan.big { 8 } else { 4 };
+    let mut value_at = plan.values_at;
+    for (k, (fields, at)) in plan.ifds.iter().enumerate() {
+        let mut dir = enc.image_directory().map_err(err)?;
+        if k == 0 {
+            dir.write_data(&plan.ghost[..]).map_err(err)?;
+        }
+        let mut entries = Directory::empty();
+        for f in fields {
+            let mut value = [0u8; 8];
+            if f.bytes.len() > inline {
+                value = value_at.to_ne_bytes();
+                if !plan.big {
+                    value[..4].copy_from_slice(&(value_at as u32).to_ne_bytes());
+                }
+                value_at += (f.bytes.len() as u64).next_multiple_of(2);
+            } else {
+                value[..f.bytes.len()].copy_from_slice(&f.bytes);
+            }
+            let entry = if plan.big {
+                Entry::new_u64(f.ty, f.count, value)
+            } else {
+                let four = value[..4].try_into().expect("4 bytes");
+                Entry::new(f.ty, f.count as u32, four)
+            };
+            entries.extend([(f.tag, entry)]);
+        }
+        dir.extend_from(&entries);
+        let written = dir.finish_with_offsets().map_err(err)?;
+        if written.pointer.0 != *at {
+            return Err(std::io::Error::other(format!(
+                "IFD {k} written at {}, planned at {at}",
+                written.pointer.0
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The IFDs' out-of-line values, then the framed tiles, smallest overview first.
+fn write_values_and_tiles<W: Write + Seek>(
+    w: &mut W,
+    plan: &FilePlan,
+    mut tile: impl FnMut(usize, usize) -> std::io::Result<Vec<u8>>,
+) -> std::io::Result<()> {
+    let inline = if plan.big { 8 } else { 4 };
+    let mut at = w.stream_position()?;
+    let pad_to = |w: &mut W, at: &mut u64, to: u64| -> std::io::Result<()> {
+        w.write_all(&vec![0u8; (to - *at) as usize])?;
+        *at = to;
+        Ok(())
+    };
+    pad_to(w, &mut at, plan.values_at)?;
+    for f in plan.ifds.iter().flat_map(|(f, _)| f) {
+        if f.bytes.len() > inline {
+            w.write_all(&f.bytes)?;
+            at += f.bytes.len() as u64;
+            let even = at.next_multiple_of(2);
+            pad_to(w, &mut at, even)?;
+        }
+    }
+    for k in (0..plan.tile_at.len()).rev() {
+        for (t, &offset) in plan.tile_at[k].iter().enumerate() {
+            let blob = tile(k, t)?;
+            if at + FRAME != offset {
+                return Err(std::io::Error::other(format!(
+                    "tile {t} of level {k} at {}, planned at {offset}",
+                    at + FRAME
+                )));
+            }
+            w.write_all(&(blob.len() as u32).to_le_bytes())?;
+            w.write_all(&blob)?;
+            w.write_all(&blob[blob.len().saturating_sub(4)..])?;
+            at += blob.len() as u64 + 2 * FRAME;
+        }
+    }
+    if at != plan.end {
+        return Err(std::io::Error::other("file size differs from its plan"));
+    }
     Ok(())
 }
 
@@ -301,6 +741,95 @@ mod tests {
         assert_eq!(Epsg::parse("UTM32"), None);
     }
 
+    /// Every image of the file, as the `tiff` crate decodes it: (width, height, values).
+    fn images(path: &Path) -> Vec<(u32, u32, Vec<f32>)> {
+        let mut dec = tiff::decoder::Decoder::new(File::open(path).unwrap()).unwrap();
+        let mut out = Vec::new();
+        loop {
+            let (w, h) = dec.dimensions().unwrap();
+            match dec.read_image().unwrap() {
+                tiff::decoder::DecodingResult::F32(v) => out.push((w, h, v)),
+                _ => panic!("not Float32"),
+            }
+            if !dec.more_images() {
+                return out;
+            }
+            dec.next_image().unwrap();
+        }
+    }
+
+    #[test]
+    fn overviews_average_the_valid_cells_down_to_one_tile_in_classic_and_bigtiff() {
+        // 600 x 530: overviews 300 x 265, 150 x 133; odd edges and NoData (NaN too).
+        let grid = RasterGrid {
+            left: 0.0,
+            top: 530.0,
+            resolution: 1.0,
+            cols: 600,
+            rows: 530,
+        };
+        let nodata = -9999.0;
+        let data: Vec<f32> = (0..grid.len())
+            .map(|i| match i % 7 {
+                0 => nodata,
+                3 if i % 5 == 0 => f32::NAN,
+                _ => ((i % 600) as f32 * 0.25 + (i / 600) as f32).sin() * 10.0,
+            })
+            .collect();
+        let valid = |v: f32| !v.is_nan() && v != nodata;
+        // The mean of the valid raster cells under each cell of an overview `f` times smaller.
+        let mean_of = |f: usize, cols: usize, rows: usize| -> Vec<f32> {
+            let mut out = Vec::new();
+            for r in 0..rows {
+                for c in 0..cols {
+                    let (mut s, mut n) = (0.0f64, 0u64);
+                    for rr in r * f..((r + 1) * f).min(grid.rows) {
+                        for cc in c * f..((c + 1) * f).min(grid.cols) {
+                            let v = data[rr * grid.cols + cc];
+                            if valid(v) {
+                                s += f64::from(v);
+                                n += 1;
+                            }
+                        }
+                    }
+                    out.push(if n == 0 {
+                        nodata
+                    } else {
+                        (s / n as f64) as f32
+                    });
+                }
+            }
+            out
+        };
+        let dir = std::env::temp_dir().join(format!("kerrain-overviews-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for big in [false, true] {
+            let path = dir.join(format!("big-{big}.tif"));
+            let mut w = GeoTiffWriter::create(&path, &grid, Epsg(32632), nodata).unwrap();
+            for rows in data.chunks(grid.cols * 33) {
+                w.push_rows(rows).unwrap();
+            }
+            w.write_out(big).unwrap();
+            let magic = std::fs::read(&path).unwrap()[2];
+            assert_eq!(magic, if big { 43 } else { 42 }, "BigTIFF or classic");
+            let images = images(&path);
+            let dims: Vec<(u32, u32)> = images.iter().map(|i| (i.0, i.1)).collect();
+            assert_eq!(dims, [(600, 530), (300, 265), (150, 133)]);
+            assert!(images[0]
+                .2
+                .iter()
+                .zip(&data)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            for (k, (w, h, v)) in images.iter().enumerate().skip(1) {
+                let want = mean_of(1 << k, *w as usize, *h as usize);
+                // Mean of means with counts: the same sums, in another order.
+                let close = v.iter().zip(&want).all(|(a, b)| (a - b).abs() <= 1e-5);
+                assert!(close, "overview {k}");
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn rows_streamed_in_any_chunks_decode_to_the_input() {
         let grid = RasterGrid {
@@ -331,6 +860,7 @@ mod tests {
         let mut dec = tiff::decoder::Decoder::new(File::open(&path).unwrap()).unwrap();
         assert_eq!(dec.dimensions().unwrap(), (300, 270));
         assert_eq!(dec.tile_count().unwrap(), 4);
+        assert!(dec.more_images(), "an overview");
         match dec.read_image().unwrap() {
             tiff::decoder::DecodingResult::F32(v) => assert!(v == data),
             _ => panic!("not Float32"),
