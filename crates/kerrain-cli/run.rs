@@ -552,22 +552,32 @@ pub fn run(a: &RunArgs) -> Result<()> {
         .collect();
     let reused = done.iter().filter(|d| **d).count();
     let learn_start = Instant::now();
-    let global = if reused < n {
+    let spacing = whole.spacing();
+    // The check needs the model's noise even when every tile is reused.
+    let global = if reused < n || p.loaded.job.check.test.is_some() {
         Some(learn_global(&p, whole, &pool)?)
     } else {
         None
     };
     let learn_s = learn_start.elapsed().as_secs_f64();
+    // The model's measurement noise (m2), as a new measurement's variance uses it; unknown
+    // (null) when every tile was reused and the model not learned.
+    let noise_variance = global.as_ref().and_then(|g| g.noise_var());
     let test = match &p.loaded.job.check.test {
         None => None,
         Some(t) => {
             let path = p.loaded.path.parent().unwrap_or(Path::new(".")).join(t);
             let pts = kerrain_io::xyz::read_points(&path)?;
-            let noise_var = global
-                .as_ref()
-                .and_then(|g| g.noise_var())
-                .unwrap_or(f64::NAN);
-            Some(TestScore::new(path, &pts, &p.grid, &p.footprint, noise_var))
+            let noise_var = noise_variance.unwrap_or(f64::NAN);
+            let training = (&p.points[..], spacing);
+            Some(TestScore::new(
+                path,
+                &pts,
+                &p.grid,
+                &p.footprint,
+                noise_var,
+                training,
+            ))
         }
     };
     let grid = &p.grid;
@@ -657,7 +667,8 @@ pub fn run(a: &RunArgs) -> Result<()> {
         "max_overlap_disagreement_m": disagreement,
         "p99_overlap_disagreement_m": stitcher.disagreement_quantile(0.99),
         "method": p.loaded.method.name(),
-        "test": written.test,
+        "model": {"noise_variance": noise_variance},
+        "check": written.test,
         "peak_rss_mb": peak_rss_mb(),
         "seconds": {"ingest": p.ingest_s, "learn": learn_s, "predict": predict_s, "stitch": stitch_s,
                     "write": write_s, "total": total.elapsed().as_secs_f64()},
@@ -685,66 +696,74 @@ fn load_tile(p: &Plan, tile: &Tile) -> Option<TileResult> {
     checkpoint::load(&path, tile.id, p.fingerprint, cells)
 }
 
-/// The held-out points of `check.test`, scored against the raster row by row as written.
+/// The held-out points of `check.test`, scored against the raster row by row as written
+/// (report.json `check`: `kerrain_eval::check`).
 pub struct TestScore {
     path: PathBuf,
     points: usize,
-    /// `(row, col, z, inside the footprint)` of the points inside the grid, by row.
-    cells: Vec<(usize, usize, f64, bool)>,
+    /// `(row, col, z, inside the footprint, distance to the nearest training point in
+    /// spacings)` of the points inside the grid, by row.
+    cells: Vec<(usize, usize, f64, bool, f64)>,
     next: usize,
-    scored: usize,
-    sum: f64,
     /// Noise variance of the model (NaN when unknown): a held-out point is a new
     /// measurement, its variance the raster's plus the noise.
     noise_var: f64,
-    covered: usize,
+    /// Per scored point: map minus point, variance of a new measurement, distance.
+    errors: Vec<f64>,
+    variances: Vec<f64>,
+    distances: Vec<f64>,
     in_footprint: usize,
     nodata_in_footprint: usize,
 }
 
 impl TestScore {
+    /// `training` are the map's points, `spacing` their median spacing.
     fn new(
         path: PathBuf,
         pts: &[[f64; 3]],
         g: &RasterGrid,
         footprint: &ConvexHull,
         noise_var: f64,
+        (training, spacing): (&[[f64; 3]], f64),
     ) -> Self {
-        let mut cells: Vec<(usize, usize, f64, bool)> = pts
+        let xy: Vec<[f64; 2]> = training.iter().map(|q| [q[0], q[1]]).collect();
+        let index = GridIndex::new(&xy, spacing);
+        let mut cells: Vec<(usize, usize, f64, bool, f64)> = pts
             .iter()
             .filter_map(|q| {
                 let hull = footprint.contains([q[0], q[1]]);
+                let d = index
+                    .nearest([q[0], q[1]])
+                    .map_or(f64::NAN, |n| n.1 / spacing);
                 g.cell_of([q[0], q[1]])
-                    .map(|(row, col)| (row, col, q[2], hull))
+                    .map(|(row, col)| (row, col, q[2], hull, d))
             })
             .collect();
-        // Stable: points of one row keep their file order, so the sum is reproducible.
+        // Stable: points of one row keep their file order, so the sums are reproducible.
         cells.sort_by_key(|c| c.0);
         Self {
             path,
             points: pts.len(),
             cells,
             next: 0,
-            scored: 0,
-            sum: 0.0,
             noise_var,
-            covered: 0,
+            errors: Vec::new(),
+            variances: Vec::new(),
+            distances: Vec::new(),
             in_footprint: 0,
             nodata_in_footprint: 0,
         }
     }
 
     pub fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
-        while let Some(&(_, pc, z, hull)) = self.cells.get(self.next).filter(|c| c.0 == r) {
+        while let Some(&(_, pc, z, hull, d)) = self.cells.get(self.next).filter(|c| c.0 == r) {
             self.in_footprint += hull as usize;
             match row[pc] {
                 Some((m, v)) => {
                     // The raster stores f32: score what a reader of the file gets.
-                    let e2 = (m as f32 as f64 - z).powi(2);
-                    let var = v as f32 as f64 + self.noise_var;
-                    self.sum += e2;
-                    self.covered += (e2 <= 4.0 * var) as usize;
-                    self.scored += 1;
+                    self.errors.push(m as f32 as f64 - z);
+                    self.variances.push(v as f32 as f64 + self.noise_var);
+                    self.distances.push(d);
                 }
                 None => self.nodata_in_footprint += hull as usize,
             }
@@ -753,13 +772,18 @@ impl TestScore {
     }
 
     pub fn report(self) -> serde_json::Value {
-        let n = self.scored;
-        let per = |k: usize| if n > 0 { k as f64 / n as f64 } else { f64::NAN };
-        serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
-                           "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN },
-                           "coverage_2sd_with_noise": if self.noise_var.is_nan() { f64::NAN } else { per(self.covered) },
-                           "in_footprint": self.in_footprint,
-                           "nodata_in_footprint": self.nodata_in_footprint})
+        use kerrain_eval::check;
+        let mut out = serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
+                                         "in_footprint": self.in_footprint,
+                                         "nodata_in_footprint": self.nodata_in_footprint});
+        let accuracy = check::accuracy(&self.errors, &self.variances);
+        let bands = check::by_distance(&self.errors, &self.variances, &self.distances);
+        let fields = serde_json::to_value(accuracy).expect("plain numbers");
+        out.as_object_mut()
+            .expect("an object")
+            .extend(fields.as_object().expect("an object").clone());
+        out["by_distance"] = serde_json::to_value(bands).expect("plain numbers");
+        out
     }
 }
 

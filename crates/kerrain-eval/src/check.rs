@@ -28,7 +28,8 @@ const HALF_WIDTH_SD: [f64; 5] = [
 pub const MIN_POINTS: usize = 30;
 
 /// Bands of distance to the nearest training point, in point spacings: `[from, to)`.
-pub const DISTANCE_BANDS: [(f64, f64); 4] = [(0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, f64::INFINITY)];
+pub const DISTANCE_BANDS: [(f64, f64); 4] =
+    [(0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, f64::INFINITY)];
 
 /// Accuracy and calibration of one set of checkpoints. NaN (JSON `null`) where undefined:
 /// everything without points, the calibration figures without a variance.
@@ -75,7 +76,8 @@ pub fn accuracy(errors: &[f64], variances: &[f64]) -> Accuracy {
     };
     let mut abs: Vec<f64> = errors.iter().map(|e| e.abs()).collect();
     abs.sort_by(f64::total_cmp);
-    let sd = |i: usize| variances[i].max(0.0).sqrt();
+    // NaN stays NaN (f64::max would drop it).
+    let sd = |i: usize| variances[i].clamp(0.0, f64::INFINITY).sqrt();
     let coverage = NOMINAL
         .iter()
         .zip(HALF_WIDTH_SD)
@@ -134,7 +136,7 @@ pub fn quantile(sorted: &[f64], p: f64) -> f64 {
 }
 
 /// CRPS of `N(0, sd²)` at `error`: `sd (z (2Φ(z) - 1) + 2φ(z) - 1/√π)`, `z = error / sd`
-/// (Gneiting and Raftery 2007); `|error|` when `sd` is 0.
+/// (Gneiting and Raftery 2007); `|error|` when `sd` is 0, NaN when it is NaN.
 pub fn crps_gaussian(error: f64, sd: f64) -> f64 {
     if sd == 0.0 {
         return error.abs();
@@ -207,7 +209,9 @@ mod tests {
         let c0 = crps_gaussian(0.0, 1.0);
         assert!((c0 - 0.233_694_977_3).abs() < 1e-7, "{c0}");
         let unknown = accuracy(&e, &[f64::NAN; 4]);
-        assert!(unknown.coverage["0.5"].is_nan() && unknown.rmsse.is_nan());
+        assert!(
+            unknown.coverage["0.5"].is_nan() && unknown.rmsse.is_nan() && unknown.crps.is_nan()
+        );
         assert!(accuracy(&[], &[]).rmse.is_nan());
     }
 

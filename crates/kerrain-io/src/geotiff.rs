@@ -251,7 +251,8 @@ impl GeoTiffWriter {
                 acc.1 += n;
             }
         }
-        let next_done = has_next && (level.rows_done.is_multiple_of(2) || level.rows_done == level.rows);
+        let next_done =
+            has_next && (level.rows_done.is_multiple_of(2) || level.rows_done == level.rows);
         if band_done {
             self.flush_band(k)?;
         }
