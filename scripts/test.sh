@@ -9,7 +9,9 @@
 #      mcap-ros2-support (check_mcap.py), GDAL reading the rasters of `kerrain run
 #      pipelines/ci.toml` (check_geotiff.py; needs gdal-bin, installed here when missing) and
 #      GDAL's COG validator on them and on a 1584 x 784 map (check_cog.py; runs with Debian's
-#      python3 for its python3-gdal, installed here when missing).
+#      python3 for its python3-gdal, installed here when missing), report.html self-contained
+#      with its pictures embedded, rendered headless by Debian's chromium (check_report.py;
+#      chromium installed here when missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! command -v gdalinfo >/dev/null; then
@@ -17,6 +19,9 @@ if ! command -v gdalinfo >/dev/null; then
 fi
 if ! /usr/bin/python3 -c "import osgeo_utils.samples.validate_cloud_optimized_geotiff" 2>/dev/null; then
   (apt-get update -qq && apt-get install -y -qq python3-gdal) >/dev/null || sudo apt-get install -y -qq python3-gdal
+fi
+if ! command -v chromium >/dev/null; then
+  (apt-get update -qq && apt-get install -y -qq chromium) >/dev/null || sudo apt-get install -y -qq chromium
 fi
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 mkdir -p target
@@ -28,4 +33,5 @@ python3 tests/python/check_las.py target/release/kerrain
 python3 tests/python/check_mcap.py target/release/kerrain
 python3 tests/python/check_geotiff.py target/release/kerrain pipelines/ci.toml
 /usr/bin/python3 tests/python/check_cog.py target/release/kerrain pipelines/ci.toml
+/usr/bin/python3 tests/python/check_report.py target/release/kerrain pipelines/ci.toml
 echo "all tests passed"

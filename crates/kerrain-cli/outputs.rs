@@ -27,12 +27,13 @@ use kerrain_io::geotiff::{self, Epsg};
 use crate::run::{OutputSection, TestScore};
 
 /// The files of one output set, in the order a reader would look for them.
-pub const SET_FILES: [&str; 5] = [
+pub const SET_FILES: [&str; 6] = [
     "elevation.tif",
     "variance.tif",
     "elevation.png",
     "variance.png",
     "report.json",
+    "report.html",
 ];
 /// Files of a set that only some jobs write (`output.std`).
 pub const OPTIONAL_FILES: [&str; 1] = ["std.tif"];
@@ -246,6 +247,16 @@ pub struct RasterOutput {
 pub struct Written {
     pub valid: usize,
     pub test: serde_json::Value,
+    /// The scored checkpoints' errors and distances to the data (spacings).
+    pub check_points: Option<(Vec<f64>, Vec<f64>)>,
+    pub previews: Previews,
+}
+
+/// The preview PNGs' bytes, and the standard deviation at the top of variance.png's scale.
+pub struct Previews {
+    pub hillshade: Vec<u8>,
+    pub sd: Vec<u8>,
+    pub sd_max: f64,
 }
 
 impl RasterOutput {
@@ -332,7 +343,7 @@ impl RasterOutput {
         }
         let cols = grid.cols.div_ceil(self.step);
         let rows = grid.rows.div_ceil(self.step);
-        write_previews(
+        let previews = write_previews(
             dir,
             cols,
             rows,
@@ -342,7 +353,9 @@ impl RasterOutput {
         )?;
         Ok(Written {
             valid: self.valid,
+            check_points: self.test.as_ref().map(TestScore::scored),
             test: self.test.map_or(serde_json::Value::Null, TestScore::report),
+            previews,
         })
     }
 }
@@ -366,15 +379,19 @@ fn write_previews(
     resolution: f64,
     z: &[f64],
     sd: &[f64],
-) -> Result<()> {
-    let shade = kerrain_plot::hillshade(z, cols, rows, resolution);
-    kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade.to_png()))?;
+) -> Result<Previews> {
+    let shade = kerrain_plot::hillshade(z, cols, rows, resolution).to_png();
+    kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade))?;
     // grid_panel draws row 0 at the bottom; the raster's row 0 is north.
     let flipped: Vec<f64> = sd.chunks(cols).rev().flatten().copied().collect();
     let mut sorted: Vec<f64> = sd.iter().copied().filter(|v| v.is_finite()).collect();
     sorted.sort_by(f64::total_cmp);
     let hi = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
-    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi);
-    kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel.to_png()))?;
-    Ok(())
+    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi).to_png();
+    kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel))?;
+    Ok(Previews {
+        hillshade: shade,
+        sd: panel,
+        sd_max: hi,
+    })
 }

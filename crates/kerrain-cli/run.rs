@@ -592,6 +592,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let (mut predict_s, mut stitch_s) = (0.0, 0.0);
     let progress = TileProgress::new(n, reused);
     let mut stitcher = Stitcher::new(p.grid, p.tiling.overlap);
+    let mut tile_summaries = Vec::with_capacity(n);
     let rows: Vec<&[Tile]> = p.tiling.rows().collect();
     // Groups of whole tile rows with enough tiles to keep every thread busy.
     let mut first = 0;
@@ -604,10 +605,12 @@ pub fn run(a: &RunArgs) -> Result<()> {
         }
         let group: Vec<&Tile> = rows[first..last].iter().flat_map(|r| r.iter()).collect();
         let predict_start = Instant::now();
-        let results: Vec<TileResult> = pool.install(|| {
+        let results: Vec<(TileResult, Option<f64>)> = pool.install(|| {
             group
                 .par_iter()
-                .map(|&tile| -> Result<TileResult> {
+                .map(|&tile| -> Result<(TileResult, Option<f64>)> {
+                    let start = Instant::now();
+                    let mut seconds = None;
                     let result = match load_tile(&p, tile) {
                         Some(t) => t,
                         None => {
@@ -625,18 +628,24 @@ pub fn run(a: &RunArgs) -> Result<()> {
                             outputs::kill_after_tiles(
                                 written_tiles.fetch_add(1, Ordering::SeqCst) + 1,
                             );
+                            seconds = Some(start.elapsed().as_secs_f64());
                             t
                         }
                     };
                     progress.tile_done(tile.id, result.points as usize);
-                    Ok(result)
+                    Ok((result, seconds))
                 })
                 .collect::<Result<Vec<_>>>()
         })?;
         predict_s += predict_start.elapsed().as_secs_f64();
         let stitch_start = Instant::now();
-        for (tile, r) in group.iter().zip(&results) {
+        for (tile, (r, seconds)) in group.iter().zip(&results) {
             stitcher.add(tile, &r.mean, &r.var);
+            tile_summaries.push(kerrain_report::TileSummary {
+                core: tile.core,
+                points: r.points as usize,
+                seconds: *seconds,
+            });
         }
         // Rows above the next group's windows are final.
         let end = rows.get(last).map_or(p.grid.rows, |r| r[0].window[0]);
@@ -676,6 +685,23 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let text = serde_json::to_string_pretty(&report)? + "\n";
     kerrain_io::write_atomic(&out.staging().join("report.json"), |w| {
         w.write_all(text.as_bytes())
+    })?;
+    let html = kerrain_report::html(&kerrain_report::ReportInputs {
+        report: &report,
+        job: &p.loaded.text,
+        hillshade_png: &written.previews.hillshade,
+        sd_png: &written.previews.sd,
+        sd_max: written.previews.sd_max,
+        cols: p.grid.cols,
+        rows: p.grid.rows,
+        tiles: &tile_summaries,
+        check: written
+            .check_points
+            .as_ref()
+            .map(|(errors, distances)| kerrain_report::CheckPoints { errors, distances }),
+    });
+    kerrain_io::write_atomic(&out.staging().join("report.html"), |w| {
+        w.write_all(html.as_bytes())
     })?;
     out.commit()?;
     eprintln!(
@@ -769,6 +795,11 @@ impl TestScore {
             }
             self.next += 1;
         }
+    }
+
+    /// Each scored point's error and distance to the data (spacings).
+    pub fn scored(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.errors.clone(), self.distances.clone())
     }
 
     pub fn report(self) -> serde_json::Value {
