@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The test command: installs what the tests need, then runs every test.
-#   1. Python packages of the independent checks (scikit-learn, numpy, laspy + lazrs, mcap + mcap-ros2-support).
+#   1. Python packages of the independent checks (scikit-learn, numpy, laspy + lazrs, mcap + mcap-ros2-support,
+#      copclib), python3-gdal and chromium (Debian).
 #   2. cargo test over the whole workspace (unit tests, tests/tests.rs end-to-end, and the
 #      readers' mutation test, crates/kerrain-io/tests/mutation.rs, which prints its line
 #      "mutation: N cases (...): E clean errors, K Ok, 0 panics, ...").
 #   3. The independent checks on the release binary: scikit-learn (check_sklearn.py) and
 #      LAS/LAZ files written by laspy (check_las.py), PointCloud2 MCAP files written by
-#      mcap-ros2-support (check_mcap.py), GDAL reading the rasters of `kerrain run
+#      mcap-ros2-support (check_mcap.py), COPC files written by copclib (check_copc.py),
+#      GDAL reading the rasters of `kerrain run
 #      pipelines/ci.toml` (check_geotiff.py; needs gdal-bin, installed here when missing) and
 #      GDAL's COG validator on them and on a 1584 x 784 map (check_cog.py; runs with Debian's
 #      python3 for its python3-gdal, installed here when missing), report.html self-contained
@@ -31,6 +33,7 @@ cargo build --release --quiet
 python3 tests/python/check_sklearn.py target/release/kerrain
 python3 tests/python/check_las.py target/release/kerrain
 python3 tests/python/check_mcap.py target/release/kerrain
+python3 tests/python/check_copc.py target/release/kerrain
 python3 tests/python/check_geotiff.py target/release/kerrain pipelines/ci.toml
 /usr/bin/python3 tests/python/check_cog.py target/release/kerrain pipelines/ci.toml
 /usr/bin/python3 tests/python/check_report.py target/release/kerrain pipelines/ci.toml

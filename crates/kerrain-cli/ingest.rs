@@ -28,6 +28,9 @@ pub fn info(a: &InfoArgs) -> Result<()> {
             "topics": info.topics.as_ref().map(|t| t.iter().map(|(k, (schema, n))| {
                 (k.clone(), serde_json::json!({"schema": schema, "messages": n}))
             }).collect::<serde_json::Map<_, _>>()),
+            "octree": info.octree.as_ref().map(|o| o.iter().map(|l| {
+                serde_json::json!({"level": l.level, "nodes": l.nodes, "points": l.points})
+            }).collect::<Vec<_>>()),
         });
         println!("{obj}");
         return Ok(());
@@ -49,6 +52,12 @@ pub fn info(a: &InfoArgs) -> Result<()> {
         for (topic, (schema, n)) in t {
             println!("topic:   {topic} ({schema}, {n} messages)");
         }
+    }
+    for l in info.octree.iter().flatten() {
+        println!(
+            "octree:  level {} ({} nodes, {} points)",
+            l.level, l.nodes, l.points
+        );
     }
     Ok(())
 }
@@ -100,7 +109,7 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
         o.crop
             .is_none_or(|c| p[0] >= c[0] && p[0] <= c[2] && p[1] >= c[1] && p[1] <= c[3])
     };
-    let mut reader = points::open_with(file, &o.mcap)?;
+    let mut reader = points::open_area(file, &o.mcap, o.crop)?;
     // Cells align to multiples of the cell size: at the header's minimum snapped down to
     // the grid where the file declares bounds (a point's cell then comes from a small
     // offset, rounded as by a reduction measured from the data's corner), else at (0, 0).

@@ -26,7 +26,7 @@ fn le<const N: usize>(b: &[u8], at: usize) -> Option<[u8; N]> {
 /// The checks of the raw header that keep the `las` and `laz` crates from allocating by a
 /// corrupt count: see the module doc. A header too short to check is left to the `las`
 /// crate, which reports it.
-fn precheck(path: &Path) -> Result<(), IoError> {
+pub(crate) fn precheck(path: &Path) -> Result<(), IoError> {
     let err = |m: String| IoError::new(path, None, m);
     let mut file = std::fs::File::open(path).map_err(|e| IoError::os(path, e))?;
     let file_len = file.metadata().map_err(|e| IoError::os(path, e))?.len();
@@ -158,7 +158,11 @@ fn precheck(path: &Path) -> Result<(), IoError> {
     // The decompressor starts a new chunk every chunk's points for as many points as the
     // header declares: more than the table holds would decode the table as a chunk.
     let capacity: u64 = if vlr.uses_variable_size_chunks() {
-        chunks.as_ref().iter().map(|c| c.point_count).sum()
+        // Saturating: a corrupt table's counts may add past u64.
+        chunks
+            .as_ref()
+            .iter()
+            .fold(0u64, |sum, c| sum.saturating_add(c.point_count))
     } else {
         chunks.len() as u64 * u64::from(vlr.chunk_size())
     };
@@ -207,17 +211,6 @@ fn check_layers(
     offset: u64,
     table: u64,
 ) -> Result<(), String> {
-    use laz::LazItemType as T;
-    let mut layers = 0u64;
-    for item in vlr.items() {
-        layers += match item.item_type() {
-            T::Point14 => 9,
-            T::RGB14 | T::WavePacket14 => 1,
-            T::RGBNIR14 => 2,
-            T::Byte14(n) => u64::from(n),
-            other => return Err(format!("corrupt: the LAZ item {other:?} in a layered file")),
-        };
-    }
     let mut start = offset + 8;
     for (k, chunk) in chunks.iter().enumerate() {
         let end = start.saturating_add(chunk.byte_count);
@@ -227,21 +220,44 @@ fn check_layers(
                 chunk.byte_count
             ));
         }
-        let mut sizes = vec![0u8; 4 * layers as usize];
-        file.seek(SeekFrom::Start(start + vlr.items_size() + 4))
-            .and_then(|_| file.read_exact(&mut sizes))
-            .map_err(|_| format!("truncated: LAZ chunk {k} ends inside its layer sizes"))?;
-        let total: u64 = sizes
-            .chunks(4)
-            .map(|b| u64::from(u32::from_le_bytes(b.try_into().expect("4 bytes"))))
-            .sum();
-        if total > chunk.byte_count {
-            return Err(format!(
-                "corrupt: LAZ chunk {k} declares {total} bytes of layers, more than its {} bytes",
-                chunk.byte_count
-            ));
-        }
+        check_chunk_layers(file, vlr, start, chunk.byte_count)
+            .map_err(|m| format!("corrupt: LAZ chunk {k} {m}"))?;
         start = end;
+    }
+    Ok(())
+}
+
+/// The layer byte counts of the layered LAZ chunk of `byte_count` bytes at `start` fit it
+/// (see [`check_layers`]); the error says how not.
+pub(crate) fn check_chunk_layers(
+    file: &mut std::fs::File,
+    vlr: &laz::LazVlr,
+    start: u64,
+    byte_count: u64,
+) -> Result<(), String> {
+    use laz::LazItemType as T;
+    let mut layers = 0u64;
+    for item in vlr.items() {
+        layers += match item.item_type() {
+            T::Point14 => 9,
+            T::RGB14 | T::WavePacket14 => 1,
+            T::RGBNIR14 => 2,
+            T::Byte14(n) => u64::from(n),
+            other => return Err(format!("holds the LAZ item {other:?} in a layered file")),
+        };
+    }
+    let mut sizes = vec![0u8; 4 * layers as usize];
+    file.seek(SeekFrom::Start(start + vlr.items_size() + 4))
+        .and_then(|_| file.read_exact(&mut sizes))
+        .map_err(|_| "ends inside its layer sizes".to_string())?;
+    let total: u64 = sizes
+        .chunks(4)
+        .map(|b| u64::from(u32::from_le_bytes(b.try_into().expect("4 bytes"))))
+        .sum();
+    if total > byte_count {
+        return Err(format!(
+            "declares {total} bytes of layers, more than its {byte_count} bytes"
+        ));
     }
     Ok(())
 }
@@ -261,34 +277,7 @@ impl LasReader {
     pub fn open(path: &Path) -> Result<Self, IoError> {
         precheck(path)?;
         let reader = Reader::from_path(path).map_err(|e| IoError::new(path, None, las_msg(&e)))?;
-        let t = reader.header().transforms();
-        for (axis, t) in [("x", t.x), ("y", t.y), ("z", t.z)] {
-            if !(t.scale.is_finite() && t.scale != 0.0 && t.offset.is_finite()) {
-                return Err(IoError::new(
-                    path,
-                    None,
-                    format!(
-                        "corrupt header: {axis} scale factor {} / offset {} (the scale must be finite and non-zero)",
-                        t.scale, t.offset
-                    ),
-                ));
-            }
-        }
-        let b = reader.header().bounds();
-        let step = |s: f64, lo: f64, hi: f64| s.abs() + 1e-9 * lo.abs().max(hi.abs());
-        let (sx, sy, sz) = (
-            step(t.x.scale, b.min.x, b.max.x),
-            step(t.y.scale, b.min.y, b.max.y),
-            step(t.z.scale, b.min.z, b.max.z),
-        );
-        let bounds = [
-            b.min.x - sx,
-            b.min.y - sy,
-            b.min.z - sz,
-            b.max.x + sx,
-            b.max.y + sy,
-            b.max.z + sz,
-        ];
+        let bounds = checked_bounds(path, reader.header())?;
         let declared = reader.header().number_of_points();
         let compressed = reader.header().point_format().is_compressed;
         let buffer = PointDataBuilder::new().for_header(reader.header()).build();
@@ -302,6 +291,103 @@ impl LasReader {
             compressed,
         })
     }
+}
+
+/// The header's bounds `[xmin, ymin, zmin, xmax, ymax, zmax]` widened by one scale step,
+/// once its scale factors and offsets are checked.
+pub(crate) fn checked_bounds(path: &Path, header: &las::Header) -> Result<[f64; 6], IoError> {
+    let t = header.transforms();
+    for (axis, t) in [("x", t.x), ("y", t.y), ("z", t.z)] {
+        if !(t.scale.is_finite() && t.scale != 0.0 && t.offset.is_finite()) {
+            return Err(IoError::new(
+                path,
+                None,
+                format!(
+                    "corrupt header: {axis} scale factor {} / offset {} (the scale must be finite and non-zero)",
+                    t.scale, t.offset
+                ),
+            ));
+        }
+    }
+    let b = header.bounds();
+    let step = |s: f64, lo: f64, hi: f64| s.abs() + 1e-9 * lo.abs().max(hi.abs());
+    let (sx, sy, sz) = (
+        step(t.x.scale, b.min.x, b.max.x),
+        step(t.y.scale, b.min.y, b.max.y),
+        step(t.z.scale, b.min.z, b.max.z),
+    );
+    Ok([
+        b.min.x - sx,
+        b.min.y - sy,
+        b.min.z - sz,
+        b.max.x + sx,
+        b.max.y + sy,
+        b.max.z + sz,
+    ])
+}
+
+/// The points of `pd` (the first numbered `at`), checked finite and inside `bounds`
+/// ([`checked_bounds`] of `header`), with their classes.
+pub(crate) fn checked_points(
+    path: &Path,
+    header: &las::Header,
+    bounds: &[f64; 6],
+    at: u64,
+    pd: &PointData,
+) -> Result<PointChunk, IoError> {
+    let xyz: Vec<[f64; 3]> = pd
+        .x()
+        .zip(pd.y())
+        .zip(pd.z())
+        .map(|((x, y), z)| [x, y, z])
+        .collect();
+    if let Some(i) = xyz.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(IoError::new(
+            path,
+            None,
+            format!("point {}: non-finite coordinate", at + i as u64),
+        ));
+    }
+    let b = bounds;
+    let outside = |p: &[f64; 3]| (0..3).any(|k| !(p[k] >= b[k] && p[k] <= b[k + 3]));
+    if let Some(i) = xyz.iter().position(outside) {
+        let p = xyz[i];
+        let h = header.bounds();
+        let b = [h.min.x, h.min.y, h.min.z, h.max.x, h.max.y, h.max.z];
+        return Err(IoError::new(
+            path,
+            None,
+            format!(
+                "corrupt: point {} at ({}, {}, {}) lies outside the header's bounds x {}..{}, y {}..{}, z {}..{} by more than a scale step",
+                at + i as u64,
+                p[0], p[1], p[2],
+                b[0], b[3], b[1], b[4], b[2], b[5]
+            ),
+        ));
+    }
+    Ok(PointChunk {
+        xyz,
+        class: Some(pd.classification().collect()),
+    })
+}
+
+/// The header's CRS: `EPSG:n` from its GeoTIFF keys, else its WKT.
+pub(crate) fn header_crs(header: &las::Header) -> Option<String> {
+    if let Ok(Some(geotiff)) = header.get_geotiff_crs() {
+        // 32767 is GeoTIFF's "user-defined": the WKT (if any) says more.
+        if let Some(code) = geotiff
+            .get_projected_crs_geo_key_value()
+            .or_else(|| geotiff.get_geodetic_crs_geo_key_value())
+            .filter(|&c| c != 32767)
+        {
+            return Some(format!("EPSG:{code}"));
+        }
+    }
+    header.get_wkt_crs_bytes().map(|b| {
+        String::from_utf8_lossy(b)
+            .trim_end_matches('\0')
+            .to_string()
+    })
 }
 
 fn las_msg(e: &las::Error) -> String {
@@ -331,22 +417,7 @@ impl PointReader for LasReader {
     }
 
     fn crs(&self) -> Option<String> {
-        let header = self.reader.header();
-        if let Ok(Some(geotiff)) = header.get_geotiff_crs() {
-            // 32767 is GeoTIFF's "user-defined": the WKT (if any) says more.
-            if let Some(code) = geotiff
-                .get_projected_crs_geo_key_value()
-                .or_else(|| geotiff.get_geodetic_crs_geo_key_value())
-                .filter(|&c| c != 32767)
-            {
-                return Some(format!("EPSG:{code}"));
-            }
-        }
-        header.get_wkt_crs_bytes().map(|b| {
-            String::from_utf8_lossy(b)
-                .trim_end_matches('\0')
-                .to_string()
-        })
+        header_crs(self.reader.header())
     }
 
     fn next_chunk(&mut self, max: usize) -> Result<Option<PointChunk>, IoError> {
@@ -381,40 +452,13 @@ impl PointReader for LasReader {
             return Err(truncated(&self.path, at));
         }
         self.read += n;
-        let pd = &self.buffer;
-        let xyz: Vec<[f64; 3]> = pd
-            .x()
-            .zip(pd.y())
-            .zip(pd.z())
-            .map(|((x, y), z)| [x, y, z])
-            .collect();
-        if let Some(i) = xyz.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-            return Err(IoError::new(
-                &self.path,
-                None,
-                format!("point {}: non-finite coordinate", at + i as u64),
-            ));
-        }
-        let b = &self.bounds;
-        let outside = |p: &[f64; 3]| (0..3).any(|k| !(p[k] >= b[k] && p[k] <= b[k + 3]));
-        if let Some(i) = xyz.iter().position(outside) {
-            let p = xyz[i];
-            let h = self.reader.header().bounds();
-            let b = [h.min.x, h.min.y, h.min.z, h.max.x, h.max.y, h.max.z];
-            return Err(IoError::new(
-                &self.path,
-                None,
-                format!(
-                    "corrupt: point {} at ({}, {}, {}) lies outside the header's bounds x {}..{}, y {}..{}, z {}..{} by more than a scale step",
-                    at + i as u64,
-                    p[0], p[1], p[2],
-                    b[0], b[3], b[1], b[4], b[2], b[5]
-                ),
-            ));
-        }
-        Ok(Some(PointChunk {
-            xyz,
-            class: Some(pd.classification().collect()),
-        }))
+        let chunk = checked_points(
+            &self.path,
+            self.reader.header(),
+            &self.bounds,
+            at,
+            &self.buffer,
+        )?;
+        Ok(Some(chunk))
     }
 }

@@ -7,6 +7,7 @@
 //! * [`write_atomic`]: every output is written to a temporary name beside the target and
 //!   renamed into place, so an interrupted run never leaves a file that looks complete.
 
+pub mod copc;
 pub mod geotiff;
 pub mod las;
 pub mod limits;

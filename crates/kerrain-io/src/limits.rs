@@ -19,6 +19,11 @@ pub const TF_CHAIN_MAX: usize = 64;
 /// LAZ chunk holds at least one compressed point, which takes more than this.
 pub const LAZ_CHUNK_MIN_BYTES: u64 = 4;
 
+/// Most bytes one COPC octree node may decompress to (points x record length): a node is
+/// decompressed whole, so this bounds the reader's buffer (COPC writers keep nodes near
+/// 100,000 points, a few MB).
+pub const COPC_NODE_BYTES_MAX: u64 = 48 << 20;
+
 /// Longest line of a text point file (bytes).
 pub const TEXT_LINE_MAX: usize = 1 << 20;
 

@@ -45,6 +45,11 @@ pub trait PointReader {
         None
     }
     /// The file's coordinate reference system, as `EPSG:n` or WKT, when it names one.
+    /// COPC: the octree's levels (depth, nodes, points).
+    fn octree(&self) -> Option<Vec<crate::copc::OctreeLevel>> {
+        None
+    }
+
     fn crs(&self) -> Option<String> {
         None
     }
@@ -61,6 +66,17 @@ pub fn open_with(
     path: &Path,
     mcap_options: &mcap::McapOptions,
 ) -> Result<Box<dyn PointReader>, IoError> {
+    open_area(path, mcap_options, None)
+}
+
+/// [`open_with`], reading only the points inside `area` (`[xmin, ymin, xmax, ymax]`) where
+/// the format can seek to them (COPC: the octree nodes meeting it); other readers read
+/// everything and leave the cropping to the caller.
+pub fn open_area(
+    path: &Path,
+    mcap_options: &mcap::McapOptions,
+    area: Option<[f64; 4]>,
+) -> Result<Box<dyn PointReader>, IoError> {
     if path.is_dir() {
         return Err(IoError::new(
             path,
@@ -73,7 +89,13 @@ pub fn open_with(
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
+    let copc = path.file_name().is_some_and(|n| {
+        n.to_string_lossy()
+            .to_ascii_lowercase()
+            .ends_with(".copc.laz")
+    });
     match ext.as_str() {
+        "laz" if copc => Ok(Box::new(crate::copc::CopcReader::open(path, area)?)),
         "las" | "laz" => Ok(Box::new(las::LasReader::open(path)?)),
         "mcap" => Ok(Box::new(mcap::McapReader::open(
             path,
@@ -109,6 +131,8 @@ pub struct Info {
     pub classes: Option<BTreeMap<u8, u64>>,
     /// Topic -> (schema, messages), for MCAP.
     pub topics: Option<BTreeMap<String, (String, u64)>>,
+    /// COPC: the octree's levels.
+    pub octree: Option<Vec<crate::copc::OctreeLevel>>,
 }
 
 /// Reads `path` once and summarises it. A text or MCAP file without a point is an error
@@ -154,5 +178,6 @@ pub fn info(path: &Path) -> Result<Info, IoError> {
         crs: reader.crs(),
         classes,
         topics: reader.topics(),
+        octree: reader.octree(),
     })
 }

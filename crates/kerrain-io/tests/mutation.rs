@@ -227,6 +227,7 @@ fn main() {
         ("seed-f1.las", "las", 4000),
         ("seed-f1.laz", "laz", 3000),
         ("seed-f6.laz", "laz", 3000),
+        ("seed-copc.copc.laz", "copc.laz", 3000),
         ("seed-zstd.mcap", "mcap", 4000),
         ("seed-lz4.mcap", "mcap", 2000),
     ] {
