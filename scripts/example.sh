@@ -7,9 +7,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
 k=target/release/kerrain
-# The map job: real lidar crop -> elevation.tif, variance.tif, report.json.
+# The map job: real lidar crop -> elevation.tif, variance.tif, report.json, report.html.
 $k run pipelines/example.toml
-python3 -c "import json; r = json.load(open('out/example-job/report.json')); print('job: %d cells, %d tiles, held-out MSE %.3g m^2 on %d points, %.1f s' % (r['cells_with_value'], r['tiles'], r['test']['mse'], r['test']['scored'], r['seconds']['total']))"
+python3 -c "import json; r = json.load(open('out/example-job/report.json')); c = r['check']; print('job: %d cells, %d tiles, held-out RMSE %.3g m, LE90 %.3g m, 95 %% coverage %.3f on %d points, %.1f s' % (r['cells_with_value'], r['tiles'], c['rmse'], c['le90'], c['coverage']['0.95'], c['scored'], r['seconds']['total']))"
 dir=out/example
 $k synth paper --noise 0.3 --removed 0.15 --seed 1 --out "$dir"
 for m in adaptive standard bounded-linear tin; do

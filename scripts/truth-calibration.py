@@ -3,7 +3,7 @@
 
 Usage: scripts/truth-calibration.py MAP_DIR TRUTH_TIF [--json OUT]
 Reads MAP_DIR/elevation.tif and MAP_DIR/variance.tif (latent variance of the height) with
-tifffile, and prints: cells with a value, cells with variance exactly 0, MSE against the
+tifffile (and imagecodecs, which decodes the rasters' floating-point predictor), and prints: cells with a value, cells with variance exactly 0, MSE against the
 truth, 2-sigma coverage of the truth overall and per fifth of the valued cells ordered by
 predicted sd, and the fraction of truth cells left NoData.
 """
