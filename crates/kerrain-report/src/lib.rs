@@ -214,7 +214,7 @@ fn check_section(h: &mut String, check: &Value, c: CheckPoints) {
         h,
         "<figure>{}<figcaption>Calibration: observed vs nominal coverage of a new measurement's intervals</figcaption></figure>\n\
          <figure>{}<figcaption>Error (map minus point, m)</figcaption></figure>\n\
-         <figure>{}<figcaption>Error vs distance to the nearest training point</figcaption></figure>\n",
+         <figure>{}<figcaption>Error vs distance to the nearest training point (at most {SCATTER_MAX} points drawn)</figcaption></figure>\n",
         calibration_plot(check, &bands),
         histogram(c.errors),
         scatter(c.distances, c.errors)
@@ -403,6 +403,9 @@ fn histogram(errors: &[f64]) -> String {
     s + "</svg>"
 }
 
+/// Most points drawn in the error vs distance plot.
+const SCATTER_MAX: usize = 5000;
+
 fn scatter(distances: &[f64], errors: &[f64]) -> String {
     let xmax = distances
         .iter()
@@ -418,7 +421,9 @@ fn scatter(distances: &[f64], errors: &[f64]) -> String {
         y: (-lim, lim),
     };
     let mut s = f.open("distance (spacings)", "error (m)");
-    for (&d, &e) in distances.iter().zip(errors) {
+    // Every k-th point past SCATTER_MAX, so a large check keeps the page small.
+    let step = errors.len().div_ceil(SCATTER_MAX).max(1);
+    for (&d, &e) in distances.iter().zip(errors).step_by(step) {
         if d.is_finite() && e.is_finite() {
             let _ = write!(
                 s,
