@@ -1,7 +1,9 @@
-//! Float32 GeoTIFF writer: 256 x 256 DEFLATE tiles, ModelPixelScale and ModelTiepoint for
-//! the grid (pixel-is-area), GeoKeys for an EPSG CRS, GDAL_NODATA. GDAL reads these files
-//! (checked in CI by `tests/python/check_geotiff.py`) and so does the `tiff` crate's
-//! decoder (tests/run.rs).
+//! Float32 GeoTIFF writer: 256 x 256 DEFLATE tiles with the floating-point predictor,
+//! ModelPixelScale and ModelTiepoint for the grid (pixel-is-area), GeoKeys for an EPSG CRS,
+//! GDAL_NODATA, the band's description and unit in GDAL_METADATA; Cloud-Optimized by
+//! default ([`Layout`]), BigTIFF past 4 GiB. GDAL reads these files and its COG validator
+//! accepts them (checked in CI by `tests/python/check_geotiff.py` and `check_cog.py`), and
+//! so does the `tiff` crate's decoder (tests/run.rs and the tests below).
 
 use std::fs::File;
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
