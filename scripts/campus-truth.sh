@@ -3,7 +3,8 @@
 # its variance scored against the scene's truth by scripts/truth-calibration.py, once per
 # stationary learning seed (`stationary.seed`; 0 is the default): how much of the figures is
 # the draw of the 1000 points the hyperparameters are learned on. Prints a Markdown table.
-# Usage: scripts/campus-truth.sh SCALE [SEED...]   (default seeds: 0 1 2). Needs tifffile.
+# Usage: scripts/campus-truth.sh SCALE [SEED...]   (default seeds: 0 1 2). Needs tifffile and
+# imagecodecs (the rasters use the floating-point predictor).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=$1

@@ -27,6 +27,9 @@ pub fn info(a: &InfoArgs) -> Result<()> {
             "topics": info.topics.as_ref().map(|t| t.iter().map(|(k, (schema, n))| {
                 (k.clone(), serde_json::json!({"schema": schema, "messages": n}))
             }).collect::<serde_json::Map<_, _>>()),
+            "octree": info.octree.as_ref().map(|o| o.iter().map(|l| {
+                serde_json::json!({"level": l.level, "nodes": l.nodes, "points": l.points})
+            }).collect::<Vec<_>>()),
         });
         println!("{obj}");
         return Ok(());
@@ -48,6 +51,12 @@ pub fn info(a: &InfoArgs) -> Result<()> {
         for (topic, (schema, n)) in t {
             println!("topic:   {topic} ({schema}, {n} messages)");
         }
+    }
+    for l in info.octree.iter().flatten() {
+        println!(
+            "octree:  level {} ({} nodes, {} points)",
+            l.level, l.nodes, l.points
+        );
     }
     Ok(())
 }

@@ -55,7 +55,7 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
         o.crop
             .is_none_or(|c| p[0] >= c[0] && p[0] <= c[2] && p[1] >= c[1] && p[1] <= c[3])
     };
-    let mut reader = points::open_with(file, &o.mcap)?;
+    let mut reader = points::open_area(file, &o.mcap, o.crop)?;
     // Cells align to multiples of the cell size: at the header's minimum snapped down to
     // the grid where the file declares bounds (a point's cell then comes from a small
     // offset, rounded as by a reduction measured from the data's corner), else at (0, 0).

@@ -116,6 +116,12 @@ pub struct OutputSection {
     /// the extent, the input's declared bounds, or the reduced points' bounds).
     #[serde(default = "default_max_cells")]
     pub max_cells: u64,
+    /// `cog` (default: Cloud-Optimized GeoTIFF with overviews) or `gtiff` (no overviews).
+    #[serde(default)]
+    pub format: kerrain_io::geotiff::Layout,
+    /// Also write `std.tif`, the standard deviation (m).
+    #[serde(default)]
+    pub std: bool,
 }
 
 fn default_nodata() -> f32 {

@@ -24,16 +24,20 @@ use anyhow::{bail, Context, Result};
 use kerrain_geom::RasterGrid;
 use kerrain_io::geotiff::{self, Epsg};
 
+use crate::job::OutputSection;
 use crate::stitch::TestScore;
 
 /// The files of one output set, in the order a reader would look for them.
-pub const SET_FILES: [&str; 5] = [
+pub const SET_FILES: [&str; 6] = [
     "elevation.tif",
     "variance.tif",
     "elevation.png",
     "variance.png",
     "report.json",
+    "report.html",
 ];
+/// Files of a set that only some jobs write (`output.std`).
+pub const OPTIONAL_FILES: [&str; 1] = ["std.tif"];
 const SETS: &str = ".sets";
 const CURRENT: &str = ".current";
 const LOCK: &str = ".kerrain.lock";
@@ -148,8 +152,9 @@ impl OutputDir {
     }
 
     /// Switches the output directory to the staged set: one rename of `.current`, then
-    /// each name of [`SET_FILES`] made a link into `.current` where it is not one yet, then
-    /// the previous set removed.
+    /// each name of [`SET_FILES`] (and of [`OPTIONAL_FILES`] the set has) made a link into
+    /// `.current` where it is not one yet, the links of optional files the set lacks
+    /// removed, then the previous set removed.
     pub fn commit(mut self) -> Result<()> {
         for name in SET_FILES {
             let p = self.staging.join(name);
@@ -166,7 +171,18 @@ impl OutputDir {
         symlink(&target, &tmp).with_context(|| err(&tmp))?;
         std::fs::rename(&tmp, self.dir.join(CURRENT)).with_context(|| err(&tmp))?;
         self.committed = true;
-        for name in SET_FILES {
+        for name in OPTIONAL_FILES {
+            if !self.staging.join(name).is_file() {
+                let at = self.dir.join(name);
+                if std::fs::read_link(&at).is_ok() {
+                    std::fs::remove_file(&at).with_context(|| err(&at))?;
+                }
+            }
+        }
+        let present = OPTIONAL_FILES
+            .into_iter()
+            .filter(|name| self.staging.join(name).is_file());
+        for name in SET_FILES.into_iter().chain(present) {
             let link = Path::new(CURRENT).join(name);
             let at = self.dir.join(name);
             if std::fs::read_link(&at).is_ok_and(|l| l == link) {
@@ -240,6 +256,7 @@ const PREVIEW_MAX: usize = 2048;
 pub struct RasterOutput {
     elevation: geotiff::GeoTiffWriter,
     variance: geotiff::GeoTiffWriter,
+    std: Option<geotiff::GeoTiffWriter>,
     nodata: f32,
     cols: usize,
     rows_done: usize,
@@ -253,25 +270,39 @@ pub struct RasterOutput {
 pub struct Written {
     pub valid: usize,
     pub test: serde_json::Value,
+    /// The scored checkpoints' errors and distances to the data (spacings).
+    pub check_points: Option<(Vec<f64>, Vec<f64>)>,
+    pub previews: Previews,
+}
+
+/// The preview PNGs' bytes, and the standard deviation at the top of variance.png's scale.
+pub struct Previews {
+    pub hillshade: Vec<u8>,
+    pub sd: Vec<u8>,
+    pub sd_max: f64,
 }
 
 impl RasterOutput {
-    /// Writers of the rasters in `dir` (the output set being staged).
+    /// Writers of the rasters in `dir` (the output set being staged), as `output` asks.
     pub fn create(
         dir: &Path,
         grid: &RasterGrid,
         crs: Epsg,
-        nodata: f32,
+        output: &OutputSection,
         test: Option<TestScore>,
     ) -> Result<Self> {
+        let nodata = output.nodata;
+        let writer = |name: &str, description: &str, unit: &str| {
+            geotiff::GeoTiffWriter::create(&dir.join(name), grid, crs, nodata)
+                .map(|w| w.layout(output.format).describe(description, unit))
+        };
         Ok(Self {
-            elevation: geotiff::GeoTiffWriter::create(
-                &dir.join("elevation.tif"),
-                grid,
-                crs,
-                nodata,
-            )?,
-            variance: geotiff::GeoTiffWriter::create(&dir.join("variance.tif"), grid, crs, nodata)?,
+            elevation: writer("elevation.tif", "elevation", "m")?,
+            variance: writer("variance.tif", "variance", "m2")?,
+            std: output
+                .std
+                .then(|| writer("std.tif", "standard deviation", "m"))
+                .transpose()?,
             nodata,
             cols: grid.cols,
             rows_done: 0,
@@ -299,6 +330,16 @@ impl RasterOutput {
         }
         self.elevation.push_rows(&elevation)?;
         self.variance.push_rows(&variance)?;
+        if let Some(w) = &mut self.std {
+            let sd: Vec<f32> = cells
+                .iter()
+                .map(|c| match c {
+                    Some((_, v)) if !v.is_nan() => v.sqrt() as f32,
+                    _ => nodata,
+                })
+                .collect();
+            w.push_rows(&sd)?;
+        }
         self.valid += cells.iter().filter(|c| c.is_some()).count();
         for (k, row) in cells.chunks(self.cols).enumerate() {
             let r = self.rows_done + k;
@@ -320,9 +361,12 @@ impl RasterOutput {
         self.elevation.finish()?;
         kill_at("elevation-written");
         self.variance.finish()?;
+        if let Some(w) = self.std {
+            w.finish()?;
+        }
         let cols = grid.cols.div_ceil(self.step);
         let rows = grid.rows.div_ceil(self.step);
-        write_previews(
+        let previews = write_previews(
             dir,
             cols,
             rows,
@@ -332,7 +376,9 @@ impl RasterOutput {
         )?;
         Ok(Written {
             valid: self.valid,
+            check_points: self.test.as_ref().map(TestScore::scored),
             test: self.test.map_or(serde_json::Value::Null, TestScore::report),
+            previews,
         })
     }
 }
@@ -356,15 +402,19 @@ fn write_previews(
     resolution: f64,
     z: &[f64],
     sd: &[f64],
-) -> Result<()> {
-    let shade = kerrain_plot::hillshade(z, cols, rows, resolution);
-    kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade.to_png()))?;
+) -> Result<Previews> {
+    let shade = kerrain_plot::hillshade(z, cols, rows, resolution).to_png();
+    kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade))?;
     // grid_panel draws row 0 at the bottom; the raster's row 0 is north.
     let flipped: Vec<f64> = sd.chunks(cols).rev().flatten().copied().collect();
     let mut sorted: Vec<f64> = sd.iter().copied().filter(|v| v.is_finite()).collect();
     sorted.sort_by(f64::total_cmp);
     let hi = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
-    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi);
-    kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel.to_png()))?;
-    Ok(())
+    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi).to_png();
+    kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel))?;
+    Ok(Previews {
+        hillshade: shade,
+        sd: panel,
+        sd_max: hi,
+    })
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use kerrain_geom::{ConvexHull, RasterGrid};
+use kerrain_geom::{ConvexHull, GridIndex, RasterGrid};
 use kerrain_model::fingerprint;
 use kerrain_tiles::{Stitcher, Tile};
 use rayon::prelude::*;
@@ -47,23 +47,29 @@ pub fn stitch(
     let keys: Vec<u64> = states.iter().map(|s| s.1).collect();
     let out = OutputDir::open(&loaded.out_dir, lock)?;
     let threads = pool.current_num_threads();
+    // The model's measurement noise (m2), as a new measurement's variance uses it.
+    let noise_variance = model.fit.noise_var();
     let test = match &loaded.job.check.test {
         None => None,
         Some(t) => {
             let path = loaded.path.parent().unwrap_or(Path::new(".")).join(t);
             let pts = kerrain_io::xyz::read_points(&path)?;
-            let noise_var = model.fit.noise_var().unwrap_or(f64::NAN);
+            let noise_var = noise_variance.unwrap_or(f64::NAN);
+            let training = plan.points()?;
             Some(TestScore::new(
                 path,
                 &pts,
                 &plan.grid,
                 &plan.footprint,
                 noise_var,
+                (&training, model.fit.spacing()),
             ))
         }
     };
-    let (grid, nodata) = (&plan.grid, loaded.job.output.nodata);
-    let mut output = RasterOutput::create(out.staging(), grid, loaded.crs, nodata, test)?;
+    let grid = &plan.grid;
+    let mut output =
+        RasterOutput::create(out.staging(), grid, loaded.crs, &loaded.job.output, test)?;
+    let mut tile_summaries = Vec::with_capacity(plan.tiling.tiles.len());
     let mut stitch_s = 0.0;
     let mut stitcher = Stitcher::new(plan.grid, plan.tiling.overlap);
     let rows: Vec<&[Tile]> = plan.tiling.rows().collect();
@@ -93,6 +99,12 @@ pub fn stitch(
         })?;
         for (tile, r) in group.iter().zip(&results) {
             stitcher.add(tile, &r.mean, &r.var);
+            // Checkpoints keep no timings: a tile's seconds are unknown to the stitch.
+            tile_summaries.push(kerrain_report::TileSummary {
+                core: tile.core,
+                points: r.points as usize,
+                seconds: None,
+            });
         }
         // Rows above the next group's windows are final.
         let end = rows.get(last).map_or(plan.grid.rows, |r| r[0].window[0]);
@@ -124,10 +136,10 @@ pub fn stitch(
         "max_overlap_disagreement_m": disagreement,
         "p99_overlap_disagreement_m": stitcher.disagreement_quantile(0.99),
         "method": loaded.method.name(),
-        "model": format!("{:016x}", model.hash),
+        "model": {"hash": format!("{:016x}", model.hash), "noise_variance": noise_variance},
         "model_revision": kerrain_model::MODEL_REVISION,
         "set_key": set_key(loaded, &keys),
-        "test": written.test,
+        "check": written.test,
         "peak_rss_mb": peak_rss_mb(),
         "seconds": {"plan": m.seconds, "learn": model.seconds,
                     "predict": tiles_done.map(|t| t.seconds), "stitch": stitch_s,
@@ -136,6 +148,23 @@ pub fn stitch(
     let text = serde_json::to_string_pretty(&report)? + "\n";
     kerrain_io::write_atomic(&out.staging().join("report.json"), |w| {
         w.write_all(text.as_bytes())
+    })?;
+    let html = kerrain_report::html(&kerrain_report::ReportInputs {
+        report: &report,
+        job: &loaded.text,
+        hillshade_png: &written.previews.hillshade,
+        sd_png: &written.previews.sd,
+        sd_max: written.previews.sd_max,
+        cols: plan.grid.cols,
+        rows: plan.grid.rows,
+        tiles: &tile_summaries,
+        check: written
+            .check_points
+            .as_ref()
+            .map(|(errors, distances)| kerrain_report::CheckPoints { errors, distances }),
+    });
+    kerrain_io::write_atomic(&out.staging().join("report.html"), |w| {
+        w.write_all(html.as_bytes())
     })?;
     out.commit()?;
     obs.line(&format!(
@@ -149,66 +178,74 @@ pub fn stitch(
     Ok(())
 }
 
-/// The held-out points of `check.test`, scored against the raster row by row as written.
+/// The held-out points of `check.test`, scored against the raster row by row as written
+/// (report.json `check`: `kerrain_eval::check`).
 pub struct TestScore {
     path: PathBuf,
     points: usize,
-    /// `(row, col, z, inside the footprint)` of the points inside the grid, by row.
-    cells: Vec<(usize, usize, f64, bool)>,
+    /// `(row, col, z, inside the footprint, distance to the nearest training point in
+    /// spacings)` of the points inside the grid, by row.
+    cells: Vec<(usize, usize, f64, bool, f64)>,
     next: usize,
-    scored: usize,
-    sum: f64,
     /// Noise variance of the model (NaN when unknown): a held-out point is a new
     /// measurement, its variance the raster's plus the noise.
     noise_var: f64,
-    covered: usize,
+    /// Per scored point: map minus point, variance of a new measurement, distance.
+    errors: Vec<f64>,
+    variances: Vec<f64>,
+    distances: Vec<f64>,
     in_footprint: usize,
     nodata_in_footprint: usize,
 }
 
 impl TestScore {
+    /// `training` are the map's points, `spacing` their median spacing.
     fn new(
         path: PathBuf,
         pts: &[[f64; 3]],
         g: &RasterGrid,
         footprint: &ConvexHull,
         noise_var: f64,
+        (training, spacing): (&[[f64; 3]], f64),
     ) -> Self {
-        let mut cells: Vec<(usize, usize, f64, bool)> = pts
+        let xy: Vec<[f64; 2]> = training.iter().map(|q| [q[0], q[1]]).collect();
+        let index = GridIndex::new(&xy, spacing);
+        let mut cells: Vec<(usize, usize, f64, bool, f64)> = pts
             .iter()
             .filter_map(|q| {
                 let hull = footprint.contains([q[0], q[1]]);
+                let d = index
+                    .nearest([q[0], q[1]])
+                    .map_or(f64::NAN, |n| n.1 / spacing);
                 g.cell_of([q[0], q[1]])
-                    .map(|(row, col)| (row, col, q[2], hull))
+                    .map(|(row, col)| (row, col, q[2], hull, d))
             })
             .collect();
-        // Stable: points of one row keep their file order, so the sum is reproducible.
+        // Stable: points of one row keep their file order, so the sums are reproducible.
         cells.sort_by_key(|c| c.0);
         Self {
             path,
             points: pts.len(),
             cells,
             next: 0,
-            scored: 0,
-            sum: 0.0,
             noise_var,
-            covered: 0,
+            errors: Vec::new(),
+            variances: Vec::new(),
+            distances: Vec::new(),
             in_footprint: 0,
             nodata_in_footprint: 0,
         }
     }
 
     pub fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
-        while let Some(&(_, pc, z, hull)) = self.cells.get(self.next).filter(|c| c.0 == r) {
+        while let Some(&(_, pc, z, hull, d)) = self.cells.get(self.next).filter(|c| c.0 == r) {
             self.in_footprint += hull as usize;
             match row[pc] {
                 Some((m, v)) => {
                     // The raster stores f32: score what a reader of the file gets.
-                    let e2 = (m as f32 as f64 - z).powi(2);
-                    let var = v as f32 as f64 + self.noise_var;
-                    self.sum += e2;
-                    self.covered += (e2 <= 4.0 * var) as usize;
-                    self.scored += 1;
+                    self.errors.push(m as f32 as f64 - z);
+                    self.variances.push(v as f32 as f64 + self.noise_var);
+                    self.distances.push(d);
                 }
                 None => self.nodata_in_footprint += hull as usize,
             }
@@ -216,13 +253,23 @@ impl TestScore {
         }
     }
 
+    /// Each scored point's error and distance to the data (spacings).
+    pub fn scored(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.errors.clone(), self.distances.clone())
+    }
+
     pub fn report(self) -> serde_json::Value {
-        let n = self.scored;
-        let per = |k: usize| if n > 0 { k as f64 / n as f64 } else { f64::NAN };
-        serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
-                           "scored": n, "mse": if n > 0 { self.sum / n as f64 } else { f64::NAN },
-                           "coverage_2sd_with_noise": if self.noise_var.is_nan() { f64::NAN } else { per(self.covered) },
-                           "in_footprint": self.in_footprint,
-                           "nodata_in_footprint": self.nodata_in_footprint})
+        use kerrain_eval::check;
+        let mut out = serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
+                                         "in_footprint": self.in_footprint,
+                                         "nodata_in_footprint": self.nodata_in_footprint});
+        let accuracy = check::accuracy(&self.errors, &self.variances);
+        let bands = check::by_distance(&self.errors, &self.variances, &self.distances);
+        let fields = serde_json::to_value(accuracy).expect("plain numbers");
+        out.as_object_mut()
+            .expect("an object")
+            .extend(fields.as_object().expect("an object").clone());
+        out["by_distance"] = serde_json::to_value(bands).expect("plain numbers");
+        out
     }
 }
