@@ -47,7 +47,7 @@ pub struct Job {
     pub check: CheckSection,
 }
 
-/// Held-out points to score the written raster against (report.json `test`).
+/// Held-out points to score the written raster against (report.json `check`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CheckSection {
