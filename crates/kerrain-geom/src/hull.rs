@@ -2,6 +2,10 @@
 
 use crate::Xy;
 
+/// Relative margin of [`ConvexHull::holds_box`]: a cross product is rounded by a few units
+/// of 1e-16 of its terms' size.
+const HOLDS_BOX_MARGIN: f64 = 1e-9;
+
 /// A convex polygon, counter-clockwise, without repeated or collinear vertices.
 #[derive(Clone, Debug)]
 pub struct ConvexHull {
@@ -62,6 +66,25 @@ impl ConvexHull {
             .sum::<f64>()
     }
 
+    /// Whether the box `lo..=hi` lies inside, clear of every edge by a margin far above
+    /// the rounding of [`Self::contains`]: then `contains` holds at every point of the box.
+    /// False when unsure (a box touching or near the boundary).
+    pub fn holds_box(&self, lo: Xy, hi: Xy) -> bool {
+        let v = &self.vertices;
+        if v.len() < 3 || !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
+            return false;
+        }
+        let corners = [lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]];
+        (0..v.len()).all(|i| {
+            let (a, b) = (v[i], v[(i + 1) % v.len()]);
+            corners.iter().all(|&q| {
+                let (dx, dy, qx, qy) = (b[0] - a[0], b[1] - a[1], q[0] - a[0], q[1] - a[1]);
+                let scale = (dx.abs() + dy.abs()) * (qx.abs() + qy.abs());
+                dx * qy - dy * qx > HOLDS_BOX_MARGIN * scale
+            })
+        })
+    }
+
     /// Whether `q` lies inside or on the boundary.
     pub fn contains(&self, q: Xy) -> bool {
         let v = &self.vertices;
@@ -101,5 +124,40 @@ mod tests {
         let line = ConvexHull::of([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]);
         assert!(!line.contains([1.0, 1.0]));
         assert_eq!(line.area(), 0.0);
+    }
+
+    #[test]
+    fn a_box_held_inside_has_every_point_inside() {
+        // A triangle in map coordinates, and boxes on a fine lattice of positions.
+        let hull = ConvexHull::of([[500_000.0, 4e6], [500_300.0, 4e6], [500_000.0, 4e6 + 200.0]]);
+        let mut held = 0;
+        for i in 0..40 {
+            for j in 0..40 {
+                let lo = [500_000.0 + 7.3 * i as f64, 4e6 + 4.9 * j as f64];
+                let hi = [lo[0] + 6.0, lo[1] + 3.0];
+                if hull.holds_box(lo, hi) {
+                    held += 1;
+                    for k in 0..=20 {
+                        for l in 0..=20 {
+                            let q = [lo[0] + 0.3 * k as f64, lo[1] + 0.15 * l as f64];
+                            assert!(hull.contains(q), "{q:?} in a held box {lo:?}..{hi:?}");
+                        }
+                    }
+                } else {
+                    // Not held: some corner is outside or near an edge.
+                    let corners = [lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]];
+                    assert!(corners
+                        .iter()
+                        .any(|&q| !hull.contains([q[0] - 1e-3, q[1] - 1e-3])
+                            || !hull.contains([q[0] + 1e-3, q[1] + 1e-3])));
+                }
+            }
+        }
+        assert!(held > 100, "{held} boxes held");
+        // A box reaching the hypotenuse is not held, nor one past it.
+        assert!(!hull.holds_box([500_100.0, 4e6 + 10.0], [500_280.0, 4e6 + 20.0]));
+        assert!(
+            !ConvexHull::of([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).holds_box([1.0, 1.0], [1.0, 1.0])
+        );
     }
 }

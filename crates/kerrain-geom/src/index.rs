@@ -145,6 +145,33 @@ impl GridIndex {
         }
     }
 
+    /// Calls `f(index)` for every point `p` with `lo <= p <= hi` on both axes, in a
+    /// deterministic order (cell by cell, then by insertion).
+    pub fn for_each_in_box(&self, lo: Xy, hi: Xy, mut f: impl FnMut(usize)) {
+        if self.points.is_empty() || !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
+            return;
+        }
+        let (nx, ny) = (self.nx as isize, self.ny as isize);
+        let (x0, x1) = (
+            self.cell_range(lo[0], 0, self.nx).max(0),
+            self.cell_range(hi[0], 0, self.nx).min(nx - 1),
+        );
+        let (y0, y1) = (
+            self.cell_range(lo[1], 1, self.ny).max(0),
+            self.cell_range(hi[1], 1, self.ny).min(ny - 1),
+        );
+        for iy in y0..=y1 {
+            for ix in x0..=x1 {
+                for &j in self.cell_points(iy as usize * self.nx + ix as usize) {
+                    let p = self.points[j as usize];
+                    if p[0] >= lo[0] && p[0] <= hi[0] && p[1] >= lo[1] && p[1] <= hi[1] {
+                        f(j as usize);
+                    }
+                }
+            }
+        }
+    }
+
     /// Whether any point lies within `radius` of `q` (stops at the first).
     pub fn any_within(&self, q: Xy, radius: f64) -> bool {
         let Some([x0, x1, y0, y1]) = self.cells_within(q, radius) else {
@@ -353,6 +380,33 @@ mod tests {
         for cell in [0.0, f64::NAN, f64::INFINITY, -1.0] {
             let idx = GridIndex::new(&far, cell);
             assert!(idx.any_within([0.0, 1e160], 1.0), "cell {cell}");
+        }
+    }
+
+    #[test]
+    fn box_queries_match_brute_force() {
+        let pts = lcg_points(500);
+        for cell in [0.7, 3.0, 100.0] {
+            let index = GridIndex::new(&pts, cell);
+            for (lo, hi) in [
+                ([0.0, 0.0], [50.0, 20.0]),
+                ([10.0, 5.0], [12.5, 5.5]),
+                ([-9.0, -9.0], [3.0, 40.0]),
+                ([pts[7][0], pts[7][1]], [pts[7][0], pts[7][1]]),
+                ([60.0, 0.0], [70.0, 20.0]),
+                ([5.0, 5.0], [4.0, 6.0]),
+            ] {
+                let mut got = Vec::new();
+                index.for_each_in_box(lo, hi, |j| got.push(j));
+                got.sort();
+                let want: Vec<usize> = (0..pts.len())
+                    .filter(|&i| {
+                        let p = pts[i];
+                        p[0] >= lo[0] && p[0] <= hi[0] && p[1] >= lo[1] && p[1] <= hi[1]
+                    })
+                    .collect();
+                assert_eq!(got, want, "cell {cell}, box {lo:?}..{hi:?}");
+            }
         }
     }
 

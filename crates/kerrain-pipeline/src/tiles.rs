@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{bail, Context, Result};
-use kerrain_geom::GridIndex;
+use kerrain_geom::{ConvexHull, GridIndex, RasterGrid};
 use kerrain_model::{fingerprint, predict, Method, MODEL_REVISION};
 use kerrain_tiles::Tile;
 use rayon::prelude::*;
@@ -77,11 +77,31 @@ fn tile_key_at(c: &TileContext, tile: &Tile, points: &[[f64; 3]], revision: u32)
     // The footprint only as far as it decides the window's cells, so that the footprint
     // growing elsewhere keeps the tile.
     let window = tile.window_grid(&c.plan.grid);
-    let inside: Vec<u8> = (0..window.rows)
-        .flat_map(|r| (0..window.cols).map(move |col| (r, col)))
-        .map(|(r, col)| c.plan.footprint.contains(window.centre(r, col)) as u8)
+    let inside: Vec<u8> = in_footprint(&c.plan.footprint, &window)
+        .into_iter()
+        .map(u8::from)
         .collect();
     fingerprint(&[&pts, setting.as_bytes(), &inside])
+}
+
+/// Whether each cell centre of `window` (row-major) lies in `footprint`: all of them at
+/// once when the hull holds the centres' box, else cell by cell.
+fn in_footprint(footprint: &ConvexHull, window: &RasterGrid) -> Vec<bool> {
+    let cells = window.rows * window.cols;
+    if cells == 0 {
+        return Vec::new();
+    }
+    let (first, last) = (
+        window.centre(0, 0),
+        window.centre(window.rows - 1, window.cols - 1),
+    );
+    if footprint.holds_box([first[0], last[1]], [last[0], first[1]]) {
+        return vec![true; cells];
+    }
+    (0..window.rows)
+        .flat_map(|r| (0..window.cols).map(move |col| (r, col)))
+        .map(|(r, col)| footprint.contains(window.centre(r, col)))
+        .collect()
 }
 
 /// The mean and variance of `tile`'s window from its `points`: cells within the support
@@ -108,11 +128,13 @@ fn compute_tile(c: &TileContext, tile: &Tile, pts: &[[f64; 3]], key: u64) -> Res
     let xy: Vec<[f64; 2]> = pts.iter().map(|q| [q[0], q[1]]).collect();
     let index = GridIndex::new(&xy, support / 4.0);
     let max_gap = c.loaded.job.output.max_gap.unwrap_or(f64::INFINITY);
+    let inside = in_footprint(&plan.footprint, &window);
     let wanted: Vec<bool> = centres
         .iter()
-        .map(|&q| {
+        .zip(&inside)
+        .map(|(&q, &inside)| {
             let near = index.any_within(q, support.min(max_gap));
-            near || (fills_gaps && max_gap > support && plan.footprint.contains(q))
+            near || (fills_gaps && max_gap > support && inside)
         })
         .collect();
     let queries: Vec<[f64; 2]> = centres

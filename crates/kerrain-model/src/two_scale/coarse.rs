@@ -138,7 +138,7 @@ impl CoarseTrend {
             let row_y = &ey[b * n..(b + 1) * n];
             for (a, &u) in us.iter().enumerate() {
                 let row_x = &ex[a * n..(a + 1) * n];
-                let sum: f64 = row_x.iter().zip(row_y).map(|(x, y)| x * y).sum();
+                let sum = dot(row_x, row_y);
                 out.push(plane_at(&self.plane, [u, v]) + self.hyper.signal_var * sum);
             }
         }
@@ -464,6 +464,22 @@ impl CoarseField {
         }
         sum
     }
+}
+
+/// `Σ x[j] y[j]` in four interleaved partial sums (lanes a vector unit adds at once),
+/// combined in a fixed order: the same bits for the same slices, whatever called it.
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    const LANES: usize = 4;
+    let mut acc = [0.0; LANES];
+    let (xc, yc) = (x.chunks_exact(LANES), y.chunks_exact(LANES));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        for k in 0..LANES {
+            acc[k] += a[k] * b[k];
+        }
+    }
+    let tail: f64 = xr.iter().zip(yr).map(|(a, b)| a * b).sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// The windows (index, weight) covering coordinate `t` (from the lattice corner) along

@@ -28,6 +28,8 @@ mod gaps;
 mod knots;
 mod params;
 
+use std::sync::OnceLock;
+
 use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
 use kerrain_gp::stationary::StationaryFit;
@@ -54,6 +56,9 @@ pub(crate) struct TwoScaleFit {
     /// `x, y` and median height): the data a tile reaches across a gap wider than its own
     /// buffer.
     gap_points: Vec<[f64; 3]>,
+    /// `gap_points` indexed by position, built on first use (not saved: it follows from them).
+    #[serde(skip)]
+    gap_index: OnceLock<GridIndex>,
     /// The map's points cover less area than a strip one spacing wide along its extent
     /// (collinear, or nearly): artificial gaps then measure errors only along the data, and
     /// the variance also grows as if uncalibrated away from it.
@@ -144,6 +149,7 @@ pub(crate) fn learn<'t>(
             coarse,
             blend,
             gap_points,
+            gap_index: OnceLock::new(),
             thin,
         },
         whole,
@@ -337,17 +343,26 @@ impl Vertices {
                 let within = |k: &[f64; 3], m: f64| {
                     k[0] >= lo[0] - m && k[0] <= hi[0] + m && k[1] >= lo[1] - m && k[1] <= hi[1] + m
                 };
-                // The thinned points outside the box, found once; each pass widens the margin.
-                let outside: Vec<[f64; 3]> =
-                    knots.iter().filter(|k| !within(k, 0.0)).copied().collect();
+                // The thinned points within a margin of the box, in their own order.
+                let index = fit.gap_index();
+                let around = |m: f64| {
+                    let mut ids = Vec::new();
+                    index.for_each_in_box([lo[0] - m, lo[1] - m], [hi[0] + m, hi[1] + m], |i| {
+                        ids.push(i)
+                    });
+                    ids.sort_unstable();
+                    ids
+                };
+                let outside = knots.len() - around(0.0).len();
+                // Each pass widens the margin.
                 let mut margin = KNOT_MARGIN_REACHES * reach;
                 let chosen = loop {
-                    let chosen: Vec<[f64; 3]> = outside
-                        .iter()
-                        .filter(|k| within(k, margin))
-                        .copied()
+                    let chosen: Vec<[f64; 3]> = around(margin)
+                        .into_iter()
+                        .map(|i| knots[i])
+                        .filter(|k| !within(k, 0.0))
                         .collect();
-                    if deep.is_empty() || chosen.len() == outside.len() {
+                    if deep.is_empty() || chosen.len() == outside {
                         break chosen;
                     }
                     let xy: Vec<Xy> = chosen.iter().map(|k| [k[0], k[1]]).collect();
@@ -368,11 +383,7 @@ impl Vertices {
                 };
                 xyz.extend(chosen);
                 if !deep.is_empty() {
-                    gap_vertices = knots
-                        .iter()
-                        .filter(|k| within(k, margin))
-                        .copied()
-                        .collect();
+                    gap_vertices = around(margin).into_iter().map(|i| knots[i]).collect();
                 }
             }
         }
@@ -398,6 +409,16 @@ struct Blended {
 }
 
 impl TwoScaleFit {
+    /// [`Self::gap_points`] indexed by position, in cells of [`GAP_INDEX_CELL`] thinning blocks.
+    fn gap_index(&self) -> &GridIndex {
+        self.gap_index.get_or_init(|| {
+            let xy: Vec<Xy> = self.gap_points.iter().map(|k| [k[0], k[1]]).collect();
+            let (lo, hi) = kerrain_geom::bounds(&xy);
+            let spacing = ((hi[0] - lo[0]) * (hi[1] - lo[1]) / xy.len().max(1) as f64).sqrt();
+            GridIndex::new(&xy, GAP_INDEX_CELL * spacing)
+        })
+    }
+
     /// The noise in the gap blend's variances of a new measurement: the learned one, but
     /// never above what the artificial gaps measured one spacing from the data where TIN
     /// and the coarse trend agree (noise and error together). A new measurement's variance

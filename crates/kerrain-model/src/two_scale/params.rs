@@ -57,7 +57,7 @@ pub(super) const COARSE_REACH_LENGTHS: f64 = 6.0;
 /// Lattice nodes per coarse length-scale (the shorter one) of [`CoarseField::at_all`].
 pub(super) const LATTICE_PER_LENGTH: f64 = 8.0;
 /// Side (nodes) of the chunks the lattice is evaluated in.
-pub(super) const LATTICE_CHUNK: usize = 16;
+pub(super) const LATTICE_CHUNK: usize = 32;
 /// Queries whose bounding box holds more lattice nodes than this many per query (and more
 /// than `LATTICE_MIN_BOX`) are evaluated chunk by chunk: a few far queries must not size
 /// a lattice over the space between them.
@@ -75,3 +75,6 @@ pub(super) const GAP_POINT_BLOCK: f64 = 1.0;
 /// A tile's TIN reaches the map's thinned points within this many support radii of its points'
 /// bounding box, farther where a gap needs it (`Vertices::of`).
 pub(super) const KNOT_MARGIN_REACHES: f64 = 2.0;
+/// Cell side of the index over the thinned points, in mean spacings of those points: a
+/// tile's margin box spans tens of them.
+pub(super) const GAP_INDEX_CELL: f64 = 8.0;
