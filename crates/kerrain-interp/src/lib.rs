@@ -11,6 +11,9 @@
 //! None of them has a predictive variance. Pure math: no I/O.
 
 use kerrain_geom::{GridIndex, Xy};
+use std::collections::HashMap;
+
+use spade::handles::FixedVertexHandle;
 use spade::{DelaunayTriangulation, FloatTriangulation, HasPosition, Point2, Triangulation};
 
 /// Something that predicts a height at a location from fixed training points.
@@ -106,44 +109,91 @@ impl HasPosition for Vertex {
 /// Delaunay linear interpolation.
 pub struct Tin<'a> {
     triangulation: DelaunayTriangulation<Vertex>,
+    /// The vertex each training point was merged into (points at the same x, y share one).
+    vertex_of: Vec<usize>,
     nearest: Nearest<'a>,
 }
 
 impl<'a> Tin<'a> {
     pub fn new(index: &'a GridIndex, z: &'a [f64]) -> Self {
         let mut triangulation = DelaunayTriangulation::<Vertex>::new();
+        let mut vertex_of = Vec::with_capacity(z.len());
+        let mut seen: HashMap<[u64; 2], usize> = HashMap::with_capacity(z.len());
         for (p, &zi) in index.points().iter().zip(z) {
-            let pos = Point2::new(p[0], p[1]);
-            if let Some(v) = triangulation.locate_vertex(pos).map(|v| v.fix()) {
-                let d = triangulation.vertex_data_mut(v);
+            // The same x, y (0.0 and -0.0 alike) joins the vertex already there.
+            let key = [(p[0] + 0.0).to_bits(), (p[1] + 0.0).to_bits()];
+            if let Some(&v) = seen.get(&key) {
+                let d = triangulation.vertex_data_mut(FixedVertexHandle::from_index(v));
                 d.z += zi;
                 d.count += 1.0;
-            } else {
-                // Finite coordinates are checked by the readers; spade rejects others.
-                let _ = triangulation.insert(Vertex {
-                    pos,
-                    z: zi,
-                    count: 1.0,
-                });
+                vertex_of.push(v);
+                continue;
             }
+            // Finite coordinates are checked by the readers; spade rejects others.
+            let inserted = triangulation.insert(Vertex {
+                pos: Point2::new(p[0], p[1]),
+                z: zi,
+                count: 1.0,
+            });
+            let v = inserted.map_or(usize::MAX, |h| h.index());
+            seen.insert(key, v);
+            vertex_of.push(v);
         }
         Self {
             triangulation,
+            vertex_of,
             nearest: Nearest::new(index, z),
         }
+    }
+
+    /// The interpolation of another height per training point, `other`, over the same
+    /// triangulation (merged points averaged the same way; the nearest point's value
+    /// outside the hull): [`Interpolator::predict`] of a TIN built on `other`, without
+    /// building it again.
+    pub fn predict_other(&self, other: &[f64], queries: &[Xy]) -> Vec<f64> {
+        let mut sums = vec![(0.0, 0.0); self.triangulation.num_vertices()];
+        for (&v, &zi) in self.vertex_of.iter().zip(other) {
+            if let Some(s) = sums.get_mut(v) {
+                s.0 += zi;
+                s.1 += 1.0;
+            }
+        }
+        let nearest = Nearest::new(self.nearest.index, other);
+        self.interpolate(|v| sums[v].0 / sums[v].1, &nearest, queries)
+    }
+
+    /// Barycentric interpolation of `value` (per vertex index) at `queries`, `nearest`
+    /// outside the hull.
+    fn interpolate(
+        &self,
+        value: impl Fn(usize) -> f64,
+        nearest: &Nearest<'_>,
+        queries: &[Xy],
+    ) -> Vec<f64> {
+        let bary = self.triangulation.barycentric();
+        let mut weights = Vec::with_capacity(3);
+        queries
+            .iter()
+            .map(|&q| {
+                bary.get_weights(Point2::new(q[0], q[1]), &mut weights);
+                if weights.is_empty() {
+                    return nearest.predict(&[q])[0];
+                }
+                weights
+                    .iter()
+                    .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * w)
+            })
+            .collect()
     }
 }
 
 impl Interpolator for Tin<'_> {
     fn predict(&self, queries: &[Xy]) -> Vec<f64> {
-        let bary = self.triangulation.barycentric();
-        queries
-            .iter()
-            .map(|&q| {
-                bary.interpolate(|v| v.data().z / v.data().count, Point2::new(q[0], q[1]))
-                    .unwrap_or_else(|| self.nearest.predict(&[q])[0])
-            })
-            .collect()
+        let data = |v: usize| {
+            let vertex = self.triangulation.vertex(FixedVertexHandle::from_index(v));
+            vertex.data().z / vertex.data().count
+        };
+        self.interpolate(data, &self.nearest, queries)
     }
 }
 
@@ -163,6 +213,34 @@ mod tests {
         for (p, v) in q.iter().zip(tin.predict(&q)) {
             assert!((v - (2.0 * p[0] - p[1] + 1.0)).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn another_field_over_the_same_triangulation_equals_its_own_tin() {
+        // Jittered points with duplicates (0.0 and -0.0 among them), queries inside,
+        // on vertices and outside the hull.
+        let mut pts: Vec<Xy> = (0..200)
+            .map(|i| {
+                let t = i as f64;
+                [(t * 0.37).sin() * 10.0, (t * 0.73).cos() * 10.0]
+            })
+            .collect();
+        pts.extend([[0.0, 3.0], [-0.0, 3.0], pts[5], pts[17]]);
+        let z: Vec<f64> = (0..pts.len()).map(|i| (i as f64 * 1.3).sin()).collect();
+        let other: Vec<f64> = (0..pts.len())
+            .map(|i| (i as f64 * 0.7).cos() * 5.0)
+            .collect();
+        let index = GridIndex::new(&pts, 1.0);
+        let queries: Vec<Xy> = (0..300)
+            .map(|k| [-12.0 + 0.08 * k as f64, 11.0 - 0.075 * k as f64])
+            .chain([pts[5], pts[17], [0.0, 3.0]])
+            .collect();
+        let tin = Tin::new(&index, &z);
+        assert_eq!(
+            tin.predict_other(&other, &queries),
+            Tin::new(&index, &other).predict(&queries)
+        );
+        assert_eq!(tin.predict_other(&z, &queries), tin.predict(&queries));
     }
 
     #[test]

@@ -140,11 +140,12 @@ impl GapBins {
             let kdenoised: Vec<f64> = kept.iter().map(|&i| denoised[i]).collect();
             let kindex = GridIndex::new(&kxy, s);
             let qxy: Vec<Xy> = gone.iter().map(|&i| xy[i]).collect();
-            let tin = Tin::new(&kindex, &kdenoised).predict(&qxy);
+            let triangulated = Tin::new(&kindex, &kdenoised);
+            let tin = triangulated.predict(&qxy);
             let (knots, knot_z) = block_knots(&kxy, &kz, block);
             let trend = CoarseTrend::condition(&knots, &knot_z, *hyper)?;
             let coarse = trend.at_all(&qxy);
-            let linear_coarse = Tin::new(&kindex, &trend.at_all(&kxy)).predict(&qxy);
+            let linear_coarse = triangulated.predict_other(&trend.at_all(&kxy), &qxy);
             for (k, &i) in gone.iter().enumerate() {
                 let d = kindex.nearest(xy[i]).map_or(0.0, |(_, d)| d);
                 let b = (BIN_EDGES.partition_point(|&e| e <= d / s) - 1).min(BIN_EDGES.len() - 2);

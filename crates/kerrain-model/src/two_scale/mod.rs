@@ -452,12 +452,13 @@ impl TwoScaleFit {
         let z: Vec<f64> = vertices.xyz.iter().map(|p| p[2]).collect();
         let index = GridIndex::new(&xy, cell);
         let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
-        let mut tin = Tin::new(&index, &z).predict(&qs);
+        let triangulated = Tin::new(&index, &z);
+        let mut tin = triangulated.predict(&qs);
         let coarse_q = self.coarse.at_all(queries);
         // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
         let mut linear_coarse = self.blend.bends().then(|| {
             let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
-            Tin::new(&index, &self.coarse.at_all(&at)).predict(&qs)
+            triangulated.predict_other(&self.coarse.at_all(&at), &qs)
         });
         let nearest: Vec<(usize, f64)> = qs
             .iter()
@@ -485,13 +486,14 @@ impl TwoScaleFit {
                 .max(1e-6);
             let gindex = GridIndex::new(&gk, cell);
             let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
-            let far = Tin::new(&gindex, &gz).predict(&at);
+            let gap_tin = Tin::new(&gindex, &gz);
+            let far = gap_tin.predict(&at);
             for (&(i, lambda), v) in deep.iter().zip(&far) {
                 tin[i] += lambda * (v - tin[i]);
             }
             if let Some(linear) = &mut linear_coarse {
                 let gabs: Vec<Xy> = vertices.gap_vertices.iter().map(|p| [p[0], p[1]]).collect();
-                let far = Tin::new(&gindex, &self.coarse.at_all(&gabs)).predict(&at);
+                let far = gap_tin.predict_other(&self.coarse.at_all(&gabs), &at);
                 for (&(i, lambda), v) in deep.iter().zip(&far) {
                     linear[i] += lambda * (v - linear[i]);
                 }
