@@ -3,14 +3,17 @@
 # 300 x 150 m), then in the same run `kerrain run` (10 cm, default model, variance) and
 # `gdal_grid -a linear` on the same reduced points and grid. Prints wall time, CPU time and
 # peak RSS of both, kerrain's per-stage seconds (report.json), the time ratio and both MSEs
-# against the scene's truth raster. Usage: scripts/bench-campus.sh [SCALE] [METHOD] [CORE]
-# (CORE: the tile core in metres, default 8: docs/results/performance.md compares 4-16).
+# against the scene's truth raster. Usage: scripts/bench-campus.sh [SCALE] [METHOD] [CORE] [PAIRS]
+# (CORE: the tile core in metres, or `default` for the job's default, which is the default;
+# PAIRS: kerrain and gdal_grid run in turn this many times, default 3, the median pair
+# by wall-time ratio printed with the spread).
 # Needs gdal-bin (gdal_grid) and python3 with numpy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=${1:-1}
 method=${2:-adaptive}
-core=${3:-8.0}
+core=${3:-default}
+pairs=${4:-3}
 cargo build --release --quiet
 k=target/release/kerrain
 dir=out/bench-campus-$scale
@@ -31,11 +34,8 @@ crs = "EPSG:32632"
 extent = [0.0, 0.0, $width.0, $depth.0]
 [model]
 method = "$method"
-[tiling]
-core = $core
 EOF
-rm -rf "$dir/map"
-/usr/bin/time -f "%e %U %S %M" -o "$dir/time-kerrain" $k run "$dir/job.toml" 2>"$dir/kerrain.log"
+[ "$core" = default ] || printf '[tiling]\ncore = %s\n' "$core" >>"$dir/job.toml"
 # gdal_grid on the points kerrain mapped (after the same multi-level surface reduction).
 $k reduce "$dir/scene/points.xyz" --level-gap 0.5 --out "$dir/reduced.xyz" 2>/dev/null
 { echo "x,y,z"; grep -v '^#' "$dir/reduced.xyz" | tr ' ' ','; } >"$dir/reduced.csv"
@@ -45,10 +45,16 @@ cat >"$dir/reduced.vrt" <<EOF
 </OGRVRTLayer></OGRVRTDataSource>
 EOF
 cols=$((width * 10)); rows=$((depth * 10))
-/usr/bin/time -f "%e %U %S %M" -o "$dir/time-gdal" gdal_grid -q -a linear -ot Float32 \
-  -txe 0 "$width" -tye 0 "$depth" -outsize "$cols" "$rows" -a_srs EPSG:32632 \
-  -zfield z -l reduced "$dir/reduced.vrt" "$dir/gdal_linear.tif"
-python3 - "$dir" <<'PY'
+rm -f "$dir"/time-kerrain-* "$dir"/time-gdal-*
+for p in $(seq 1 "$pairs"); do
+  rm -rf "$dir/map"
+  /usr/bin/time -f "%e %U %S %M" -o "$dir/time-kerrain-$p" $k run "$dir/job.toml" 2>"$dir/kerrain.log"
+  rm -f "$dir/gdal_linear.tif"
+  /usr/bin/time -f "%e %U %S %M" -o "$dir/time-gdal-$p" gdal_grid -q -a linear -ot Float32 \
+    -txe 0 "$width" -tye 0 "$depth" -outsize "$cols" "$rows" -a_srs EPSG:32632 \
+    -zfield z -l reduced "$dir/reduced.vrt" "$dir/gdal_linear.tif"
+done
+python3 - "$dir" "$pairs" <<'PY'
 import json, subprocess, sys
 import numpy as np
 d = sys.argv[1]
@@ -69,16 +75,21 @@ if gdal.shape != truth.shape:
     sys.exit("grid mismatch: gdal %s truth %s" % (gdal.shape, truth.shape))
 both = np.isfinite(truth) & np.isfinite(ours) & np.isfinite(gdal)
 mse = lambda a: float(np.mean((a[both] - truth[both]) ** 2))
-t = {}
-for name in ("kerrain", "gdal"):
-    wall, user, sysc, rss = open("%s/time-%s" % (d, name)).read().split()
-    t[name] = (float(wall), float(user) + float(sysc), int(rss) / 1024)
+def times(name, p):
+    wall, user, sysc, rss = open("%s/time-%s-%d" % (d, name, p)).read().split()
+    return float(wall), float(user) + float(sysc), int(rss) / 1024
+pairs = int(sys.argv[2])
+runs = [(times("kerrain", p), times("gdal", p)) for p in range(1, pairs + 1)]
 r = json.load(open(d + "/map/report.json"))
 print("points %d read, %d after reduction; grid %d x %d; %d tiles" % (
     r["points_read"], r["points_reduced"], r["grid"]["cols"], r["grid"]["rows"], r["tiles"]))
-for name, (wall, cpu, rss) in t.items():
-    print("%-8s wall %7.1f s  cpu %7.1f s  peak RSS %6.0f MB" % (name, wall, cpu, rss))
-print("kerrain stages (s): " + ", ".join("%s %.1f" % kv for kv in r["seconds"].items()))
-print("time ratio kerrain / gdal_grid linear: %.1f" % (t["kerrain"][0] / t["gdal"][0]))
+for p, (ours_t, gdal_t) in enumerate(runs, 1):
+    for name, (wall, cpu, rss) in (("kerrain", ours_t), ("gdal", gdal_t)):
+        print("pair %d  %-8s wall %7.1f s  cpu %7.1f s  peak RSS %6.0f MB" % (p, name, wall, cpu, rss))
+ratio = sorted((o[0] / g[0], o[1] / g[1], p) for p, (o, g) in enumerate(runs, 1))
+wall_r, cpu_r, p = ratio[len(ratio) // 2]
+print("kerrain stages (s, last run): " + ", ".join("%s %.1f" % kv for kv in r["seconds"].items()))
+print("median pair (%d of %d) kerrain / gdal_grid linear: wall %.2fx, cpu %.2fx (wall ratios %s)" % (
+    p, pairs, wall_r, cpu_r, ", ".join("%.2f" % w for w, _, _ in ratio)))
 print("MSE vs truth on %d cells both valued: kerrain %.5f, gdal_grid linear %.5f" % (both.sum(), mse(ours), mse(gdal)))
 PY
