@@ -11,8 +11,6 @@
 //! None of them has a predictive variance. Pure math: no I/O.
 
 use kerrain_geom::{GridIndex, Xy};
-use std::collections::HashMap;
-
 use spade::handles::FixedVertexHandle;
 use spade::{DelaunayTriangulation, FloatTriangulation, HasPosition, Point2, Triangulation};
 
@@ -118,26 +116,24 @@ impl<'a> Tin<'a> {
     pub fn new(index: &'a GridIndex, z: &'a [f64]) -> Self {
         let mut triangulation = DelaunayTriangulation::<Vertex>::new();
         let mut vertex_of = Vec::with_capacity(z.len());
-        let mut seen: HashMap<[u64; 2], usize> = HashMap::with_capacity(z.len());
         for (p, &zi) in index.points().iter().zip(z) {
-            // The same x, y (0.0 and -0.0 alike) joins the vertex already there.
-            let key = [(p[0] + 0.0).to_bits(), (p[1] + 0.0).to_bits()];
-            if let Some(&v) = seen.get(&key) {
-                let d = triangulation.vertex_data_mut(FixedVertexHandle::from_index(v));
+            let pos = Point2::new(p[0], p[1]);
+            // One point at a time, in the index's order: the order decides how co-circular
+            // points are triangulated (a bulk load ties them differently).
+            if let Some(v) = triangulation.locate_vertex(pos).map(|v| v.fix()) {
+                let d = triangulation.vertex_data_mut(v);
                 d.z += zi;
                 d.count += 1.0;
-                vertex_of.push(v);
-                continue;
+                vertex_of.push(v.index());
+            } else {
+                // Finite coordinates are checked by the readers; spade rejects others.
+                let inserted = triangulation.insert(Vertex {
+                    pos,
+                    z: zi,
+                    count: 1.0,
+                });
+                vertex_of.push(inserted.map_or(usize::MAX, |h| h.index()));
             }
-            // Finite coordinates are checked by the readers; spade rejects others.
-            let inserted = triangulation.insert(Vertex {
-                pos: Point2::new(p[0], p[1]),
-                z: zi,
-                count: 1.0,
-            });
-            let v = inserted.map_or(usize::MAX, |h| h.index());
-            seen.insert(key, v);
-            vertex_of.push(v);
         }
         Self {
             triangulation,

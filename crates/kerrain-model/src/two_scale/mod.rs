@@ -367,10 +367,15 @@ impl Vertices {
                     }
                     let xy: Vec<Xy> = chosen.iter().map(|k| [k[0], k[1]]).collect();
                     let index = GridIndex::new(&xy, 0.125 * margin);
-                    let farthest = deep
-                        .iter()
-                        .map(|&q| index.nearest(q).map_or(f64::INFINITY, |(_, d)| d))
-                        .fold(0.0, f64::max);
+                    // The largest distance from a deep query to its nearest thinned point; a
+                    // query with a point well within the largest so far cannot raise it.
+                    let farthest = deep.iter().fold(0.0, |far: f64, &q| {
+                        if far > 0.0 && index.any_within(q, far * (1.0 - 1e-9)) {
+                            far
+                        } else {
+                            far.max(index.nearest(q).map_or(f64::INFINITY, |(_, d)| d))
+                        }
+                    });
                     if 2.0 * farthest <= margin {
                         break chosen;
                     }
