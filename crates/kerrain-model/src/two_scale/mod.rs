@@ -353,7 +353,9 @@ impl Vertices {
                     ids.sort_unstable();
                     ids
                 };
-                let outside = knots.len() - around(0.0).len();
+                let mut inside = 0;
+                index.for_each_in_box(lo, hi, |_| inside += 1);
+                let outside = knots.len() - inside;
                 // Each pass widens the margin.
                 let mut margin = KNOT_MARGIN_REACHES * reach;
                 let chosen = loop {
