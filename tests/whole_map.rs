@@ -123,7 +123,7 @@ fn a_gap_wider_than_a_tile_is_filled_with_a_variance_that_grows_into_it() {
 }
 
 #[test]
-fn the_campus_variance_covers_the_truth_in_its_gaps() {
+fn the_campus_variance_covers_the_truth_in_every_fifth_of_cells() {
     let d = Dir::new("whole-map-campus");
     let scene = d.path("scene");
     let o = kerrain(&["synth", "campus", "--scale", "0.1", "--out", s(&scene)]);
@@ -157,17 +157,17 @@ fn the_campus_variance_covers_the_truth_in_its_gaps() {
         zero as f64 <= 0.001 * cells.len() as f64,
         "{zero} cells with variance 0"
     );
-    // Where the sd is largest (the gaps) the variance covers the truth. Near the data it does
-    // not yet: the truth differs from the reduced points by more than the noise the blend
-    // subtracts (docs/results/whole-map.md), so the fifths with the smallest sd are printed,
-    // not asserted.
+    // The variance covers the truth in every fifth of cells by predicted sd: near the data
+    // (the smallest sds) as well as deep in the gaps.
+    let overall = cells.iter().filter(|c| c.1).count() as f64 / cells.len() as f64;
     cells.sort_by(|a, b| a.0.total_cmp(&b.0));
     let fifths: Vec<f64> = cells
         .chunks(cells.len().div_ceil(5))
         .map(|fifth| fifth.iter().filter(|c| c.1).count() as f64 / fifth.len() as f64)
         .collect();
-    eprintln!("2-sigma coverage of the truth by fifth of predicted sd: {fifths:.3?}");
-    for (i, c) in fifths.iter().enumerate().skip(3) {
+    eprintln!("2-sigma coverage of the truth: {overall:.3}, by fifth of predicted sd: {fifths:.3?}");
+    assert!(overall >= 0.93, "2-sigma coverage of the truth {overall:.3}");
+    for (i, c) in fifths.iter().enumerate() {
         assert!(*c >= 0.85, "fifth {i} by predicted sd: coverage {c:.3}");
     }
 }

@@ -216,15 +216,12 @@ pub(crate) fn predict(
             [x, y, denoised[i]]
         })
         .collect();
-    // The latent variance at a training point: the fine GP's, but at most the square of
-    // how far denoising moved the point. Where the learned noise is far above the errors
-    // the artificial gaps measure (trees and walls in the learning sample), the GP's own
-    // variance at the data is as inflated as its noise; the move says where it smoothed.
-    let at_data: Vec<f64> = at_data
-        .iter()
-        .zip(train.z.iter().zip(&denoised))
-        .map(|(&v, (z, y))| v.min((z - y).powi(2)))
-        .collect();
+    // The latent variance at a training point: the fine GP's, but at most the noise the
+    // blend uses. Where the learned noise is far above the errors the artificial gaps
+    // measure (trees and walls in the learning sample), the GP's own variance at the data
+    // is as inflated as its noise.
+    let data_cap = fit.effective_noise(noise_var);
+    let at_data: Vec<f64> = at_data.iter().map(|&v| v.min(data_cap)).collect();
     let deep_queries: Vec<Xy> = queries
         .iter()
         .zip(&deep)
