@@ -4,7 +4,8 @@
 # stationary learning seed (`stationary.seed`; 0 is the default): how much of the figures is
 # the draw of the 1000 points the hyperparameters are learned on. Prints a Markdown table.
 # Usage: scripts/campus-truth.sh SCALE [SEED...]   (default seeds: 0 1 2). Needs tifffile and
-# imagecodecs (the rasters use the floating-point predictor).
+# imagecodecs (the rasters use the floating-point predictor). OVERHANG_RADIUS=R sets
+# `mls.overhang_radius` (0: keep the points over other surfaces).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=$1
@@ -28,6 +29,7 @@ for seed in "${seeds[@]}"; do
 path = "scene/points.xyz"
 [mls]
 level_gap = 0.5
+${OVERHANG_RADIUS:+overhang_radius = $OVERHANG_RADIUS}
 [model]
 preset = "model-$seed.toml"
 [output]

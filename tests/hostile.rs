@@ -307,6 +307,11 @@ fn bad_job_numbers_are_refused_before_learning_naming_key_and_limit() {
         ),
         (
             String::new(),
+            "[mls]\noverhang_radius = 1e9",
+            vec!["mls.overhang_radius", "between 0 and 100"],
+        ),
+        (
+            String::new(),
             "[check]\ntest = \"missing.xyz\"",
             vec!["check.test", "missing.xyz"],
         ),

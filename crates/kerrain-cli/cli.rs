@@ -106,6 +106,10 @@ pub struct ReduceArgs {
     /// What a cell's lowest level reduces to.
     #[arg(long, value_enum, default_value_t = Statistic::Lowest)]
     pub statistic: Statistic,
+    /// With --level-gap: drop reduced points with points more than the gap below them in
+    /// all four quadrants within this radius (m; default 3 median spacings, 0 keeps all).
+    #[arg(long)]
+    pub overhang_radius: Option<f64>,
     /// Keep only these ASPRS classes (comma-separated), e.g. `2` for ground.
     #[arg(long, value_delimiter = ',')]
     pub classes: Vec<u8>,

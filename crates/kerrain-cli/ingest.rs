@@ -86,6 +86,13 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
             "--level-gap: must be positive and finite, got {g}"
         );
     }
+    if let Some(r) = a.overhang_radius {
+        let max = kerrain_pipeline::checks::MAX_OVERHANG_RADIUS;
+        anyhow::ensure!(
+            (0.0..=max).contains(&r),
+            "--overhang-radius: must be between 0 and {max} m, got {r}"
+        );
+    }
     let crop = match &a.crop {
         None => None,
         Some(c) => {
@@ -108,18 +115,27 @@ pub fn reduce(a: &ReduceArgs) -> Result<()> {
         cell: a.cell,
         level_gap: a.level_gap,
         statistic: a.statistic.into(),
+        overhang_radius: a.overhang_radius,
         chunk: a.chunk,
     };
-    let (out, IngestCounts { read, kept, cells }) = ingest(&a.file, &options)?;
+    let (
+        out,
+        IngestCounts {
+            read,
+            kept,
+            cells,
+            overhangs,
+        },
+    ) = ingest(&a.file, &options)?;
     let header = format!(
-        "# {}: {read} points read, {kept} after class selection and crop, {cells} cells of {} m",
+        "# {}: {read} points read, {kept} after class selection and crop, {cells} cells of {} m, {overhangs} over another surface dropped",
         crate::command_line(),
         a.cell
     );
     kerrain_io::xyz::write_points(&a.out, &header, &out, Some(3))?;
     let secs = start.elapsed().as_secs_f64();
     eprintln!(
-        "kerrain: reduce: {read} points read, {kept} kept, {cells} cells, {:.2} s ({:.0} points/s)",
+        "kerrain: reduce: {read} points read, {kept} kept, {cells} cells, {overhangs} over another surface dropped, {:.2} s ({:.0} points/s)",
         secs,
         read as f64 / secs.max(1e-9)
     );

@@ -33,7 +33,7 @@ mod sym2;
 
 pub use hull::ConvexHull;
 pub use index::{bounds, median_spacing, GridIndex};
-pub use mls::{MlsReducer, MlsStatistic};
+pub use mls::{over_other_surfaces, MlsReducer, MlsStatistic};
 pub use plane::PlaneFit;
 pub use raster::RasterGrid;
 pub use sym2::{Eigen2, Sym2};

@@ -11,6 +11,8 @@
 
 use std::collections::HashMap;
 
+use crate::{GridIndex, Xy};
+
 /// What a cell's lowest level reduces to.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum MlsStatistic {
@@ -168,6 +170,38 @@ impl MlsReducer {
     }
 }
 
+/// Which of `points` lie over another surface: those with a point more than `level_gap`
+/// below them within `radius` in each of the four quadrants around them (true = over).
+/// A cell's levels separate a canopy or a ceiling from the ground only where one cell holds
+/// both; at 10 cm and a few points per m² most cells hold one point, and the ground under a
+/// canopy lies in the cells around its returns. Lower points all around tell an overhang
+/// from a step or a slope: below a step or down a plane, lower points lie on one side of a
+/// line that misses the point, and such a half-plane misses at least one quadrant. The
+/// upper part of a wall seen beside its foot also goes (lower wall points along it, the
+/// ground on its open side), and so does a ridge narrower than `radius` that drops by more
+/// than `level_gap` on both sides.
+pub fn over_other_surfaces(points: &[[f64; 3]], level_gap: f64, radius: f64) -> Vec<bool> {
+    let xy: Vec<Xy> = points.iter().map(|p| [p[0], p[1]]).collect();
+    if xy.is_empty() || radius.is_nan() || radius <= 0.0 {
+        return vec![false; points.len()];
+    }
+    let index = GridIndex::new(&xy, radius);
+    points
+        .iter()
+        .map(|p| {
+            let mut quadrants = 0u8;
+            index.for_each_within([p[0], p[1]], radius, |j, _| {
+                let q = points[j];
+                if q[2] < p[2] - level_gap {
+                    let (east, north) = (q[0] >= p[0], q[1] >= p[1]);
+                    quadrants |= 1 << (2 * north as u8 + east as u8);
+                }
+            });
+            quadrants == 0b1111
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,6 +244,30 @@ mod tests {
         );
         assert!((reduce(MlsStatistic::Median)[0][2] - 0.1).abs() < 1e-12);
         assert_eq!(reduce(MlsStatistic::Lowest), vec![[0.0, 0.0, 0.0]]);
+    }
+
+    #[test]
+    fn points_over_the_ground_all_around_are_over_another_surface_and_steps_are_not() {
+        // Ground on a 0.3 m grid over 6 x 6 m: a canopy point at (1.55, 1.55) 3 m up, a
+        // step of 1 m along x = 4.5 (the upper side east of it), a plane rising 0.6 m per
+        // metre in y.
+        let mut pts = Vec::new();
+        for i in 0..20 {
+            for j in 0..20 {
+                let (x, y) = (0.3 * i as f64, 0.3 * j as f64);
+                let step = if x > 4.5 { 1.0 } else { 0.0 };
+                pts.push([x, y, step + 0.6 * y]);
+            }
+        }
+        pts.push([1.55, 1.55, 3.0 + 0.6 * 1.55]);
+        let over = over_other_surfaces(&pts, 0.5, 0.9);
+        assert!(over[pts.len() - 1], "the canopy point");
+        assert_eq!(
+            over.iter().filter(|o| **o).count(),
+            1,
+            "only the canopy point"
+        );
+        assert_eq!(over_other_surfaces(&pts, 0.5, 0.0), vec![false; pts.len()]);
     }
 
     #[test]

@@ -19,6 +19,8 @@ pub const TILE_SIDE_MAX: f64 = 4096.0;
 pub const STITCH_CELLS_MAX: f64 = (1u64 << 28) as f64;
 /// Most worker threads.
 pub const THREADS_MAX: usize = 1024;
+/// Largest `mls.overhang_radius` (m): the test visits every reduced point within it.
+pub const MAX_OVERHANG_RADIUS: f64 = 100.0;
 /// Largest cell index of the multi-level reduction: beyond 2^53 neighbouring cells of f64
 /// coordinates are no longer distinct.
 pub const CELL_INDEX_MAX: f64 = 9_007_199_254_740_992.0;
@@ -94,6 +96,15 @@ pub fn job(job: &Job, here: &Path) -> Result<(), KeyError> {
                 "mls",
                 "level_gap",
                 format!("must be positive and finite, got {g}"),
+            );
+        }
+    }
+    if let Some(r) = job.mls.overhang_radius {
+        if !(0.0..=MAX_OVERHANG_RADIUS).contains(&r) {
+            return fail(
+                "mls",
+                "overhang_radius",
+                format!("must be between 0 and {MAX_OVERHANG_RADIUS} m, got {r}"),
             );
         }
     }

@@ -33,8 +33,17 @@ pub struct IngestOptions {
     pub cell: f64,
     pub level_gap: Option<f64>,
     pub statistic: kerrain_geom::MlsStatistic,
+    /// Radius (m) of the test for points over another surface
+    /// ([`kerrain_geom::over_other_surfaces`], with `level_gap`); `None`:
+    /// [`OVERHANG_SPACINGS`] median spacings of the reduced points; 0 keeps them all.
+    pub overhang_radius: Option<f64>,
     pub chunk: usize,
 }
+
+/// The default radius of the overhang test, in median spacings of the reduced points: under
+/// a canopy that returns 60 % of its points (the synthetic campus), the ground returns within
+/// 3 spacings fill all four quadrants around nearly every canopy point.
+pub const OVERHANG_SPACINGS: f64 = 3.0;
 
 /// Counts of the ingest stage.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
@@ -42,9 +51,13 @@ pub struct IngestCounts {
     pub read: u64,
     pub kept: u64,
     pub cells: usize,
+    /// Reduced points dropped as lying over another surface.
+    #[serde(default)]
+    pub overhangs: usize,
 }
 
-/// Reads `file` chunk by chunk and reduces it: the lowest point of each cell's lowest level.
+/// Reads `file` chunk by chunk and reduces it: the lowest point of each cell's lowest level,
+/// without the points that lie over another surface when `level_gap` is set.
 pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCounts)> {
     anyhow::ensure!(
         o.cell > 0.0 && o.cell.is_finite(),
@@ -77,5 +90,19 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
     }
     anyhow::ensure!(counts.read > 0, "{}: holds no points", file.display());
     counts.cells = mls.cells();
-    Ok((mls.finish(), counts))
+    let mut reduced = mls.finish();
+    if let Some(gap) = o.level_gap {
+        let radius = o.overhang_radius.unwrap_or_else(|| {
+            let xy: Vec<kerrain_geom::Xy> = reduced.iter().map(|p| [p[0], p[1]]).collect();
+            kerrain_geom::median_spacing(&xy).map_or(0.0, |s| OVERHANG_SPACINGS * s)
+        });
+        let over = kerrain_geom::over_other_surfaces(&reduced, gap, radius);
+        let mut k = 0;
+        reduced.retain(|_| {
+            k += 1;
+            !over[k - 1]
+        });
+        counts.overhangs = over.iter().filter(|o| **o).count();
+    }
+    Ok((reduced, counts))
 }

@@ -84,6 +84,10 @@ pub struct MlsSection {
     pub level_gap: Option<f64>,
     /// `lowest` (default), `mean` or `median`: what a cell's lowest level reduces to.
     pub statistic: Statistic,
+    /// With `level_gap`: the radius (m) within which a reduced point with points more than
+    /// `level_gap` below it all around is dropped (a canopy, a ceiling); default 3 median
+    /// spacings of the reduced points, 0 keeps them all.
+    pub overhang_radius: Option<f64>,
 }
 
 impl Default for MlsSection {
@@ -92,6 +96,7 @@ impl Default for MlsSection {
             cell: 0.1,
             level_gap: None,
             statistic: Statistic::Lowest,
+            overhang_radius: None,
         }
     }
 }

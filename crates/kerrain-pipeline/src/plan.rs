@@ -346,6 +346,7 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
         cell: j.mls.cell,
         level_gap: j.mls.level_gap,
         statistic: j.mls.statistic.into(),
+        overhang_radius: j.mls.overhang_radius,
         chunk: INGEST_CHUNK,
     };
     let err = |e: crate::checks::KeyError| {

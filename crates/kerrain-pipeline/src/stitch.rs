@@ -123,6 +123,7 @@ pub fn stitch(
         "input": loaded.input.display().to_string(),
         "points_read": m.counts.read,
         "points_kept": m.counts.kept,
+        "points_over_other_surfaces": m.counts.overhangs,
         "points_reduced": m.points,
         "grid": {"cols": plan.grid.cols, "rows": plan.grid.rows, "resolution": plan.grid.resolution,
                  "extent": plan.grid.extent(), "crs": loaded.job.output.crs},
