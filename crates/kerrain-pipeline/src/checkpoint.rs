@@ -1,6 +1,7 @@
 //! Tile checkpoints of `kerrain run`: `tiles/tile-NNNNN.bin` in the output directory,
 //! `MAGIC`, a format version, an FNV-1a checksum of the payload, then the payload (the
-//! tile's id, its checkpoint key (`tiles.rs`), its mean and variance in bincode). A
+//! tile's id, its checkpoint key (`tiles.rs`), its mean and variance and its cells near
+//! the data in bincode). A
 //! checkpoint whose checksum, version, id, key or size does not match is recomputed, never
 //! used.
 
@@ -10,12 +11,13 @@ use kerrain_model::fingerprint;
 use serde::{Deserialize, Serialize};
 
 const MAGIC: &[u8; 8] = b"KRNTILE\0";
-const FORMAT_VERSION: u32 = 3;
+const FORMAT_VERSION: u32 = 4;
 /// Most bytes a checkpoint's payload is decoded into (bincode's own bound on the lengths
 /// inside it); a tile of the largest side allowed (`checks::TILE_SIDE_MAX`) fits.
 const PAYLOAD_MAX: usize = 1 << 30;
 
-/// One finished tile: the window's mean and latent variance (NaN = no value).
+/// One finished tile: the window's mean and latent variance (NaN = no value), and which
+/// cells lie within the support radius of the tile's points.
 #[derive(Serialize, Deserialize)]
 pub struct TileResult {
     pub id: u32,
@@ -24,6 +26,33 @@ pub struct TileResult {
     pub points: u32,
     pub mean: Vec<f32>,
     pub var: Vec<f32>,
+    /// One bit per cell, least significant first: data within the support radius.
+    pub near: Vec<u8>,
+}
+
+impl TileResult {
+    /// A result of `cells` cells without values.
+    pub fn empty(id: u32, fingerprint: u64, points: u32, cells: usize) -> Self {
+        Self {
+            id,
+            fingerprint,
+            points,
+            mean: vec![f32::NAN; cells],
+            var: vec![f32::NAN; cells],
+            near: vec![0; cells.div_ceil(8)],
+        }
+    }
+
+    pub fn set_near(&mut self, cell: usize) {
+        self.near[cell / 8] |= 1 << (cell % 8);
+    }
+
+    /// Per cell, whether the tile had data within the support radius.
+    pub fn near(&self) -> Vec<bool> {
+        (0..self.mean.len())
+            .map(|cell| self.near[cell / 8] & (1 << (cell % 8)) != 0)
+            .collect()
+    }
 }
 
 pub fn encode(t: &TileResult) -> Vec<u8> {
@@ -55,8 +84,9 @@ pub fn load(path: &Path, id: usize, fp: u64, cells: usize) -> Option<TileResult>
         && t.id as usize == id
         && t.fingerprint == fp
         && t.mean.len() == cells
-        && t.var.len() == cells)
-        .then_some(t)
+        && t.var.len() == cells
+        && t.near.len() == cells.div_ceil(8))
+    .then_some(t)
 }
 
 pub fn path(dir: &Path, id: usize) -> PathBuf {
@@ -77,11 +107,14 @@ mod tests {
             points: 5,
             mean: vec![1.5, 2.5],
             var: vec![0.1, 0.2],
+            near: vec![0b10],
         };
         let p = path(&dir, 3);
         let bytes = encode(&t);
         std::fs::write(&p, &bytes).unwrap();
-        assert_eq!(load(&p, 3, 77, 2).unwrap().mean, vec![1.5, 2.5]);
+        let loaded = load(&p, 3, 77, 2).unwrap();
+        assert_eq!(loaded.mean, vec![1.5, 2.5]);
+        assert_eq!(loaded.near(), vec![false, true]);
         assert!(load(&p, 3, 78, 2).is_none(), "another job's fingerprint");
         // Every single payload byte flipped is caught by the checksum.
         for k in 20..bytes.len() {

@@ -98,7 +98,7 @@ pub fn stitch(
                 .collect::<Result<Vec<_>>>()
         })?;
         for (tile, r) in group.iter().zip(&results) {
-            stitcher.add(tile, &r.mean, &r.var);
+            stitcher.add(tile, &r.mean, &r.var, &r.near());
             // Checkpoints keep no timings: a tile's seconds are unknown to the stitch.
             tile_summaries.push(kerrain_report::TileSummary {
                 core: tile.core,
@@ -112,7 +112,7 @@ pub fn stitch(
         stitch_s += start.elapsed().as_secs_f64();
         first = last;
     }
-    let disagreement = stitcher.disagreement();
+    let disagreement = stitcher.disagreements().max();
     let write_start = Instant::now();
     let written = output.finish(out.staging(), &plan.grid)?;
     let write_s = write_start.elapsed().as_secs_f64();
@@ -135,7 +135,9 @@ pub fn stitch(
         "buffer_m": plan.tiling.buffer,
         "overlap_cells": plan.tiling.overlap,
         "max_overlap_disagreement_m": disagreement,
-        "p99_overlap_disagreement_m": stitcher.disagreement_quantile(0.99),
+        "p99_overlap_disagreement_m": stitcher.disagreements().quantile(0.99),
+        "max_overlap_disagreement_near_data_m": stitcher.near_data_disagreements().max(),
+        "p99_overlap_disagreement_near_data_m": stitcher.near_data_disagreements().quantile(0.99),
         "method": loaded.method.name(),
         "model": {"hash": format!("{:016x}", model.hash), "noise_variance": noise_variance},
         "model_revision": kerrain_model::MODEL_REVISION,

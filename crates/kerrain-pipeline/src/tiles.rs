@@ -113,13 +113,7 @@ fn compute_tile(c: &TileContext, tile: &Tile, pts: &[[f64; 3]], key: u64) -> Res
     let support = plan.manifest.support;
     let window = tile.window_grid(&plan.grid);
     let cells = window.len();
-    let mut result = TileResult {
-        id: tile.id as u32,
-        fingerprint: key,
-        points: pts.len() as u32,
-        mean: vec![f32::NAN; cells],
-        var: vec![f32::NAN; cells],
-    };
+    let mut result = TileResult::empty(tile.id as u32, key, pts.len() as u32, cells);
     let centres: Vec<[f64; 2]> = (0..window.rows)
         .flat_map(|r| (0..window.cols).map(move |c| (r, c)))
         .map(|(r, c)| window.centre(r, c))
@@ -129,12 +123,17 @@ fn compute_tile(c: &TileContext, tile: &Tile, pts: &[[f64; 3]], key: u64) -> Res
     let index = GridIndex::new(&xy, support / 4.0);
     let max_gap = c.loaded.job.output.max_gap.unwrap_or(f64::INFINITY);
     let inside = in_footprint(&plan.footprint, &window);
+    let near: Vec<bool> = centres
+        .iter()
+        .map(|&q| index.any_within(q, support))
+        .collect();
     let wanted: Vec<bool> = centres
         .iter()
+        .zip(&near)
         .zip(&inside)
-        .map(|(&q, &inside)| {
-            let near = index.any_within(q, support.min(max_gap));
-            near || (fills_gaps && max_gap > support && inside)
+        .map(|((&q, &near), &inside)| {
+            let kept = near && (max_gap >= support || index.any_within(q, max_gap));
+            kept || (fills_gaps && max_gap > support && inside)
         })
         .collect();
     let queries: Vec<[f64; 2]> = centres
@@ -169,6 +168,9 @@ fn compute_tile(c: &TileContext, tile: &Tile, pts: &[[f64; 3]], key: u64) -> Res
         }
         result.mean[cell] = out.mean[k] as f32;
         result.var[cell] = var[k] as f32;
+        if near[cell] {
+            result.set_near(cell);
+        }
     }
     Ok(result)
 }

@@ -140,16 +140,60 @@ pub struct Stitcher {
     weight: Vec<f64>,
     mean: Vec<f64>,
     second: Vec<f64>,
-    /// The first tile's mean at each held cell (NaN: none yet), for `disagreement`.
+    /// The first tile's mean at each held cell (NaN: none yet), for the disagreements.
     first: Vec<f64>,
-    /// Largest |mean difference| between two tiles at one cell, before blending.
-    disagreement: f64,
-    /// Those differences, counted in bins of [`DISAGREEMENT_BINS_PER_OCTAVE`] per octave
-    /// from [`DISAGREEMENT_SMALLEST`] m (bin 0: anything smaller).
-    disagreements: Vec<u64>,
+    /// Whether the first tile had data within the support radius of the held cell.
+    first_near: Vec<bool>,
+    /// |mean difference| between two tiles at one cell, before blending: at every overlap
+    /// cell, and where both tiles had data within the support radius.
+    all: Disagreements,
+    near_data: Disagreements,
 }
 
-/// Resolution of [`Stitcher::disagreement_quantile`]: 16 bins per octave, 4.4 % wide.
+/// Differences of two tiles' means at overlap cells (m): the largest, and all of them
+/// counted in bins of [`DISAGREEMENT_BINS_PER_OCTAVE`] per octave from
+/// [`DISAGREEMENT_SMALLEST`] m (bin 0: anything smaller).
+#[derive(Clone, Debug, Default)]
+pub struct Disagreements {
+    max: f64,
+    bins: Vec<u64>,
+}
+
+impl Disagreements {
+    fn record(&mut self, d: f64) {
+        self.max = self.max.max(d);
+        let bin = disagreement_bin(d);
+        if self.bins.len() <= bin {
+            self.bins.resize(bin + 1, 0);
+        }
+        self.bins[bin] += 1;
+    }
+
+    /// The largest difference (m); 0 without overlaps.
+    pub fn max(&self) -> f64 {
+        self.max
+    }
+
+    /// The `q` quantile of the differences (m): the upper edge of the histogram bin it
+    /// falls in (at most 4.4 % above it), never above the largest difference; 0 without
+    /// overlaps.
+    pub fn quantile(&self, q: f64) -> f64 {
+        let total: u64 = self.bins.iter().sum();
+        let target = (q * total as f64).ceil() as u64;
+        let mut seen = 0;
+        for (bin, &count) in self.bins.iter().enumerate() {
+            seen += count;
+            if seen >= target.max(1) {
+                let edge =
+                    DISAGREEMENT_SMALLEST * (bin as f64 / DISAGREEMENT_BINS_PER_OCTAVE).exp2();
+                return edge.min(self.max);
+            }
+        }
+        0.0
+    }
+}
+
+/// Resolution of [`Disagreements::quantile`]: 16 bins per octave, 4.4 % wide.
 const DISAGREEMENT_BINS_PER_OCTAVE: f64 = 16.0;
 const DISAGREEMENT_SMALLEST: f64 = 1e-6;
 
@@ -171,8 +215,9 @@ impl Stitcher {
             mean: Vec::new(),
             second: Vec::new(),
             first: Vec::new(),
-            disagreement: 0.0,
-            disagreements: Vec::new(),
+            first_near: Vec::new(),
+            all: Disagreements::default(),
+            near_data: Disagreements::default(),
         }
     }
 
@@ -199,9 +244,10 @@ impl Stitcher {
             * ramp(c, c1 - c0, c0 == 0, c1 == self.grid.cols)
     }
 
-    /// Adds a tile's window values (row-major over the window; `NaN` = no value). Its
-    /// rows must not have been taken yet.
-    pub fn add(&mut self, tile: &Tile, mean: &[f32], var: &[f32]) {
+    /// Adds a tile's window values (row-major over the window; `NaN` = no value) and
+    /// whether the tile had data within the support radius of each cell. Its rows must not
+    /// have been taken yet.
+    pub fn add(&mut self, tile: &Tile, mean: &[f32], var: &[f32], near: &[bool]) {
         let [r0, r1, c0, c1] = tile.window;
         assert!(
             r0 >= self.base,
@@ -214,6 +260,7 @@ impl Stitcher {
             self.mean.resize(held, 0.0);
             self.second.resize(held, 0.0);
             self.first.resize(held, f64::NAN);
+            self.first_near.resize(held, false);
         }
         let cols = c1 - c0;
         for r in 0..(r1 - r0) {
@@ -225,16 +272,16 @@ impl Stitcher {
                 }
                 let w = self.weight(tile, r, c);
                 let g = (r0 + r - self.base) * self.grid.cols + c0 + c;
+                let near = near.get(k).copied().unwrap_or(false);
                 if self.first[g].is_finite() {
                     let d = (self.first[g] - m).abs();
-                    self.disagreement = self.disagreement.max(d);
-                    let bin = disagreement_bin(d);
-                    if self.disagreements.len() <= bin {
-                        self.disagreements.resize(bin + 1, 0);
+                    self.all.record(d);
+                    if near && self.first_near[g] {
+                        self.near_data.record(d);
                     }
-                    self.disagreements[bin] += 1;
                 } else {
                     self.first[g] = m;
+                    self.first_near[g] = near;
                 }
                 self.weight[g] += w;
                 self.mean[g] += w * m;
@@ -243,27 +290,14 @@ impl Stitcher {
         }
     }
 
-    /// Largest absolute difference of two tiles' means at one cell, before blending (m).
-    pub fn disagreement(&self) -> f64 {
-        self.disagreement
+    /// The tiles' mean differences at every overlap cell, before blending.
+    pub fn disagreements(&self) -> &Disagreements {
+        &self.all
     }
 
-    /// The `q` quantile of the tiles' mean differences at overlap cells, before blending
-    /// (m): the upper edge of the histogram bin it falls in (at most 4.4 % above it), never
-    /// above the largest difference; 0 without overlaps.
-    pub fn disagreement_quantile(&self, q: f64) -> f64 {
-        let total: u64 = self.disagreements.iter().sum();
-        let target = (q * total as f64).ceil() as u64;
-        let mut seen = 0;
-        for (bin, &count) in self.disagreements.iter().enumerate() {
-            seen += count;
-            if seen >= target.max(1) {
-                let edge =
-                    DISAGREEMENT_SMALLEST * (bin as f64 / DISAGREEMENT_BINS_PER_OCTAVE).exp2();
-                return edge.min(self.disagreement);
-            }
-        }
-        0.0
+    /// The same where both tiles had data within the support radius of the cell.
+    pub fn near_data_disagreements(&self) -> &Disagreements {
+        &self.near_data
     }
 
     /// `(mean, variance)` per cell of the rows from the first not yet taken up to `end`,
@@ -293,6 +327,7 @@ impl Stitcher {
         ] {
             v.drain(..held);
         }
+        self.first_near.drain(..held);
         self.base = end;
         out
     }
@@ -303,28 +338,55 @@ mod tests {
     use super::*;
 
     #[test]
+    fn cells_far_from_one_tiles_data_are_left_out_of_the_near_data_disagreements() {
+        let grid = RasterGrid::covering([0.0, 0.0, 10.0, 1.0], 1.0);
+        let tiling = Tiling::new(grid, 5, 2, 0.0);
+        let mut stitcher = Stitcher::new(grid, 2);
+        let (a, b) = (&tiling.tiles[0], &tiling.tiles[1]);
+        let cells = |t: &Tile| t.window_grid(&grid).len();
+        stitcher.add(
+            a,
+            &vec![0.0; cells(a)],
+            &vec![0.0; cells(a)],
+            &vec![true; cells(a)],
+        );
+        // Tile b differs by 1 m where it has data near and by 5 m where it has none.
+        let near: Vec<bool> = (0..cells(b)).map(|k| k % 2 == 0).collect();
+        let mean: Vec<f32> = near.iter().map(|&n| if n { 1.0 } else { 5.0 }).collect();
+        stitcher.add(b, &mean, &vec![0.0; cells(b)], &near);
+        assert_eq!(stitcher.disagreements().max(), 5.0);
+        assert_eq!(stitcher.near_data_disagreements().max(), 1.0);
+    }
+
+    #[test]
     fn the_disagreement_quantile_is_within_a_bin_of_the_true_one() {
         let grid = RasterGrid::covering([0.0, 0.0, 10.0, 1.0], 1.0);
         let tiling = Tiling::new(grid, 5, 2, 0.0);
         let mut stitcher = Stitcher::new(grid, 2);
         let (a, b) = (&tiling.tiles[0], &tiling.tiles[1]);
         let cells = |t: &Tile| t.window_grid(&grid).len();
-        stitcher.add(a, &vec![0.0; cells(a)], &vec![0.0; cells(a)]);
+        stitcher.add(
+            a,
+            &vec![0.0; cells(a)],
+            &vec![0.0; cells(a)],
+            &vec![true; cells(a)],
+        );
         let ramp: Vec<f32> = (0..cells(b)).map(|k| 0.01 * (k + 1) as f32).collect();
-        stitcher.add(b, &ramp, &vec![0.0; cells(b)]);
+        stitcher.add(b, &ramp, &vec![0.0; cells(b)], &vec![true; cells(b)]);
         let overlap: Vec<f64> = (0..cells(b))
             .filter(|&k| b.window[2] + k < a.window[3])
             .map(|k| ramp[k] as f64)
             .collect();
         assert!(!overlap.is_empty());
         let max = overlap.iter().cloned().fold(0.0, f64::max);
-        assert_eq!(stitcher.disagreement(), max);
-        let q = stitcher.disagreement_quantile(0.5);
+        assert_eq!(stitcher.disagreements().max(), max);
+        assert_eq!(stitcher.near_data_disagreements().max(), max);
+        let q = stitcher.disagreements().quantile(0.5);
         let mut sorted = overlap.clone();
         sorted.sort_by(f64::total_cmp);
         let median = sorted[(sorted.len() - 1) / 2];
         assert!(q >= median && q <= 1.045 * median, "{q} vs {median}");
-        assert_eq!(stitcher.disagreement_quantile(1.0), max);
+        assert_eq!(stitcher.disagreements().quantile(1.0), max);
     }
 
     #[test]
@@ -363,9 +425,9 @@ mod tests {
         let mut s = Stitcher::new(grid, 2);
         for t in &tiling.tiles {
             let n = t.window_grid(&grid).len();
-            s.add(t, &vec![2.5; n], &vec![0.25; n]);
+            s.add(t, &vec![2.5; n], &vec![0.25; n], &vec![true; n]);
         }
-        assert_eq!(s.disagreement(), 0.0);
+        assert_eq!(s.disagreements().max(), 0.0);
         for v in s.take_rows(grid.rows) {
             let (m, var) = v.unwrap();
             assert!((m - 2.5).abs() < 1e-12 && (var - 0.25).abs() < 1e-12);
@@ -375,9 +437,9 @@ mod tests {
         let mut s = Stitcher::new(tiling.grid, 1);
         for (k, t) in tiling.tiles.iter().enumerate() {
             let n = t.window_grid(&tiling.grid).len();
-            s.add(t, &vec![k as f32; n], &vec![0.0; n]);
+            s.add(t, &vec![k as f32; n], &vec![0.0; n], &vec![true; n]);
         }
-        assert_eq!(s.disagreement(), 1.0);
+        assert_eq!(s.disagreements().max(), 1.0);
         let out = s.take_rows(tiling.grid.rows);
         assert!(out.iter().any(|v| v.unwrap().1 > 0.0));
     }
@@ -395,7 +457,7 @@ mod tests {
         let mut whole = Stitcher::new(grid, 1);
         for t in &tiling.tiles {
             let (m, v) = value(t);
-            whole.add(t, &m, &v);
+            whole.add(t, &m, &v, &vec![true; m.len()]);
         }
         let whole = whole.take_rows(grid.rows);
         let mut banded = Stitcher::new(grid, 1);
@@ -404,7 +466,7 @@ mod tests {
         for row in tiling.tiles.chunks(per_row) {
             for t in row {
                 let (m, v) = value(t);
-                banded.add(t, &m, &v);
+                banded.add(t, &m, &v, &vec![true; m.len()]);
             }
             let next = tiling.tiles.get(row[0].id + per_row);
             rows.extend(banded.take_rows(next.map_or(grid.rows, |t| t.window[0])));
