@@ -128,12 +128,9 @@ fn the_campus_variance_covers_the_truth_in_every_fifth_of_cells() {
     let scene = d.path("scene");
     let o = kerrain(&["synth", "campus", "--scale", "0.1", "--out", s(&scene)]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    // Without the overhang test: the variance machinery alone. With it, this small scene's
-    // learning sample (seed 0) holds a canopy's remaining returns and learns a noise sd of
-    // 1.7 m (docs/results/whole-map.md, "Points over another surface").
     let job = d.write(
         "job.toml",
-        "[input]\npath = \"scene/points.xyz\"\n[mls]\nlevel_gap = 0.5\noverhang_radius = 0.0\n[output]\ndir = \"map\"\nresolution = 0.1\ncrs = \"EPSG:32632\"\nextent = [0.0, 0.0, 95.0, 47.0]\n",
+        "[input]\npath = \"scene/points.xyz\"\n[mls]\nlevel_gap = 0.5\n[output]\ndir = \"map\"\nresolution = 0.1\ncrs = \"EPSG:32632\"\nextent = [0.0, 0.0, 95.0, 47.0]\n",
     );
     run_ok(&job);
     let (truth, tw) = decode(&scene.join("truth.tif"));

@@ -379,10 +379,33 @@ pub fn learn_stationary(
             max_points / LEARNING_PATCHES,
             PATCH_SEED.wrapping_add(cfg.stationary.seed),
         );
-        let (sxy, sy): (Vec<Xy>, Vec<f64>) =
-            patches.iter().flatten().map(|&i| (xy[i], y[i])).unzip();
+        // A patch whose own noise is far above the others' (a canopy's returns, a wall)
+        // would set the noise of the whole map: such patches are left out.
+        let noise_sd: Vec<f64> = patches
+            .iter()
+            .map(|patch| {
+                let (pxy, py): (Vec<Xy>, Vec<f64>) = patch.iter().map(|&i| (xy[i], y[i])).unzip();
+                fit_stationary(&pxy, &py, train.spacing, &opts, par)
+                    .map(|f| f.hyper.noise_var.sqrt())
+            })
+            .collect::<Result<_, _>>()?;
+        let mut sorted = noise_sd.clone();
+        sorted.sort_by(f64::total_cmp);
+        let typical = sorted[(sorted.len() - 1) / 2];
+        let kept: Vec<&Vec<usize>> = patches
+            .iter()
+            .zip(&noise_sd)
+            .filter(|(_, &sd)| sd <= PATCH_NOISE_RATIO * typical)
+            .map(|(p, _)| p)
+            .collect();
+        let (sxy, sy): (Vec<Xy>, Vec<f64>) = kept
+            .iter()
+            .copied()
+            .flatten()
+            .map(|&i| (xy[i], y[i]))
+            .unzip();
         let opts = StationaryFitOptions {
-            blocks: patches.iter().map(Vec::len).collect(),
+            blocks: kept.iter().map(|p| p.len()).collect(),
             ..opts
         };
         return Ok(fit_stationary(&sxy, &sy, train.spacing, &opts, par)?);
@@ -392,6 +415,12 @@ pub fn learn_stationary(
 
 /// Patches of the `patches` learning sample (also of the coarse trend's knots).
 pub(crate) const LEARNING_PATCHES: usize = 4;
+
+/// A learning patch whose own noise sd is more than this many times the lower median of
+/// the patches' is left out of the learning (set a priori, not fitted to a score): on the
+/// synthetic campus at 1/10 two of four patches held a canopy's returns and learned 2.2
+/// and 2.5 m against 0.02 m (docs/results/whole-map.md).
+pub(crate) const PATCH_NOISE_RATIO: f64 = 4.0;
 
 /// The `k` points nearest to each of `count` points of `index` chosen with `seed`, each
 /// patch sorted.
