@@ -97,12 +97,13 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
             kerrain_geom::median_spacing(&xy).map_or(0.0, |s| OVERHANG_SPACINGS * s)
         });
         let over = kerrain_geom::over_other_surfaces(&reduced, gap, radius);
-        let mut k = 0;
-        reduced.retain(|_| {
-            k += 1;
-            !over[k - 1]
-        });
         counts.overhangs = over.iter().filter(|o| **o).count();
+        reduced = reduced
+            .into_iter()
+            .zip(over)
+            .filter(|(_, over)| !over)
+            .map(|(p, _)| p)
+            .collect();
     }
     Ok((reduced, counts))
 }

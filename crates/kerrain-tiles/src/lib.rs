@@ -337,43 +337,36 @@ impl Stitcher {
 mod tests {
     use super::*;
 
-    #[test]
-    fn cells_far_from_one_tiles_data_are_left_out_of_the_near_data_disagreements() {
+    /// Two 5-cell tiles side by side (overlap 2), and a stitcher holding the first at 0 m
+    /// with data near every cell; both tiles and the second's cell count are returned.
+    fn second_of_two_tiles() -> (Stitcher, Tile, Tile, usize) {
         let grid = RasterGrid::covering([0.0, 0.0, 10.0, 1.0], 1.0);
         let tiling = Tiling::new(grid, 5, 2, 0.0);
         let mut stitcher = Stitcher::new(grid, 2);
-        let (a, b) = (&tiling.tiles[0], &tiling.tiles[1]);
-        let cells = |t: &Tile| t.window_grid(&grid).len();
-        stitcher.add(
-            a,
-            &vec![0.0; cells(a)],
-            &vec![0.0; cells(a)],
-            &vec![true; cells(a)],
-        );
+        let (a, b) = (tiling.tiles[0], tiling.tiles[1]);
+        let n = a.window_grid(&grid).len();
+        stitcher.add(&a, &vec![0.0; n], &vec![0.0; n], &vec![true; n]);
+        let cells = b.window_grid(&grid).len();
+        (stitcher, a, b, cells)
+    }
+
+    #[test]
+    fn cells_far_from_one_tiles_data_are_left_out_of_the_near_data_disagreements() {
+        let (mut stitcher, _, b, cells) = second_of_two_tiles();
         // Tile b differs by 1 m where it has data near and by 5 m where it has none.
-        let near: Vec<bool> = (0..cells(b)).map(|k| k % 2 == 0).collect();
+        let near: Vec<bool> = (0..cells).map(|k| k % 2 == 0).collect();
         let mean: Vec<f32> = near.iter().map(|&n| if n { 1.0 } else { 5.0 }).collect();
-        stitcher.add(b, &mean, &vec![0.0; cells(b)], &near);
+        stitcher.add(&b, &mean, &vec![0.0; cells], &near);
         assert_eq!(stitcher.disagreements().max(), 5.0);
         assert_eq!(stitcher.near_data_disagreements().max(), 1.0);
     }
 
     #[test]
     fn the_disagreement_quantile_is_within_a_bin_of_the_true_one() {
-        let grid = RasterGrid::covering([0.0, 0.0, 10.0, 1.0], 1.0);
-        let tiling = Tiling::new(grid, 5, 2, 0.0);
-        let mut stitcher = Stitcher::new(grid, 2);
-        let (a, b) = (&tiling.tiles[0], &tiling.tiles[1]);
-        let cells = |t: &Tile| t.window_grid(&grid).len();
-        stitcher.add(
-            a,
-            &vec![0.0; cells(a)],
-            &vec![0.0; cells(a)],
-            &vec![true; cells(a)],
-        );
-        let ramp: Vec<f32> = (0..cells(b)).map(|k| 0.01 * (k + 1) as f32).collect();
-        stitcher.add(b, &ramp, &vec![0.0; cells(b)], &vec![true; cells(b)]);
-        let overlap: Vec<f64> = (0..cells(b))
+        let (mut stitcher, a, b, cells) = second_of_two_tiles();
+        let ramp: Vec<f32> = (0..cells).map(|k| 0.01 * (k + 1) as f32).collect();
+        stitcher.add(&b, &ramp, &vec![0.0; cells], &vec![true; cells]);
+        let overlap: Vec<f64> = (0..cells)
             .filter(|&k| b.window[2] + k < a.window[3])
             .map(|k| ramp[k] as f64)
             .collect();
