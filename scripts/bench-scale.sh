@@ -6,7 +6,8 @@
 # Prints one markdown row per stage: S, N, wall s, CPU s (user + sys), peak RSS MB (the
 # largest of the stage's processes), reduced points, CPU µs per reduced point.
 #
-#   scripts/bench-scale.sh [S ...]       (KERRAIN: the binary, default target/release/kerrain)
+#   scripts/bench-scale.sh [S ...]       (KERRAIN: the binary, default target/release/kerrain;
+#                                         SHARDS: the shard counts, default "1 4")
 set -euo pipefail
 cd "$(dirname "$0")/.."
 K=$(realpath "${KERRAIN:-target/release/kerrain}")
@@ -25,7 +26,7 @@ for s in "${scales[@]}"; do
   read -r width depth < <(head -1 "$W/campus-$s/points.xyz" | sed -E 's/.* over ([0-9]+) x ([0-9]+) m.*/\1 \2/')
   sed -e "s|../out/campus/points.xyz|$W/campus-$s/points.xyz|" \
       -e "s|extent = .*|extent = [0.0, 0.0, $width.0, $depth.0]|" pipelines/campus.toml > "$W/job-$s.toml"
-  for n in 1 4; do
+  for n in ${SHARDS:-1 4}; do
     out="$W/out-$s-$n"
     for stage in plan learn tiles stitch; do
       : > "$W/m"

@@ -304,14 +304,29 @@ pub fn bounds<P: AsRef<[f64]>>(points: &[P]) -> (Xy, Xy) {
 /// Median distance from each point to its nearest distinct neighbour (points at the same
 /// location are skipped). `None` when fewer than two distinct locations exist.
 pub fn median_spacing(points: &[Xy]) -> Option<f64> {
-    if points.len() < 2 {
+    let mut nn: Vec<f64> = nearest_distinct(points, 0..points.len())
+        .into_iter()
+        .flatten()
+        .collect();
+    if nn.is_empty() {
         return None;
+    }
+    nn.sort_by(f64::total_cmp);
+    Some(nn[nn.len() / 2])
+}
+
+/// Distance from each of `points[targets]` to its nearest neighbour among `points` at
+/// another location (`None` where every point shares its location). The distances are
+/// those of [`median_spacing`], whatever else `points` holds beyond the neighbours.
+pub fn nearest_distinct(points: &[Xy], targets: std::ops::Range<usize>) -> Vec<Option<f64>> {
+    if points.len() < 2 {
+        return vec![None; targets.len()];
     }
     let (lo, hi) = bounds(points);
     let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(0.0);
     let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
     if extent <= 0.0 {
-        return None;
+        return vec![None; targets.len()];
     }
     // A cell near the mean spacing keeps a few points per cell.
     let guess = if area > 0.0 {
@@ -321,27 +336,23 @@ pub fn median_spacing(points: &[Xy]) -> Option<f64> {
     };
     let index = GridIndex::new(points, guess.max(extent * 1e-9));
     let mut buf = Vec::new();
-    let mut nn: Vec<f64> = Vec::with_capacity(points.len());
-    for p in points {
-        // Skip coincident points: ask for more neighbours until a distinct one appears.
-        let mut k = 2;
-        loop {
-            index.k_nearest(*p, k, &mut buf);
-            if let Some(&(_, d2)) = buf.iter().find(|(_, d2)| *d2 > 0.0) {
-                nn.push(d2.sqrt());
-                break;
+    points[targets]
+        .iter()
+        .map(|p| {
+            // Skip coincident points: ask for more neighbours until a distinct one appears.
+            let mut k = 2;
+            loop {
+                index.k_nearest(*p, k, &mut buf);
+                if let Some(&(_, d2)) = buf.iter().find(|(_, d2)| *d2 > 0.0) {
+                    return Some(d2.sqrt());
+                }
+                if buf.len() < k {
+                    return None;
+                }
+                k *= 2;
             }
-            if buf.len() < k {
-                break;
-            }
-            k *= 2;
-        }
-    }
-    if nn.is_empty() {
-        return None;
-    }
-    nn.sort_by(f64::total_cmp);
-    Some(nn[nn.len() / 2])
+        })
+        .collect()
 }
 
 #[cfg(test)]

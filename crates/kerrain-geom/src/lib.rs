@@ -32,8 +32,8 @@ mod raster;
 mod sym2;
 
 pub use hull::ConvexHull;
-pub use index::{bounds, median_spacing, GridIndex};
-pub use mls::{over_other_surfaces, MlsReducer, MlsStatistic};
+pub use index::{bounds, median_spacing, nearest_distinct, GridIndex};
+pub use mls::{over_other_surfaces, over_other_surfaces_of, MlsReducer, MlsStatistic};
 pub use plane::PlaneFit;
 pub use raster::RasterGrid;
 pub use sym2::{Eigen2, Sym2};

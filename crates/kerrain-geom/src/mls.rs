@@ -115,12 +115,17 @@ impl MlsReducer {
         }
     }
 
+    /// The cell (column, row) that `p` falls in.
+    pub fn cell_of(&self, p: [f64; 3]) -> (i64, i64) {
+        (
+            ((p[0] - self.origin[0]) / self.cell).floor() as i64,
+            ((p[1] - self.origin[1]) / self.cell).floor() as i64,
+        )
+    }
+
     pub fn push(&mut self, points: &[[f64; 3]]) {
         for &p in points {
-            let key = (
-                ((p[0] - self.origin[0]) / self.cell).floor() as i64,
-                ((p[1] - self.origin[1]) / self.cell).floor() as i64,
-            );
+            let key = self.cell_of(p);
             let levels = self.cells.entry(key).or_default();
             let point = Level::of(p, self.statistic);
             let Some(gap) = self.level_gap else {
@@ -181,12 +186,23 @@ impl MlsReducer {
 /// ground on its open side), and so does a ridge narrower than `radius` that drops by more
 /// than `level_gap` on both sides.
 pub fn over_other_surfaces(points: &[[f64; 3]], level_gap: f64, radius: f64) -> Vec<bool> {
+    over_other_surfaces_of(points, 0..points.len(), level_gap, radius)
+}
+
+/// [`over_other_surfaces`] for `points[targets]` alone, with all of `points` as their
+/// neighbours: a band of a map with the points within `radius` of it.
+pub fn over_other_surfaces_of(
+    points: &[[f64; 3]],
+    targets: std::ops::Range<usize>,
+    level_gap: f64,
+    radius: f64,
+) -> Vec<bool> {
     let xy: Vec<Xy> = points.iter().map(|p| [p[0], p[1]]).collect();
     if xy.is_empty() || radius.is_nan() || radius <= 0.0 {
-        return vec![false; points.len()];
+        return vec![false; targets.len()];
     }
     let index = GridIndex::new(&xy, radius);
-    points
+    points[targets]
         .iter()
         .map(|p| {
             let mut quadrants = 0u8;

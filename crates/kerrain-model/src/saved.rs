@@ -20,14 +20,59 @@ const PAYLOAD_MAX: usize = 1 << 32;
 /// FNV-1a over `parts`, each followed by its length (so `["ab", "c"]` and `["a", "bc"]`
 /// differ).
 pub fn fingerprint(parts: &[&[u8]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut h = Fingerprint::new();
     for part in parts {
-        for &b in part.iter().chain(&(part.len() as u64).to_le_bytes()) {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x100_0000_01b3);
+        h.update(part);
+        h.end_part();
+    }
+    h.value()
+}
+
+/// [`fingerprint`] fed a part piece by piece: the same hash as the whole part at once.
+#[derive(Clone, Copy, Debug)]
+pub struct Fingerprint {
+    hash: u64,
+    part_len: u64,
+}
+
+impl Default for Fingerprint {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Fingerprint {
+    pub fn new() -> Self {
+        Self {
+            hash: 0xcbf2_9ce4_8422_2325,
+            part_len: 0,
         }
     }
-    h
+
+    fn byte(&mut self, b: u8) {
+        self.hash ^= b as u64;
+        self.hash = self.hash.wrapping_mul(0x100_0000_01b3);
+    }
+
+    /// More bytes of the current part.
+    pub fn update(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.byte(b);
+        }
+        self.part_len += bytes.len() as u64;
+    }
+
+    /// Ends the current part (its length goes into the hash).
+    pub fn end_part(&mut self) {
+        for b in self.part_len.to_le_bytes() {
+            self.byte(b);
+        }
+        self.part_len = 0;
+    }
+
+    pub fn value(&self) -> u64 {
+        self.hash
+    }
 }
 
 /// A fit read back from its file.

@@ -228,22 +228,61 @@ pub fn grid(
     Ok(())
 }
 
+/// What [`against_points`] needs of the reduced points, gathered as they stream by.
+#[derive(Clone, Copy, Debug)]
+pub struct PointSummary {
+    pub count: u64,
+    pub lo: [f64; 2],
+    pub hi: [f64; 2],
+    /// Points inside `output.extent` (all of them without one).
+    pub inside_extent: u64,
+}
+
+impl PointSummary {
+    pub fn new() -> Self {
+        Self {
+            count: 0,
+            lo: [f64::INFINITY; 2],
+            hi: [f64::NEG_INFINITY; 2],
+            inside_extent: 0,
+        }
+    }
+
+    pub fn add(&mut self, job: &Job, points: &[[f64; 3]]) {
+        for p in points {
+            for (k, v) in p[..2].iter().enumerate() {
+                self.lo[k] = self.lo[k].min(*v);
+                self.hi[k] = self.hi[k].max(*v);
+            }
+            let inside = job
+                .output
+                .extent
+                .is_none_or(|e| p[0] >= e[0] && p[0] <= e[2] && p[1] >= e[1] && p[1] <= e[3]);
+            self.inside_extent += inside as u64;
+        }
+        self.count += points.len() as u64;
+    }
+}
+
+impl Default for PointSummary {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// The checks that need the points: the extent holds some of them, and a geographic CRS
 /// (EPSG 4000-4999) gets coordinates in degrees.
-pub fn against_points(job: &Job, points: &[[f64; 3]]) -> Result<(), KeyError> {
-    let (lo, hi) = kerrain_geom::bounds(points);
+pub fn against_points(job: &Job, points: &PointSummary) -> Result<(), KeyError> {
+    let (lo, hi) = (points.lo, points.hi);
     if let Some(e) = job.output.extent {
-        let inside = points
-            .iter()
-            .filter(|p| p[0] >= e[0] && p[0] <= e[2] && p[1] >= e[1] && p[1] <= e[3])
-            .count();
+        let inside = points.inside_extent;
         if inside == 0 {
             return fail(
                 "output",
                 "extent",
                 format!(
                     "{e:?} holds none of the {} points after reduction (they span x {}..{}, y {}..{})",
-                    points.len(),
+                    points.count,
                     lo[0],
                     hi[0],
                     lo[1],

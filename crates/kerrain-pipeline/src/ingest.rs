@@ -5,6 +5,8 @@ use std::path::Path;
 
 use anyhow::Result;
 use kerrain_geom::MlsReducer;
+
+use crate::banded::{self, Banded, BandedWriter, RawSpill, Scratch};
 use kerrain_io::mcap::McapOptions;
 use kerrain_io::points::{self, PointChunk};
 
@@ -57,8 +59,92 @@ pub struct IngestCounts {
 }
 
 /// Reads `file` chunk by chunk and reduces it: the lowest point of each cell's lowest level,
-/// without the points that lie over another surface when `level_gap` is set.
+/// without the points that lie over another surface when `level_gap` is set. The whole
+/// map in memory; [`ingest_banded`] reduces it band by band on disk, with the same points.
 pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCounts)> {
+    let mut mls = None;
+    let mut counts = read(file, o, |origin, pts| {
+        mls.get_or_insert_with(|| reducer(o, origin)).push(pts);
+        Ok(())
+    })?;
+    let Some(mls) = mls else {
+        return Ok((Vec::new(), counts));
+    };
+    counts.cells = mls.cells();
+    let mut reduced = mls.finish();
+    if let Some(gap) = o.level_gap {
+        let radius = o.overhang_radius.unwrap_or_else(|| {
+            let xy: Vec<kerrain_geom::Xy> = reduced.iter().map(|p| [p[0], p[1]]).collect();
+            kerrain_geom::median_spacing(&xy).map_or(0.0, |s| OVERHANG_SPACINGS * s)
+        });
+        let over = kerrain_geom::over_other_surfaces(&reduced, gap, radius);
+        counts.overhangs = over.iter().filter(|o| **o).count();
+        reduced = reduced
+            .into_iter()
+            .zip(over)
+            .filter(|(_, over)| !over)
+            .map(|(p, _)| p)
+            .collect();
+    }
+    Ok((reduced, counts))
+}
+
+/// [`ingest`] with the map on disk: the points are sorted into bands of
+/// [`banded::BAND_ROWS`] cell rows as they are read, then each band is reduced and tested
+/// for points over other surfaces with the bands within the test's radius. The same points
+/// in the same order as [`ingest`]; memory is the bands a pass holds, not the map.
+pub fn ingest_banded(
+    file: &Path,
+    o: &IngestOptions,
+    scratch: &Scratch,
+) -> Result<(Banded, IngestCounts)> {
+    let mut spill = RawSpill::create(scratch.file("raw.bin"))?;
+    let mut origin = [0.0; 2];
+    let mut counts = read(file, o, |at, pts| {
+        origin = at;
+        let cells = reducer(o, at);
+        for &p in pts {
+            spill.push(cells.cell_of(p).1.div_euclid(banded::BAND_ROWS), p)?;
+        }
+        Ok(())
+    })?;
+    let mut reduced = BandedWriter::create(scratch.file("reduced.bin"))?;
+    spill.for_each_band(|points| {
+        let mut mls = reducer(o, origin);
+        mls.push(points);
+        counts.cells += mls.cells();
+        reduced.band(&mls.finish())
+    })?;
+    let reduced = reduced.finish()?;
+    let Some(gap) = o.level_gap else {
+        return Ok((reduced, counts));
+    };
+    let band_height = banded::BAND_ROWS as f64 * o.cell;
+    let radius = match o.overhang_radius {
+        Some(r) => r,
+        None => banded::median_spacing(&reduced, [0.0, 0.0], band_height, &scratch.file("nn.bin"))?
+            .map_or(0.0, |s| OVERHANG_SPACINGS * s),
+    };
+    if radius.is_nan() || radius <= 0.0 {
+        return Ok((reduced, counts));
+    }
+    let kept = BandedWriter::create(scratch.file("kept.bin"))?;
+    let (kept, dropped) = banded::drop_over_other_surfaces(&reduced, gap, radius, kept)?;
+    counts.overhangs = dropped;
+    Ok((kept, counts))
+}
+
+fn reducer(o: &IngestOptions, origin: [f64; 2]) -> MlsReducer {
+    MlsReducer::new(o.cell, origin, o.level_gap, o.statistic)
+}
+
+/// Reads `file` chunk by chunk through the class filter and the crop, handing each chunk's
+/// points to `each` with the origin the reduction's cells align to (as below).
+fn read(
+    file: &Path,
+    o: &IngestOptions,
+    mut each: impl FnMut([f64; 2], &[[f64; 3]]) -> Result<()>,
+) -> Result<IngestCounts> {
     anyhow::ensure!(
         o.cell > 0.0 && o.cell.is_finite(),
         "cell size must be positive, got {}",
@@ -78,7 +164,6 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
     let origin = reader
         .declared_bounds()
         .map_or([0.0, 0.0], |b| [snap(b[0]), snap(b[1])]);
-    let mut mls = MlsReducer::new(o.cell, origin, o.level_gap, o.statistic);
     let mut counts = IngestCounts::default();
     while let Some(chunk) = reader.next_chunk(o.chunk.max(1))? {
         crate::checks::points(file, counts.read, &chunk.xyz, o.cell, origin)?;
@@ -86,24 +171,63 @@ pub fn ingest(file: &Path, o: &IngestOptions) -> Result<(Vec<[f64; 3]>, IngestCo
         let mut pts = select(chunk, &o.classes, &o.drop_classes);
         pts.retain(inside);
         counts.kept += pts.len() as u64;
-        mls.push(&pts);
+        each(origin, &pts)?;
     }
     anyhow::ensure!(counts.read > 0, "{}: holds no points", file.display());
-    counts.cells = mls.cells();
-    let mut reduced = mls.finish();
-    if let Some(gap) = o.level_gap {
-        let radius = o.overhang_radius.unwrap_or_else(|| {
-            let xy: Vec<kerrain_geom::Xy> = reduced.iter().map(|p| [p[0], p[1]]).collect();
-            kerrain_geom::median_spacing(&xy).map_or(0.0, |s| OVERHANG_SPACINGS * s)
-        });
-        let over = kerrain_geom::over_other_surfaces(&reduced, gap, radius);
-        counts.overhangs = over.iter().filter(|o| **o).count();
-        reduced = reduced
-            .into_iter()
-            .zip(over)
-            .filter(|(_, over)| !over)
-            .map(|(p, _)| p)
+    Ok(counts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_banded_reduction_gives_the_points_of_the_whole_map_reduction() {
+        // Ground over 12 x 9 m (57 bands of 16 rows at 1 cm), points in a scrambled order,
+        // with a canopy 3 m up over one corner and a few second returns in the same cells.
+        let scratch = Scratch::new().unwrap();
+        let mut points = Vec::new();
+        let mut s = 11u64;
+        let mut next = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..6000 {
+            let (x, y) = (12.0 * next(), 9.0 * next());
+            let canopy = x < 3.0 && y < 3.0 && next() < 0.5;
+            points.push([
+                x,
+                y,
+                0.1 * x + if canopy { 3.0 + next() } else { 0.02 * next() },
+            ]);
+        }
+        let path = scratch.file("points.xyz");
+        let text: String = points
+            .iter()
+            .map(|p| format!("{} {} {}\n", p[0], p[1], p[2]))
             .collect();
+        std::fs::write(&path, text).unwrap();
+        let o = IngestOptions {
+            cell: 0.01,
+            level_gap: Some(0.5),
+            chunk: 1000,
+            ..IngestOptions::default()
+        };
+        let (whole, counts) = ingest(&path, &o).unwrap();
+        let (banded, banded_counts) = ingest_banded(&path, &o, &scratch).unwrap();
+        assert!(banded.bands.len() > 40, "{} bands", banded.bands.len());
+        assert!(counts.overhangs > 10, "{counts:?}");
+        assert_eq!(banded.read(0..banded.bands.len()).unwrap(), whole);
+        assert_eq!(
+            (counts.read, counts.kept, counts.cells, counts.overhangs),
+            (
+                banded_counts.read,
+                banded_counts.kept,
+                banded_counts.cells,
+                banded_counts.overhangs
+            )
+        );
     }
-    Ok((reduced, counts))
 }

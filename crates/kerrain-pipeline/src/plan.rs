@@ -20,11 +20,13 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use kerrain_geom::{ConvexHull, RasterGrid, Xy};
 use kerrain_io::mcap::{McapOptions, Rigid};
-use kerrain_model::{fingerprint, TrainingSet};
+use kerrain_model::{fingerprint, Fingerprint};
 use kerrain_tiles::{Tile, Tiling};
 use serde::{Deserialize, Serialize};
 
-use crate::ingest::{ingest, IngestCounts, IngestOptions};
+use crate::banded::{self, Banded, Scratch, POINT_BYTES};
+use crate::checks::PointSummary;
+use crate::ingest::{ingest_banded, IngestCounts, IngestOptions};
 use crate::job::{key_error, Loaded};
 use crate::learn::Model;
 use crate::Observer;
@@ -32,11 +34,9 @@ use crate::Observer;
 /// Version of the manifest and of the point files' layout.
 const PLAN_FORMAT: u32 = 1;
 const POINTS_MAGIC: &[u8; 8] = b"KRNPNTS\0";
-/// Bytes of one stored point (`x, y, z` as little-endian f64).
-const POINT_BYTES: usize = 24;
 const HEADER_BYTES: usize = 8 + 4 + 8;
 /// The reader's chunk when ingesting (points).
-const INGEST_CHUNK: usize = 1 << 20;
+const INGEST_CHUNK: usize = 1 << 16;
 
 /// The input file as the plan saw it: a change of size or modification time makes the
 /// plan stale without reading the file.
@@ -229,7 +229,35 @@ impl Planned {
                 path.display()
             );
         }
-        Ok(decode_points(body))
+        Ok(banded::decode(body))
+    }
+
+    /// Whether the points file is whole and matches the manifest's hash, read block by
+    /// block (the map's points are never held).
+    pub fn points_intact(&self) -> bool {
+        let path = self.file("points", self.manifest.points_hash);
+        let check = || -> std::io::Result<bool> {
+            let mut f = std::io::BufReader::new(File::open(&path)?);
+            let mut header = [0u8; HEADER_BYTES];
+            f.read_exact(&mut header)?;
+            if !header_matches(&header, self.manifest.points) {
+                return Ok(false);
+            }
+            let mut hash = Fingerprint::new();
+            let (mut buf, mut total) = (vec![0u8; 1 << 20], 0u64);
+            loop {
+                let n = f.read(&mut buf)?;
+                if n == 0 {
+                    break;
+                }
+                hash.update(&buf[..n]);
+                total += n as u64;
+            }
+            hash.end_part();
+            Ok(total == self.manifest.points * POINT_BYTES as u64
+                && hash.value() == self.manifest.points_hash)
+        };
+        check().unwrap_or(false)
     }
 
     /// The points of `tile` (its window plus buffer), read from its bucket alone.
@@ -251,7 +279,7 @@ impl Planned {
         .with_context(ctx)?;
         let mut body = vec![0u8; b.count as usize * POINT_BYTES];
         f.read_exact(&mut body).with_context(ctx)?;
-        Ok(decode_points(&body))
+        Ok(banded::decode(&body))
     }
 
     /// Whether the plan was made with the model `loaded` keeps (`model.keep`), or from the
@@ -268,11 +296,16 @@ impl Planned {
     }
 }
 
+/// Whether `header` is a point file's of this format with `points` points.
+fn header_matches(header: &[u8], points: u64) -> bool {
+    header.len() >= HEADER_BYTES
+        && &header[..8] == POINTS_MAGIC
+        && header[8..12] == PLAN_FORMAT.to_le_bytes()
+        && header[12..20] == points.to_le_bytes()
+}
+
 fn check_header<'b>(path: &Path, bytes: &'b [u8], points: u64) -> Result<&'b [u8]> {
-    let ok = bytes.len() >= HEADER_BYTES
-        && &bytes[..8] == POINTS_MAGIC
-        && bytes[8..12] == PLAN_FORMAT.to_le_bytes()
-        && bytes[12..20] == points.to_le_bytes()
+    let ok = header_matches(bytes, points)
         && (bytes.len() - HEADER_BYTES) as u64 == points * POINT_BYTES as u64;
     if !ok {
         bail!(
@@ -283,32 +316,11 @@ fn check_header<'b>(path: &Path, bytes: &'b [u8], points: u64) -> Result<&'b [u8
     Ok(&bytes[HEADER_BYTES..])
 }
 
-fn decode_points(body: &[u8]) -> Vec<[f64; 3]> {
-    body.chunks_exact(POINT_BYTES)
-        .map(|c| {
-            let v = |k: usize| f64::from_le_bytes(c[8 * k..8 * k + 8].try_into().expect("8 bytes"));
-            [v(0), v(1), v(2)]
-        })
-        .collect()
-}
-
-fn encode_points<'a>(points: impl Iterator<Item = &'a [f64; 3]>, out: &mut Vec<u8>) {
-    for p in points {
-        for v in p {
-            out.extend(v.to_le_bytes());
-        }
-    }
-}
-
-/// Writes a point file (header, then `body`) atomically.
-fn write_points_file(path: &Path, points: u64, body: &[u8]) -> Result<()> {
-    kerrain_io::write_atomic(path, |w| {
-        w.write_all(POINTS_MAGIC)?;
-        w.write_all(&PLAN_FORMAT.to_le_bytes())?;
-        w.write_all(&points.to_le_bytes())?;
-        w.write_all(body)
-    })?;
-    Ok(())
+/// A point file's header: magic, format, number of points.
+fn write_header(w: &mut impl Write, points: u64) -> std::io::Result<()> {
+    w.write_all(POINTS_MAGIC)?;
+    w.write_all(&PLAN_FORMAT.to_le_bytes())?;
+    w.write_all(&points.to_le_bytes())
 }
 
 /// This job's plan in its output directory when it is up to date (same plan key, files
@@ -318,17 +330,20 @@ pub fn current(loaded: &Loaded) -> Result<Option<Planned>> {
     Ok(Planned::read(&loaded.out_dir)
         .ok()
         .flatten()
-        .filter(|p| p.manifest.key == key && p.keeps(loaded) && p.points().is_ok()))
+        .filter(|p| p.manifest.key == key && p.keeps(loaded) && p.points_intact()))
 }
 
-/// A plan computed, not yet written: the reduced points, their tiles and the manifest.
+/// A plan computed, not yet written: the reduced points on disk (in the scratch directory,
+/// removed when this is dropped), the tiling and the manifest.
 pub struct Prepared {
-    points: Vec<[f64; 3]>,
-    members: Vec<Vec<usize>>,
+    scratch: Scratch,
+    points: Banded,
+    tiling: Tiling,
     manifest: Manifest,
 }
 
-/// Reads and reduces the input and plans the grid and the tiles (nothing is written).
+/// Reads and reduces the input band by band on disk and plans the grid and the tiles
+/// (nothing is written to the output directory).
 pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
     let start = Instant::now();
     let key = plan_key(loaded)?;
@@ -372,46 +387,63 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
             None => crate::checks::tile_side(j).map_err(err)?,
         }
     }
-    let (points, counts) = ingest(&loaded.input, &options)?;
-    if points.len() < 3 {
+    let scratch = Scratch::new()?;
+    let (points, counts) = ingest_banded(&loaded.input, &options, &scratch)?;
+    if points.count < 3 {
         bail!(
             "{}: {} points after reduction, need 3",
             loaded.input.display(),
-            points.len()
+            points.count
         );
     }
-    let extent = j.output.extent.unwrap_or_else(|| {
-        let (lo, hi) = kerrain_geom::bounds(&points);
-        RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res)
-    });
+    // One pass for what needs every point: bounds, the points inside the extent, the hull
+    // (of the bands' hulls' vertices: the same polygon).
+    let mut summary = PointSummary::new();
+    let mut hull_vertices: Vec<Xy> = Vec::new();
+    points.for_each_band(|band| {
+        summary.add(j, band);
+        let hull = ConvexHull::of(band.iter().map(|p| [p[0], p[1]]));
+        hull_vertices.extend_from_slice(hull.vertices());
+        Ok(())
+    })?;
+    let footprint = ConvexHull::of(hull_vertices);
+    let (lo, hi) = (summary.lo, summary.hi);
+    let extent = j
+        .output
+        .extent
+        .unwrap_or_else(|| RasterGrid::snapped([lo[0], lo[1], hi[0], hi[1]], res));
     let key_name = if j.output.extent.is_some() {
         "extent"
     } else {
         "resolution"
     };
     crate::checks::grid("output", key_name, extent, res, j)
-        .and_then(|()| crate::checks::against_points(j, &points))
+        .and_then(|()| crate::checks::against_points(j, &summary))
         .map_err(err)?;
     let grid = RasterGrid::covering(extent, res);
     let kept = kept_model(loaded);
     let spacing = match &kept {
         Some(m) => m.fit.spacing(),
-        None => TrainingSet::new(&points)
-            .with_context(|| loaded.input.display().to_string())?
-            .spacing(),
+        // The training set's spacing: in coordinates about the centre of the points' bounds.
+        None => {
+            let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+            let reach = banded::BAND_ROWS as f64 * j.mls.cell;
+            banded::median_spacing(&points, origin, reach, &scratch.file("spacing.bin"))?
+                .filter(|_| lo != hi)
+                .ok_or(kerrain_model::ModelError::Degenerate)
+                .with_context(|| loaded.input.display().to_string())?
+        }
     };
     let support = loaded.model.support_radius(loaded.method, spacing);
-    let footprint = ConvexHull::of(points.iter().map(|p| [p[0], p[1]]));
     let (core, overlap, buffer) = crate::tiles::tiling_of(loaded, support)?;
     let tiling = Tiling::new(grid, core, overlap, buffer);
-    let members = tiling.assign(&points);
     let manifest = Manifest {
         format: PLAN_FORMAT,
         key,
         input: stamp,
         counts,
-        points: points.len() as u64,
-        points_hash: 0,
+        points: points.count,
+        points_hash: points.hash,
         buckets_hash: 0,
         extent,
         resolution: res,
@@ -425,8 +457,9 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
         seconds: start.elapsed().as_secs_f64(),
     };
     Ok(Prepared {
+        scratch,
         points,
-        members,
+        tiling,
         manifest,
     })
 }
@@ -434,36 +467,82 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
 impl Prepared {
     /// Writes the store and then the manifest into `out` (held by the caller's exclusive
     /// lock), removes earlier plans' point files and reads the plan back, so that every
-    /// later stage starts from the bytes on disk.
+    /// later stage starts from the bytes on disk. Each tile's bucket is gathered with its
+    /// row of tiles from the bands that row reaches.
     pub fn write(self, out: &Path, obs: &dyn Observer) -> Result<Planned> {
         let Prepared {
+            scratch,
             points,
-            members,
+            tiling,
             mut manifest,
         } = self;
         let plan_dir = out.join("plan");
         std::fs::create_dir_all(&plan_dir)
             .with_context(|| format!("{}: cannot create", plan_dir.display()))?;
-        let mut body = Vec::with_capacity(points.len() * POINT_BYTES);
-        encode_points(points.iter(), &mut body);
-        manifest.points_hash = fingerprint(&[&body]);
         let points_path = plan_dir.join(format!("points-{:016x}.bin", manifest.points_hash));
-        write_points_file(&points_path, points.len() as u64, &body)?;
-        body.clear();
-        let mut first = 0u64;
-        for m in &members {
-            encode_points(m.iter().map(|&i| &points[i]), &mut body);
-            manifest.buckets.push(Bucket {
-                first,
-                count: m.len() as u64,
-            });
-            first += m.len() as u64;
-        }
-        drop(members);
-        manifest.buckets_hash = fingerprint(&[&body]);
-        let buckets_path = plan_dir.join(format!("buckets-{:016x}.bin", manifest.buckets_hash));
-        write_points_file(&buckets_path, first, &body)?;
-        drop(body);
+        kerrain_io::write_atomic(&points_path, |w| {
+            write_header(w, points.count)?;
+            points.copy_to(w).map_err(std::io::Error::other)
+        })?;
+        // The buckets file's hash names it, so it is written under a temporary name first.
+        let tmp = plan_dir.join(format!(".buckets.tmp-{}", std::process::id()));
+        let written = (|| -> Result<(u64, u64)> {
+            let file = File::create(&tmp).with_context(|| tmp.display().to_string())?;
+            let mut w = std::io::BufWriter::new(file);
+            write_header(&mut w, 0)?;
+            let mut hash = Fingerprint::new();
+            let (mut first, mut ids, mut bytes) = (0u64, Vec::new(), Vec::new());
+            for row in tiling.rows() {
+                let lo = row
+                    .iter()
+                    .map(|t| t.buffered[1])
+                    .fold(f64::INFINITY, f64::min);
+                let hi = row
+                    .iter()
+                    .map(|t| t.buffered[3])
+                    .fold(f64::NEG_INFINITY, f64::max);
+                let near = points.read(points.overlapping(lo, hi))?;
+                let mut members: Vec<Vec<[f64; 3]>> = vec![Vec::new(); row.len()];
+                let row_first = row[0].id;
+                for p in &near {
+                    tiling.tiles_holding(*p, &mut ids);
+                    for &t in &ids {
+                        if let Some(m) = t.checked_sub(row_first).and_then(|k| members.get_mut(k)) {
+                            m.push(*p);
+                        }
+                    }
+                }
+                for m in &members {
+                    bytes.clear();
+                    banded::encode(m, &mut bytes);
+                    hash.update(&bytes);
+                    w.write_all(&bytes)?;
+                    manifest.buckets.push(Bucket {
+                        first,
+                        count: m.len() as u64,
+                    });
+                    first += m.len() as u64;
+                }
+            }
+            hash.end_part();
+            let mut file = w.into_inner().map_err(|e| e.into_error())?;
+            file.seek(SeekFrom::Start(12))?;
+            file.write_all(&first.to_le_bytes())?;
+            file.sync_all()?;
+            Ok((first, hash.value()))
+        })();
+        let (_, buckets_hash) = match written {
+            Ok(w) => w,
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                return Err(e.context(format!("{}: cannot write the buckets", tmp.display())));
+            }
+        };
+        drop(scratch);
+        manifest.buckets_hash = buckets_hash;
+        let buckets_path = plan_dir.join(format!("buckets-{buckets_hash:016x}.bin"));
+        std::fs::rename(&tmp, &buckets_path)
+            .with_context(|| format!("{}: cannot write", buckets_path.display()))?;
         let text = serde_json::to_string_pretty(&manifest)? + "\n";
         kerrain_io::write_atomic(&manifest_path(out), |w| w.write_all(text.as_bytes()))?;
         // Point files of earlier plans are garbage once the manifest names the new ones.

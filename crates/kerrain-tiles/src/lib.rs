@@ -93,6 +93,20 @@ impl Tiling {
 
     /// Indices of `points` inside each tile's buffered extent (a point can be in several).
     pub fn assign(&self, points: &[[f64; 3]]) -> Vec<Vec<usize>> {
+        let mut out = vec![Vec::new(); self.tiles.len()];
+        let mut ids = Vec::new();
+        for (i, p) in points.iter().enumerate() {
+            self.tiles_holding(*p, &mut ids);
+            for &t in &ids {
+                out[t].push(i);
+            }
+        }
+        out
+    }
+
+    /// The ids of the tiles whose buffered extent holds `p`, increasing, into `ids`.
+    pub fn tiles_holding(&self, p: [f64; 3], ids: &mut Vec<usize>) {
+        ids.clear();
         let res = self.grid.resolution;
         let span = self.core as f64 * res;
         let (nr, nc) = (
@@ -106,25 +120,21 @@ impl Tiling {
             let b = (hi / span).floor();
             (b >= 0.0).then(|| (a, (b as usize).min(n - 1)))
         };
-        let mut out = vec![Vec::new(); self.tiles.len()];
-        for (i, p) in points.iter().enumerate() {
-            let x = p[0] - self.grid.left;
-            let y = self.grid.top - p[1];
-            let (Some((c0, c1)), Some((r0, r1))) =
-                (range(x - pad, x + pad, nc), range(y - pad, y + pad, nr))
-            else {
-                continue;
-            };
-            for tr in r0..=r1 {
-                for tc in c0..=c1 {
-                    let t = &self.tiles[tr * nc + tc];
-                    if t.holds([p[0], p[1]]) {
-                        out[t.id].push(i);
-                    }
+        let x = p[0] - self.grid.left;
+        let y = self.grid.top - p[1];
+        let (Some((c0, c1)), Some((r0, r1))) =
+            (range(x - pad, x + pad, nc), range(y - pad, y + pad, nr))
+        else {
+            return;
+        };
+        for tr in r0..=r1 {
+            for tc in c0..=c1 {
+                let t = &self.tiles[tr * nc + tc];
+                if t.holds([p[0], p[1]]) {
+                    ids.push(t.id);
                 }
             }
         }
-        out
     }
 }
 
