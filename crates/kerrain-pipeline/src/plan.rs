@@ -219,45 +219,60 @@ impl Planned {
 
     /// Every reduced point, in reduction order, checked against the manifest's hash.
     pub fn points(&self) -> Result<Vec<[f64; 3]>> {
+        let mut points = Vec::new();
+        self.stream_points(|block| points.extend(banded::decode(block)))?;
+        Ok(points)
+    }
+
+    /// Whether the points file is whole and matches the manifest's hash (read block by
+    /// block: the map's points are never held).
+    pub fn points_intact(&self) -> bool {
+        self.stream_points(|_| {}).is_ok()
+    }
+
+    /// The points file's body block by block (whole points), then checked: its header,
+    /// its length and its hash against the manifest's.
+    fn stream_points(&self, mut each: impl FnMut(&[u8])) -> Result<()> {
         let path = self.file("points", self.manifest.points_hash);
-        let bytes = std::fs::read(&path)
-            .with_context(|| format!("{}: cannot read the plan's points", path.display()))?;
-        let body = check_header(&path, &bytes, self.manifest.points)?;
-        if fingerprint(&[body]) != self.manifest.points_hash {
+        let ctx = || format!("{}: cannot read the plan's points", path.display());
+        let mut f = File::open(&path).with_context(ctx)?;
+        let mut header = [0u8; HEADER_BYTES];
+        f.read_exact(&mut header).with_context(ctx)?;
+        let mut hash = Fingerprint::new();
+        let (mut block, mut total) = (vec![0u8; POINT_BYTES << 16], 0u64);
+        if header_matches(&header, self.manifest.points) {
+            loop {
+                let mut got = 0;
+                while got < block.len() {
+                    match f.read(&mut block[got..]).with_context(ctx)? {
+                        0 => break,
+                        n => got += n,
+                    }
+                }
+                hash.update(&block[..got]);
+                total += got as u64;
+                each(&block[..got - got % POINT_BYTES]);
+                if got < block.len() {
+                    break;
+                }
+            }
+        }
+        hash.end_part();
+        if !header_matches(&header, self.manifest.points)
+            || total != self.manifest.points * POINT_BYTES as u64
+        {
+            bail!(
+                "{}: not a complete point file of this plan; run `kerrain plan` again",
+                path.display()
+            );
+        }
+        if hash.value() != self.manifest.points_hash {
             bail!(
                 "{}: does not match the manifest's hash; run `kerrain plan` again",
                 path.display()
             );
         }
-        Ok(banded::decode(body))
-    }
-
-    /// Whether the points file is whole and matches the manifest's hash, read block by
-    /// block (the map's points are never held).
-    pub fn points_intact(&self) -> bool {
-        let path = self.file("points", self.manifest.points_hash);
-        let check = || -> std::io::Result<bool> {
-            let mut f = std::io::BufReader::new(File::open(&path)?);
-            let mut header = [0u8; HEADER_BYTES];
-            f.read_exact(&mut header)?;
-            if !header_matches(&header, self.manifest.points) {
-                return Ok(false);
-            }
-            let mut hash = Fingerprint::new();
-            let (mut buf, mut total) = (vec![0u8; 1 << 20], 0u64);
-            loop {
-                let n = f.read(&mut buf)?;
-                if n == 0 {
-                    break;
-                }
-                hash.update(&buf[..n]);
-                total += n as u64;
-            }
-            hash.end_part();
-            Ok(total == self.manifest.points * POINT_BYTES as u64
-                && hash.value() == self.manifest.points_hash)
-        };
-        check().unwrap_or(false)
+        Ok(())
     }
 
     /// The points of `tile` (its window plus buffer), read from its bucket alone.
@@ -302,18 +317,6 @@ fn header_matches(header: &[u8], points: u64) -> bool {
         && &header[..8] == POINTS_MAGIC
         && header[8..12] == PLAN_FORMAT.to_le_bytes()
         && header[12..20] == points.to_le_bytes()
-}
-
-fn check_header<'b>(path: &Path, bytes: &'b [u8], points: u64) -> Result<&'b [u8]> {
-    let ok = header_matches(bytes, points)
-        && (bytes.len() - HEADER_BYTES) as u64 == points * POINT_BYTES as u64;
-    if !ok {
-        bail!(
-            "{}: not a complete point file of this plan; run `kerrain plan` again",
-            path.display()
-        );
-    }
-    Ok(&bytes[HEADER_BYTES..])
 }
 
 /// A point file's header: magic, format, number of points.

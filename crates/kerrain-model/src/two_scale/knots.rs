@@ -1,26 +1,34 @@
 //! Knots of the coarse trend: one per occupied block, at the block's mean position and
 //! median height, and the plane through them.
 
-use std::collections::BTreeMap;
-
 use kerrain_geom::{PlaneFit, Xy};
 
-/// One knot per occupied block of side `block`: the block's mean x, y and median z.
+/// One knot per occupied block of side `block`: the block's mean x, y and median z, the
+/// blocks in order of their (column, row) index. The points are sorted by block once (24
+/// bytes each) rather than gathered into a list per block: at one block per spacing nearly
+/// every point opens a block of its own.
 pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64>) {
-    let mut cells: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
-    for (i, p) in xy.iter().enumerate() {
-        cells
-            .entry(((p[0] / block).floor() as i64, (p[1] / block).floor() as i64))
-            .or_default()
-            .push(i);
-    }
-    cells
-        .values()
+    let mut keyed: Vec<((i64, i64), usize)> = xy
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            (
+                ((p[0] / block).floor() as i64, (p[1] / block).floor() as i64),
+                i,
+            )
+        })
+        .collect();
+    // Unique by the index: the members of a block stay in index order.
+    keyed.sort_unstable();
+    let mut zs = Vec::new();
+    keyed
+        .chunk_by(|a, b| a.0 == b.0)
         .map(|members| {
             let n = members.len() as f64;
-            let cx = members.iter().map(|&i| xy[i][0]).sum::<f64>() / n;
-            let cy = members.iter().map(|&i| xy[i][1]).sum::<f64>() / n;
-            let mut zs: Vec<f64> = members.iter().map(|&i| z[i]).collect();
+            let cx = members.iter().map(|&(_, i)| xy[i][0]).sum::<f64>() / n;
+            let cy = members.iter().map(|&(_, i)| xy[i][1]).sum::<f64>() / n;
+            zs.clear();
+            zs.extend(members.iter().map(|&(_, i)| z[i]));
             zs.sort_by(f64::total_cmp);
             let m = zs.len();
             let median = if m % 2 == 1 {
