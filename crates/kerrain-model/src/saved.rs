@@ -13,6 +13,8 @@ pub const MODEL_REVISION: u32 = 5;
 
 const MAGIC: &[u8; 8] = b"KRNMODEL";
 const FORMAT_VERSION: u32 = 1;
+/// Magic, format version and payload hash.
+const HEADER_BYTES: usize = 8 + 4 + 8;
 /// Most bytes a saved model's payload is decoded into (bincode's bound on the lengths in
 /// it; the payload's hash is checked before it is decoded).
 const PAYLOAD_MAX: usize = 1 << 32;
@@ -141,37 +143,79 @@ impl GlobalFit {
             data,
             fit: self,
         };
-        let body = bincode::serde::encode_to_vec(&payload, bincode::config::standard())
-            .expect("a fit serialises");
+        // The payload is encoded after the header in place (no second copy of a model that
+        // carries tens of megabytes of thinned points), then its hash is filled in.
         let mut out = MAGIC.to_vec();
         out.extend(FORMAT_VERSION.to_le_bytes());
-        out.extend(fingerprint(&[&body]).to_le_bytes());
-        out.extend(body);
+        out.extend([0u8; 8]);
+        bincode::serde::encode_into_std_write(&payload, &mut out, bincode::config::standard())
+            .expect("a fit serialises into memory");
+        let hash = fingerprint(&[&out[HEADER_BYTES..]]);
+        out[HEADER_BYTES - 8..HEADER_BYTES].copy_from_slice(&hash.to_le_bytes());
         out
     }
 
     /// A fit from the bytes of [`GlobalFit::to_bytes`]; an error names what does not match.
     pub fn from_bytes(bytes: &[u8]) -> Result<SavedFit, ModelError> {
+        Self::from_reader(std::io::Cursor::new(bytes))
+    }
+
+    /// A fit from a reader of [`GlobalFit::to_bytes`]'s bytes (a file): read once for the
+    /// hash, which must match before anything is decoded, then decoded as it is read (the
+    /// file's bytes are never held).
+    pub fn from_reader<R: std::io::Read + std::io::Seek>(mut r: R) -> Result<SavedFit, ModelError> {
         let bad = |m: &str| ModelError::Saved(m.to_string());
-        let body = bytes
-            .strip_prefix(MAGIC.as_slice())
-            .ok_or_else(|| bad("not a kerrain model file"))?;
-        let (version, body) = body.split_at_checked(4).ok_or_else(|| bad("truncated"))?;
+        let io = |e: std::io::Error| bad(&format!("cannot read: {e}"));
+        let mut header = [0u8; HEADER_BYTES];
+        let mut got = 0;
+        while got < HEADER_BYTES {
+            match r.read(&mut header[got..]).map_err(io)? {
+                0 => break,
+                n => got += n,
+            }
+        }
+        if got < MAGIC.len() || header[..MAGIC.len()] != MAGIC[..] {
+            return Err(bad("not a kerrain model file"));
+        }
+        if got < MAGIC.len() + 4 {
+            return Err(bad("truncated"));
+        }
+        let version = &header[MAGIC.len()..MAGIC.len() + 4];
         if version != FORMAT_VERSION.to_le_bytes() {
             return Err(bad(&format!(
                 "format version {:?}, this kerrain reads {FORMAT_VERSION}",
                 version
             )));
         }
-        let (sum, body) = body.split_at_checked(8).ok_or_else(|| bad("truncated"))?;
-        let hash = fingerprint(&[body]);
-        if sum != hash.to_le_bytes() {
+        if got < HEADER_BYTES {
+            return Err(bad("truncated"));
+        }
+        let mut hash = Fingerprint::new();
+        let mut block = vec![0u8; 1 << 20];
+        let mut body_len = 0u64;
+        loop {
+            let n = r.read(&mut block).map_err(io)?;
+            if n == 0 {
+                break;
+            }
+            hash.update(&block[..n]);
+            body_len += n as u64;
+        }
+        hash.end_part();
+        let hash = hash.value();
+        if header[HEADER_BYTES - 8..] != hash.to_le_bytes() {
             return Err(bad("its checksum does not match (truncated or damaged)"));
         }
+        r.seek(std::io::SeekFrom::Start(HEADER_BYTES as u64))
+            .map_err(io)?;
+        let mut counted = Counted {
+            inner: std::io::BufReader::new(r),
+            read: 0,
+        };
         let config = bincode::config::standard().with_limit::<PAYLOAD_MAX>();
-        let (p, used): (Payload, usize) = bincode::serde::decode_from_slice(body, config)
+        let p: Payload = bincode::serde::decode_from_std_read(&mut counted, config)
             .map_err(|e| bad(&format!("cannot decode: {e}")))?;
-        if used != body.len() {
+        if counted.read != body_len {
             return Err(bad("trailing bytes after the model"));
         }
         if p.revision != MODEL_REVISION {
@@ -185,6 +229,20 @@ impl GlobalFit {
             data: p.data,
             hash,
         })
+    }
+}
+
+/// A reader that counts the bytes it hands out.
+struct Counted<R> {
+    inner: R,
+    read: u64,
+}
+
+impl<R: std::io::Read> std::io::Read for Counted<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read += n as u64;
+        Ok(n)
     }
 }
 

@@ -35,12 +35,12 @@ impl Model {
     /// The saved model in `out`: `Ok(None)` when there is none.
     pub fn read(out: &Path) -> Result<Option<Self>> {
         let path = model_path(out);
-        let bytes = match std::fs::read(&path) {
-            Ok(b) => b,
+        let file = match std::fs::File::open(&path) {
+            Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(e).with_context(|| format!("{}: cannot read", path.display())),
         };
-        let saved = GlobalFit::from_bytes(&bytes).with_context(|| path.display().to_string())?;
+        let saved = GlobalFit::from_reader(file).with_context(|| path.display().to_string())?;
         Ok(Some(Self {
             path,
             fit: saved.fit,
@@ -114,12 +114,14 @@ pub fn learn(
     std::fs::create_dir_all(path.parent().expect("a parent"))
         .with_context(|| format!("{}: cannot create", path.display()))?;
     let bytes = fit.to_bytes(plan.manifest.points_hash);
+    drop(fit);
     kerrain_io::write_atomic(&path, |w| w.write_all(&bytes))?;
+    let size = bytes.len();
+    drop(bytes);
     let seconds = start.elapsed().as_secs_f64();
     obs.line(&format!(
-        "learn: {} ({} bytes, {seconds:.1} s)",
-        path.display(),
-        bytes.len()
+        "learn: {} ({size} bytes, {seconds:.1} s)",
+        path.display()
     ));
     // Read back, so that every stage computes with the bytes on disk.
     let mut m = Model::read(&loaded.out_dir)?.context("the model just written")?;
