@@ -298,5 +298,17 @@ mod tests {
             Err(ModelError::Saved(_))
         ));
         assert!(GlobalFit::from_bytes(&bytes[..bytes.len() / 2]).is_err());
+        let message = |b: &[u8]| match GlobalFit::from_bytes(b) {
+            Err(ModelError::Saved(m)) => m,
+            other => panic!("{:?}", other.map(|s| s.hash)),
+        };
+        assert_eq!(message(&bytes[..10]), "truncated");
+        assert_eq!(message(b"KRNMOD"), "not a kerrain model file");
+        // A byte appended under a hash that covers it: decoded, then refused.
+        let mut longer = bytes.clone();
+        longer.push(0);
+        let hash = fingerprint(&[&longer[HEADER_BYTES..]]);
+        longer[HEADER_BYTES - 8..HEADER_BYTES].copy_from_slice(&hash.to_le_bytes());
+        assert_eq!(message(&longer), "trailing bytes after the model");
     }
 }
