@@ -456,15 +456,16 @@ mod tests {
     }
 
     fn scattered(n: usize, seed: u64) -> Vec<[f64; 3]> {
-        let mut s = seed;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         (0..n)
-            .map(|_| [20.0 * next(), 12.0 * next(), 3.0 * next()])
+            .map(|_| {
+                [
+                    20.0 * rng.random::<f64>(),
+                    12.0 * rng.random::<f64>(),
+                    3.0 * rng.random::<f64>(),
+                ]
+            })
             .collect()
     }
 

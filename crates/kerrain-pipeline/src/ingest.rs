@@ -187,13 +187,9 @@ mod tests {
         // with a canopy 3 m up over one corner and a few second returns in the same cells.
         let scratch = Scratch::new().unwrap();
         let mut points = Vec::new();
-        let mut s = 11u64;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut next = move || rng.random::<f64>();
         for _ in 0..6000 {
             let (x, y) = (12.0 * next(), 9.0 * next());
             let canopy = x < 3.0 && y < 3.0 && next() < 0.5;
