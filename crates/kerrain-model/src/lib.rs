@@ -24,7 +24,7 @@ pub use kerrain_gp::{AdaptationTrace, KernelField, SeHyper, StationaryFit};
 pub use learning::learn_stationary;
 pub(crate) use learning::patches;
 pub use method::Method;
-pub use saved::{fingerprint, Fingerprint, SavedFit, MODEL_REVISION};
+pub use saved::{fingerprint, Fingerprint, FitHead, SavedFit, SavedHead, MODEL_REVISION};
 
 use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
 use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, FieldSolver};

@@ -12,7 +12,7 @@ use crate::{GlobalFit, Method, ModelConfig, ModelError};
 pub const MODEL_REVISION: u32 = 5;
 
 const MAGIC: &[u8; 8] = b"KRNMODEL";
-const FORMAT_VERSION: u32 = 1;
+const FORMAT_VERSION: u32 = 2;
 /// Magic, format version and payload hash.
 const HEADER_BYTES: usize = 8 + 4 + 8;
 /// Most bytes a saved model's payload is decoded into (bincode's bound on the lengths in
@@ -86,10 +86,52 @@ pub struct SavedFit {
     pub hash: u64,
 }
 
+/// What a saved fit serves and reports, stored ahead of the fit so that it is read without
+/// decoding the fit (whose thinned points and coarse trend grow with the map).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FitHead {
+    #[serde(with = "crate::config::method_name")]
+    pub method: Method,
+    pub config: ModelConfig,
+    /// [`GlobalFit::spacing`].
+    pub spacing: f64,
+    /// [`GlobalFit::noise_var`].
+    pub noise_var: Option<f64>,
+}
+
+impl FitHead {
+    /// An error unless the fit serves `method` with `cfg`: learned with the same config,
+    /// and for the same method or as stationary hyperparameters only (which every GP
+    /// method completes from its training set).
+    pub fn check_for(&self, method: Method, cfg: &ModelConfig) -> Result<(), ModelError> {
+        if self.method != method && !(self.method == Method::Standard && method.is_gp()) {
+            return Err(ModelError::ForeignFit(format!(
+                "method {}, not {}",
+                self.method, method
+            )));
+        }
+        if self.config != *cfg {
+            return Err(ModelError::ForeignFit(format!(
+                "another model config (method {})",
+                self.method
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A saved fit's head read back from its file ([`GlobalFit::head_from_reader`]).
+pub struct SavedHead {
+    pub head: FitHead,
+    pub data: u64,
+    pub hash: u64,
+}
+
 #[derive(serde::Serialize)]
 struct PayloadRef<'a> {
     revision: u32,
     data: u64,
+    head: FitHead,
     fit: &'a GlobalFit,
 }
 
@@ -97,7 +139,16 @@ struct PayloadRef<'a> {
 struct Payload {
     revision: u32,
     data: u64,
+    head: FitHead,
     fit: GlobalFit,
+}
+
+/// The beginning of a [`Payload`].
+#[derive(serde::Deserialize)]
+struct PayloadHead {
+    revision: u32,
+    data: u64,
+    head: FitHead,
 }
 
 impl GlobalFit {
@@ -121,19 +172,17 @@ impl GlobalFit {
     /// and for the same method or as stationary hyperparameters only (which every GP
     /// method completes from its training set).
     pub fn check_for(&self, method: Method, cfg: &ModelConfig) -> Result<(), ModelError> {
-        if self.method != method && !(self.method == Method::Standard && method.is_gp()) {
-            return Err(ModelError::ForeignFit(format!(
-                "method {}, not {}",
-                self.method, method
-            )));
+        self.head().check_for(method, cfg)
+    }
+
+    /// What this fit serves and reports ([`FitHead`]).
+    pub fn head(&self) -> FitHead {
+        FitHead {
+            method: self.method,
+            config: self.config.clone(),
+            spacing: self.spacing(),
+            noise_var: self.noise_var(),
         }
-        if self.config != *cfg {
-            return Err(ModelError::ForeignFit(format!(
-                "another model config (method {})",
-                self.method
-            )));
-        }
-        Ok(())
     }
 
     /// The file's bytes; `data` is the caller's key of the data it was learned from.
@@ -141,6 +190,7 @@ impl GlobalFit {
         let payload = PayloadRef {
             revision: MODEL_REVISION,
             data,
+            head: self.head(),
             fit: self,
         };
         // The payload is encoded after the header in place (no second copy of a model that
@@ -163,66 +213,17 @@ impl GlobalFit {
     /// A fit from a reader of [`GlobalFit::to_bytes`]'s bytes (a file): read once for the
     /// hash, which must match before anything is decoded, then decoded as it is read (the
     /// file's bytes are never held).
-    pub fn from_reader<R: std::io::Read + std::io::Seek>(mut r: R) -> Result<SavedFit, ModelError> {
-        let bad = |m: &str| ModelError::Saved(m.to_string());
-        let io = |e: std::io::Error| bad(&format!("cannot read: {e}"));
-        let mut header = [0u8; HEADER_BYTES];
-        let mut got = 0;
-        while got < HEADER_BYTES {
-            match r.read(&mut header[got..]).map_err(io)? {
-                0 => break,
-                n => got += n,
-            }
-        }
-        if got < MAGIC.len() || header[..MAGIC.len()] != MAGIC[..] {
-            return Err(bad("not a kerrain model file"));
-        }
-        if got < MAGIC.len() + 4 {
-            return Err(bad("truncated"));
-        }
-        let version = &header[MAGIC.len()..MAGIC.len() + 4];
-        if version != FORMAT_VERSION.to_le_bytes() {
-            return Err(bad(&format!(
-                "format version {:?}, this kerrain reads {FORMAT_VERSION}",
-                version
-            )));
-        }
-        if got < HEADER_BYTES {
-            return Err(bad("truncated"));
-        }
-        let mut hash = Fingerprint::new();
-        let mut block = vec![0u8; 1 << 20];
-        let mut body_len = 0u64;
-        loop {
-            let n = r.read(&mut block).map_err(io)?;
-            if n == 0 {
-                break;
-            }
-            hash.update(&block[..n]);
-            body_len += n as u64;
-        }
-        hash.end_part();
-        let hash = hash.value();
-        if header[HEADER_BYTES - 8..] != hash.to_le_bytes() {
-            return Err(bad("its checksum does not match (truncated or damaged)"));
-        }
-        r.seek(std::io::SeekFrom::Start(HEADER_BYTES as u64))
-            .map_err(io)?;
-        let mut counted = Counted {
-            inner: std::io::BufReader::new(r),
-            read: 0,
-        };
+    pub fn from_reader<R: std::io::Read + std::io::Seek>(r: R) -> Result<SavedFit, ModelError> {
+        let (hash, body_len, mut counted) = checked(r)?;
         let config = bincode::config::standard().with_limit::<PAYLOAD_MAX>();
         let p: Payload = bincode::serde::decode_from_std_read(&mut counted, config)
-            .map_err(|e| bad(&format!("cannot decode: {e}")))?;
+            .map_err(|e| saved_error(&format!("cannot decode: {e}")))?;
         if counted.read != body_len {
-            return Err(bad("trailing bytes after the model"));
+            return Err(saved_error("trailing bytes after the model"));
         }
-        if p.revision != MODEL_REVISION {
-            return Err(bad(&format!(
-                "learned by model revision {}, this kerrain is revision {MODEL_REVISION}",
-                p.revision
-            )));
+        revision_is_ours(p.revision)?;
+        if p.head != p.fit.head() {
+            return Err(saved_error("its head does not describe its fit"));
         }
         Ok(SavedFit {
             fit: p.fit,
@@ -230,6 +231,92 @@ impl GlobalFit {
             hash,
         })
     }
+
+    /// Only the head of a saved fit ([`FitHead`]): the file checked whole as by
+    /// [`GlobalFit::from_reader`], the fit not decoded.
+    pub fn head_from_reader<R: std::io::Read + std::io::Seek>(
+        r: R,
+    ) -> Result<SavedHead, ModelError> {
+        let (hash, _, mut counted) = checked(r)?;
+        let config = bincode::config::standard().with_limit::<PAYLOAD_MAX>();
+        let p: PayloadHead = bincode::serde::decode_from_std_read(&mut counted, config)
+            .map_err(|e| saved_error(&format!("cannot decode: {e}")))?;
+        revision_is_ours(p.revision)?;
+        Ok(SavedHead {
+            head: p.head,
+            data: p.data,
+            hash,
+        })
+    }
+}
+
+fn saved_error(m: &str) -> ModelError {
+    ModelError::Saved(m.to_string())
+}
+
+fn revision_is_ours(revision: u32) -> Result<(), ModelError> {
+    if revision != MODEL_REVISION {
+        return Err(saved_error(&format!(
+            "learned by model revision {revision}, this kerrain is revision {MODEL_REVISION}"
+        )));
+    }
+    Ok(())
+}
+
+/// Checks a saved model's magic, format version and hash (reading it to the end), then
+/// hands back the hash, the payload's length and a reader at the payload's start.
+fn checked<R: std::io::Read + std::io::Seek>(
+    mut r: R,
+) -> Result<(u64, u64, Counted<std::io::BufReader<R>>), ModelError> {
+    let io = |e: std::io::Error| saved_error(&format!("cannot read: {e}"));
+    let mut header = [0u8; HEADER_BYTES];
+    let mut got = 0;
+    while got < HEADER_BYTES {
+        match r.read(&mut header[got..]).map_err(io)? {
+            0 => break,
+            n => got += n,
+        }
+    }
+    if got < MAGIC.len() || header[..MAGIC.len()] != MAGIC[..] {
+        return Err(saved_error("not a kerrain model file"));
+    }
+    if got < MAGIC.len() + 4 {
+        return Err(saved_error("truncated"));
+    }
+    let version = &header[MAGIC.len()..MAGIC.len() + 4];
+    if version != FORMAT_VERSION.to_le_bytes() {
+        return Err(saved_error(&format!(
+            "format version {version:?}, this kerrain reads {FORMAT_VERSION}"
+        )));
+    }
+    if got < HEADER_BYTES {
+        return Err(saved_error("truncated"));
+    }
+    let mut hash = Fingerprint::new();
+    let mut block = vec![0u8; 1 << 20];
+    let mut body_len = 0u64;
+    loop {
+        let n = r.read(&mut block).map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        hash.update(&block[..n]);
+        body_len += n as u64;
+    }
+    hash.end_part();
+    let hash = hash.value();
+    if header[HEADER_BYTES - 8..] != hash.to_le_bytes() {
+        return Err(saved_error(
+            "its checksum does not match (truncated or damaged)",
+        ));
+    }
+    r.seek(std::io::SeekFrom::Start(HEADER_BYTES as u64))
+        .map_err(io)?;
+    let counted = Counted {
+        inner: std::io::BufReader::new(r),
+        read: 0,
+    };
+    Ok((hash, body_len, counted))
 }
 
 /// A reader that counts the bytes it hands out.
@@ -274,6 +361,10 @@ mod tests {
         let saved = GlobalFit::from_bytes(&bytes).unwrap();
         assert_eq!(saved.data, 42);
         assert_eq!(saved.fit.to_bytes(42), bytes, "the round trip is exact");
+        let head = GlobalFit::head_from_reader(std::io::Cursor::new(&bytes)).unwrap();
+        assert_eq!((head.data, head.hash), (42, saved.hash));
+        assert_eq!(head.head, fit.head());
+        assert!(head.head.noise_var.is_some_and(|v| v > 0.0));
         let part = &pts[..200];
         let queries: Vec<[f64; 2]> = (0..50).map(|i| [0.1 * i as f64, 2.2]).collect();
         let run = |g: &GlobalFit| {

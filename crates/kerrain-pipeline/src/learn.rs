@@ -9,16 +9,18 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use kerrain_model::{GlobalFit, Par, TrainingSet};
+use kerrain_model::{FitHead, GlobalFit, Par, TrainingSet};
 
 use crate::job::Loaded;
 use crate::plan::Planned;
 use crate::Observer;
 
-/// A saved model read back.
+/// A saved model read back, whole or its head alone ([`Reading`]).
 pub struct Model {
     pub path: PathBuf,
-    pub fit: GlobalFit,
+    /// What the model serves and reports.
+    pub head: FitHead,
+    fit: Option<GlobalFit>,
     /// The hash of the saved payload: part of every tile's checkpoint key.
     pub hash: u64,
     /// The hash of the points it was learned from.
@@ -27,27 +29,53 @@ pub struct Model {
     pub seconds: f64,
 }
 
+/// How much of a saved model to read: the tile stage needs the fit, the others only what
+/// it serves and reports (the fit grows with the map).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reading {
+    Whole,
+    Head,
+}
+
 pub fn model_path(out: &Path) -> PathBuf {
     out.join("model").join("model.bin")
 }
 
 impl Model {
     /// The saved model in `out`: `Ok(None)` when there is none.
-    pub fn read(out: &Path) -> Result<Option<Self>> {
+    pub fn read(out: &Path, reading: Reading) -> Result<Option<Self>> {
         let path = model_path(out);
         let file = match std::fs::File::open(&path) {
             Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(e).with_context(|| format!("{}: cannot read", path.display())),
         };
-        let saved = GlobalFit::from_reader(file).with_context(|| path.display().to_string())?;
+        let ctx = || path.display().to_string();
+        let (head, fit, hash, data) = match reading {
+            Reading::Whole => {
+                let saved = GlobalFit::from_reader(file).with_context(ctx)?;
+                (saved.fit.head(), Some(saved.fit), saved.hash, saved.data)
+            }
+            Reading::Head => {
+                let saved = GlobalFit::head_from_reader(file).with_context(ctx)?;
+                (saved.head, None, saved.hash, saved.data)
+            }
+        };
         Ok(Some(Self {
             path,
-            fit: saved.fit,
-            hash: saved.hash,
-            data: saved.data,
+            head,
+            fit,
+            hash,
+            data,
             seconds: 0.0,
         }))
+    }
+
+    /// The fit, of a model read [`Reading::Whole`].
+    pub fn fit(&self) -> &GlobalFit {
+        self.fit
+            .as_ref()
+            .expect("the model was read whole (Reading::Whole)")
     }
 
     /// Whether this model serves `plan` for `loaded`'s method and config: learned from its
@@ -62,8 +90,8 @@ impl Model {
 
     /// The saved model of `loaded`'s job, refused when it was learned from other points or
     /// for another method or config.
-    pub fn for_job(loaded: &Loaded, plan: &Planned) -> Result<Self> {
-        let Some(m) = Self::read(&loaded.out_dir)? else {
+    pub fn for_job(loaded: &Loaded, plan: &Planned, reading: Reading) -> Result<Self> {
+        let Some(m) = Self::read(&loaded.out_dir, reading)? else {
             bail!(
                 "{}: no model; run `kerrain learn {}` first",
                 model_path(&loaded.out_dir).display(),
@@ -90,7 +118,7 @@ pub fn learn(
     pool: &rayon::ThreadPool,
     obs: &dyn Observer,
 ) -> Result<Model> {
-    if let Ok(Some(m)) = Model::read(&loaded.out_dir) {
+    if let Ok(Some(m)) = Model::read(&loaded.out_dir, Reading::Whole) {
         if m.is_for(loaded, plan) {
             let how = if m.data == plan.manifest.points_hash {
                 "up to date"
@@ -124,7 +152,7 @@ pub fn learn(
         path.display()
     ));
     // Read back, so that every stage computes with the bytes on disk.
-    let mut m = Model::read(&loaded.out_dir)?.context("the model just written")?;
+    let mut m = Model::read(&loaded.out_dir, Reading::Whole)?.context("the model just written")?;
     m.seconds = seconds;
     Ok(m)
 }

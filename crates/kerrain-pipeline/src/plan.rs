@@ -28,7 +28,7 @@ use crate::banded::{self, Banded, Scratch, POINT_BYTES};
 use crate::checks::PointSummary;
 use crate::ingest::{ingest_banded, IngestCounts, IngestOptions};
 use crate::job::{key_error, Loaded};
-use crate::learn::Model;
+use crate::learn::{Model, Reading};
 use crate::Observer;
 
 /// Version of the manifest and of the point files' layout.
@@ -141,7 +141,7 @@ pub fn kept_model(loaded: &Loaded) -> Option<Model> {
     if !loaded.job.model.keep {
         return None;
     }
-    Model::read(&loaded.out_dir)
+    Model::read(&loaded.out_dir, Reading::Head)
         .ok()
         .flatten()
         .filter(|m| m.check_for(loaded).is_ok())
@@ -426,7 +426,7 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
     let grid = RasterGrid::covering(extent, res);
     let kept = kept_model(loaded);
     let spacing = match &kept {
-        Some(m) => m.fit.spacing(),
+        Some(m) => m.head.spacing,
         // The training set's spacing: in coordinates about the centre of the points' bounds.
         None => {
             let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];

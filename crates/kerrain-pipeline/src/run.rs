@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 
 use crate::job::{load, Loaded};
-use crate::learn::{self, Model};
+use crate::learn::{self, Model, Reading};
 use crate::outputs::DirLock;
 use crate::plan::{self, Planned};
 use crate::shard::Shard;
@@ -80,7 +80,7 @@ pub fn tiles_stage(
     let pool = pool(&loaded, threads)?;
     let _lock = DirLock::take(&loaded.out_dir, false)?;
     let plan = Planned::for_job(&loaded)?;
-    let model = Model::for_job(&loaded, &plan)?;
+    let model = Model::for_job(&loaded, &plan, Reading::Whole)?;
     let done = tiles::tiles(&loaded, &plan, &model, shard, &pool, obs)?;
     obs.line(&format!(
         "tiles: shard {shard}: {} tiles, {} computed, {} reused ({:.1} s)",
@@ -101,7 +101,7 @@ pub fn stitch_stage(
     let pool = pool(&loaded, threads)?;
     let lock = DirLock::take(&loaded.out_dir, true)?;
     let plan = Planned::for_job(&loaded)?;
-    let model = Model::for_job(&loaded, &plan)?;
+    let model = Model::for_job(&loaded, &plan, Reading::Head)?;
     crate::stitch::stitch(&loaded, &plan, &model, lock, &pool, None, started, obs)
 }
 
@@ -158,7 +158,7 @@ pub fn status(job: &Path, out: Option<&Path>) -> Result<String> {
             plan.manifest.points
         ));
     }
-    let model = Model::read(&loaded.out_dir).ok().flatten();
+    let model = Model::read(&loaded.out_dir, Reading::Head).ok().flatten();
     let Some(model) = model.filter(|m| m.is_for(&loaded, &plan)) else {
         lines.push(format!("{name}: learn: missing or stale"));
         lines.push(format!(

@@ -48,7 +48,7 @@ pub fn stitch(
     let out = OutputDir::open(&loaded.out_dir, lock)?;
     let threads = pool.current_num_threads();
     // The model's measurement noise (m2), as a new measurement's variance uses it.
-    let noise_variance = model.fit.noise_var();
+    let noise_variance = model.head.noise_var;
     let test = match &loaded.job.check.test {
         None => None,
         Some(t) => {
@@ -62,7 +62,7 @@ pub fn stitch(
                 &plan.grid,
                 &plan.footprint,
                 noise_var,
-                (&training, model.fit.spacing()),
+                (&training, model.head.spacing),
             ))
         }
     };

@@ -108,7 +108,7 @@ fn in_footprint(footprint: &ConvexHull, window: &RasterGrid) -> Vec<bool> {
 /// radius of a point and (for methods that fill gaps) every cell of the footprint get a
 /// value; `output.max_gap` masks those farther from the data (NaN = no value).
 fn compute_tile(c: &TileContext, tile: &Tile, pts: &[[f64; 3]], key: u64) -> Result<TileResult> {
-    let (plan, global) = (c.plan, &c.model.fit);
+    let (plan, global) = (c.plan, c.model.fit());
     let method = c.loaded.method;
     let support = plan.manifest.support;
     let window = tile.window_grid(&plan.grid);
@@ -442,7 +442,7 @@ fn shard_records(out: &Path) -> Vec<(ShardRecord, std::time::SystemTime)> {
 /// A fit for another method or config than the job's, as the tile stage's error.
 impl Model {
     pub fn check_for(&self, loaded: &Loaded) -> Result<()> {
-        self.fit
+        self.head
             .check_for(loaded.method, &loaded.model)
             .with_context(|| {
                 format!(

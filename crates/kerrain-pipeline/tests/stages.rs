@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use kerrain_model::{fingerprint, MODEL_REVISION};
 use kerrain_pipeline::job::load;
-use kerrain_pipeline::learn::Model;
+use kerrain_pipeline::learn::{Model, Reading};
 use kerrain_pipeline::plan::{self, Planned};
 use kerrain_pipeline::tiles::{self, TileState};
 use kerrain_pipeline::{run, shard, Quiet};
@@ -75,7 +75,7 @@ fn output_only_edits_reuse_every_tile_and_a_model_revision_reuses_none() {
     // Another model revision sees every checkpoint as stale.
     let loaded = load(&edited, Some(&out)).unwrap();
     let plan = Planned::for_job(&loaded).unwrap();
-    let model = Model::for_job(&loaded, &plan).unwrap();
+    let model = Model::for_job(&loaded, &plan, Reading::Head).unwrap();
     let now = tiles::states(&loaded, &plan, &model).unwrap();
     assert!(now.iter().all(|s| s.0 == TileState::Done));
     let next = tiles::states_at(&loaded, &plan, &model, MODEL_REVISION + 1).unwrap();
@@ -106,7 +106,7 @@ fn the_model_revision_is_pinned_to_a_reference_tiles_output() {
     run::run(&job, Some(&out), Some(1), &Quiet).unwrap();
     let loaded = load(&job, Some(&out)).unwrap();
     let plan = Planned::for_job(&loaded).unwrap();
-    let model = Model::for_job(&loaded, &plan).unwrap();
+    let model = Model::for_job(&loaded, &plan, Reading::Head).unwrap();
     let tile = &plan.tiling.tiles[4];
     let t = tiles::load_tile(&loaded, &plan, &model, tile)
         .unwrap()
