@@ -37,9 +37,9 @@ pub const POINT_BYTES: usize = 24;
 /// Points read or written per block when a file is streamed.
 const STREAM_POINTS: usize = 1 << 16;
 
-/// A directory for the passes' files, removed with what it holds when dropped (a run that
-/// fails or is killed leaves the output directory as it was; the scratch files go in
-/// `TMPDIR`).
+/// A directory in `TMPDIR` for the passes' files, removed with what it holds when dropped:
+/// a plan that fails leaves nothing behind, one that is killed its `kerrain-plan-PID-*`
+/// directory (the output directory is untouched either way).
 pub struct Scratch {
     dir: PathBuf,
 }
