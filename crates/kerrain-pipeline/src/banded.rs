@@ -127,22 +127,16 @@ impl RawSpill {
 
     fn flush(&mut self) -> Result<()> {
         let mut bytes = Vec::new();
-        for (&band, points) in &mut self.buffers {
-            if points.is_empty() {
-                continue;
-            }
+        for (band, points) in std::mem::take(&mut self.buffers) {
             bytes.clear();
-            encode(points, &mut bytes);
+            encode(&points, &mut bytes);
             self.w
                 .write_all(&bytes)
                 .with_context(io_context(&self.path))?;
             let n = points.len() as u64;
             self.blocks.entry(band).or_default().push((self.written, n));
             self.written += n;
-            points.clear();
         }
-        self.buffers
-            .retain(|_, p| p.capacity() > 0 && !p.is_empty());
         self.buffered = 0;
         Ok(())
     }

@@ -35,6 +35,8 @@ use crate::Observer;
 const PLAN_FORMAT: u32 = 1;
 const POINTS_MAGIC: &[u8; 8] = b"KRNPNTS\0";
 const HEADER_BYTES: usize = 8 + 4 + 8;
+/// Where a point file's header holds its number of points.
+const COUNT_OFFSET: u64 = 8 + 4;
 /// The reader's chunk when ingesting (points).
 const INGEST_CHUNK: usize = 1 << 16;
 
@@ -326,6 +328,60 @@ fn write_header(w: &mut impl Write, points: u64) -> std::io::Result<()> {
     w.write_all(&points.to_le_bytes())
 }
 
+/// Writes each tile's bucket (its points in point order), tile after tile, into `path`,
+/// one row of tiles at a time from the bands the row reaches; appends the buckets to
+/// `buckets` and returns the hash of the points' bytes.
+fn write_buckets(
+    path: &Path,
+    points: &Banded,
+    tiling: &Tiling,
+    buckets: &mut Vec<Bucket>,
+) -> Result<u64> {
+    let file = File::create(path).with_context(|| path.display().to_string())?;
+    let mut w = std::io::BufWriter::new(file);
+    write_header(&mut w, 0)?;
+    let mut hash = Fingerprint::new();
+    let (mut first, mut ids, mut bytes) = (0u64, Vec::new(), Vec::new());
+    for row in tiling.rows() {
+        let lo = row
+            .iter()
+            .map(|t| t.buffered[1])
+            .fold(f64::INFINITY, f64::min);
+        let hi = row
+            .iter()
+            .map(|t| t.buffered[3])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut members: Vec<Vec<[f64; 3]>> = vec![Vec::new(); row.len()];
+        let row_first = row[0].id;
+        for p in points.read(points.overlapping(lo, hi))? {
+            tiling.tiles_holding(p, &mut ids);
+            for &t in &ids {
+                if let Some(m) = t.checked_sub(row_first).and_then(|k| members.get_mut(k)) {
+                    m.push(p);
+                }
+            }
+        }
+        for m in &members {
+            bytes.clear();
+            banded::encode(m, &mut bytes);
+            hash.update(&bytes);
+            w.write_all(&bytes)?;
+            buckets.push(Bucket {
+                first,
+                count: m.len() as u64,
+            });
+            first += m.len() as u64;
+        }
+    }
+    hash.end_part();
+    // The header's point count, known now.
+    let mut file = w.into_inner().map_err(|e| e.into_error())?;
+    file.seek(SeekFrom::Start(COUNT_OFFSET))?;
+    file.write_all(&first.to_le_bytes())?;
+    file.sync_all()?;
+    Ok(hash.value())
+}
+
 /// This job's plan in its output directory when it is up to date (same plan key, files
 /// intact): then the plan stage has nothing to do.
 pub fn current(loaded: &Loaded) -> Result<Option<Planned>> {
@@ -489,53 +545,8 @@ impl Prepared {
         })?;
         // The buckets file's hash names it, so it is written under a temporary name first.
         let tmp = plan_dir.join(format!(".buckets.tmp-{}", std::process::id()));
-        let written = (|| -> Result<(u64, u64)> {
-            let file = File::create(&tmp).with_context(|| tmp.display().to_string())?;
-            let mut w = std::io::BufWriter::new(file);
-            write_header(&mut w, 0)?;
-            let mut hash = Fingerprint::new();
-            let (mut first, mut ids, mut bytes) = (0u64, Vec::new(), Vec::new());
-            for row in tiling.rows() {
-                let lo = row
-                    .iter()
-                    .map(|t| t.buffered[1])
-                    .fold(f64::INFINITY, f64::min);
-                let hi = row
-                    .iter()
-                    .map(|t| t.buffered[3])
-                    .fold(f64::NEG_INFINITY, f64::max);
-                let near = points.read(points.overlapping(lo, hi))?;
-                let mut members: Vec<Vec<[f64; 3]>> = vec![Vec::new(); row.len()];
-                let row_first = row[0].id;
-                for p in &near {
-                    tiling.tiles_holding(*p, &mut ids);
-                    for &t in &ids {
-                        if let Some(m) = t.checked_sub(row_first).and_then(|k| members.get_mut(k)) {
-                            m.push(*p);
-                        }
-                    }
-                }
-                for m in &members {
-                    bytes.clear();
-                    banded::encode(m, &mut bytes);
-                    hash.update(&bytes);
-                    w.write_all(&bytes)?;
-                    manifest.buckets.push(Bucket {
-                        first,
-                        count: m.len() as u64,
-                    });
-                    first += m.len() as u64;
-                }
-            }
-            hash.end_part();
-            let mut file = w.into_inner().map_err(|e| e.into_error())?;
-            file.seek(SeekFrom::Start(12))?;
-            file.write_all(&first.to_le_bytes())?;
-            file.sync_all()?;
-            Ok((first, hash.value()))
-        })();
-        let (_, buckets_hash) = match written {
-            Ok(w) => w,
+        let buckets_hash = match write_buckets(&tmp, &points, &tiling, &mut manifest.buckets) {
+            Ok(hash) => hash,
             Err(e) => {
                 let _ = std::fs::remove_file(&tmp);
                 return Err(e.context(format!("{}: cannot write the buckets", tmp.display())));
