@@ -96,6 +96,11 @@ impl GridIndex {
         self.points.is_empty()
     }
 
+    /// The side of the index's cells (which may exceed the one asked for).
+    pub fn cell(&self) -> f64 {
+        self.cell
+    }
+
     pub fn points(&self) -> &[Xy] {
         &self.points
     }
@@ -220,15 +225,26 @@ impl GridIndex {
 
     /// The nearest point to `q` as `(index, distance)` (the lowest index on a tie).
     pub fn nearest(&self, q: Xy) -> Option<(usize, f64)> {
+        self.nearest_within(q, f64::INFINITY)
+    }
+
+    /// The point nearest to `q` among those within `radius` of it (ties to the lowest
+    /// index), with its distance; `None` when there is none. The rings it scans stop at
+    /// `radius`, so a short search on a fine index can hand far queries to a coarse one.
+    pub fn nearest_within(&self, q: Xy, radius: f64) -> Option<(usize, f64)> {
+        let r2 = radius * radius;
         let mut best: Option<(usize, f64)> = None;
         for ring in 0.. {
             self.ring_cells(q, ring, |j, d2| {
-                if best.is_none_or(|(i, b)| d2 < b || (d2 == b && j < i)) {
+                if d2 <= r2 && best.is_none_or(|(i, b)| d2 < b || (d2 == b && j < i)) {
                     best = Some((j, d2));
                 }
             });
             let covered = self.covered(q, ring);
-            if best.is_some_and(|(_, b)| b <= covered * covered) || covered == f64::INFINITY {
+            if best.is_some_and(|(_, b)| b <= covered * covered)
+                || covered >= radius
+                || covered == f64::INFINITY
+            {
                 break;
             }
         }

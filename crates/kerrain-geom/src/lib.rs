@@ -6,6 +6,8 @@
 //! * [`GridIndex`]: a uniform-grid spatial hash for radius and nearest-neighbour queries.
 //!   Terrain points are spread fairly evenly and the queries' radii are a few point
 //!   spacings, so a query visits a handful of cells and there is no tree to walk.
+//! * [`KdTree`]: a 2-d tree for nearest-neighbour queries far from the points (deep in
+//!   gaps), where a grid would scan every empty cell between.
 //! * [`median_spacing`]: the typical point spacing, from which scale-free defaults derive;
 //!   [`bounds`]: the bounding box of a point set.
 //! * [`PlaneFit`]: the least-squares plane through points, from centred sums.
@@ -26,6 +28,7 @@
 
 mod hull;
 mod index;
+mod kdtree;
 mod mls;
 mod plane;
 mod raster;
@@ -33,6 +36,7 @@ mod sym2;
 
 pub use hull::ConvexHull;
 pub use index::{bounds, median_spacing, nearest_distinct, GridIndex};
+pub use kdtree::KdTree;
 pub use mls::{over_other_surfaces, over_other_surfaces_of, MlsReducer, MlsStatistic};
 pub use plane::PlaneFit;
 pub use raster::RasterGrid;

@@ -10,7 +10,9 @@
 //!
 //! None of them has a predictive variance. Pure math: no I/O.
 
-use kerrain_geom::{GridIndex, Xy};
+use std::sync::OnceLock;
+
+use kerrain_geom::{GridIndex, KdTree, Xy};
 use spade::handles::FixedVertexHandle;
 use spade::{DelaunayTriangulation, FloatTriangulation, HasPosition, Point2, Triangulation};
 
@@ -19,15 +21,37 @@ pub trait Interpolator {
     fn predict(&self, queries: &[Xy]) -> Vec<f64>;
 }
 
+/// A query with no training point within this many index cells is looked up in a tree:
+/// the grid would scan every empty cell out to its nearest point.
+const NEAR_CELLS: f64 = 4.0;
+
 /// The nearest training point's height.
 pub struct Nearest<'a> {
     index: &'a GridIndex,
     z: &'a [f64],
+    /// The points in a tree, built at the first query far from all of them.
+    far: OnceLock<KdTree>,
 }
 
 impl<'a> Nearest<'a> {
     pub fn new(index: &'a GridIndex, z: &'a [f64]) -> Self {
-        Self { index, z }
+        Self {
+            index,
+            z,
+            far: OnceLock::new(),
+        }
+    }
+
+    /// The training point nearest to `q` (the lowest index on a tie).
+    fn find(&self, q: Xy) -> Option<usize> {
+        self.index
+            .nearest_within(q, NEAR_CELLS * self.index.cell())
+            .or_else(|| {
+                self.far
+                    .get_or_init(|| KdTree::new(self.index.points()))
+                    .nearest(q)
+            })
+            .map(|(j, _)| j)
     }
 }
 
@@ -35,7 +59,7 @@ impl Interpolator for Nearest<'_> {
     fn predict(&self, queries: &[Xy]) -> Vec<f64> {
         queries
             .iter()
-            .map(|&q| self.index.nearest(q).map_or(f64::NAN, |(j, _)| self.z[j]))
+            .map(|&q| self.find(q).map_or(f64::NAN, |j| self.z[j]))
             .collect()
     }
 }
@@ -154,16 +178,15 @@ impl<'a> Tin<'a> {
                 s.1 += 1.0;
             }
         }
-        let nearest = Nearest::new(self.nearest.index, other);
-        self.interpolate(|v| sums[v].0 / sums[v].1, &nearest, queries)
+        self.interpolate(|v| sums[v].0 / sums[v].1, other, queries)
     }
 
-    /// Barycentric interpolation of `value` (per vertex index) at `queries`, `nearest`
-    /// outside the hull.
+    /// Barycentric interpolation of `value` (per vertex index) at `queries`; outside the
+    /// hull, `at_points` (per training point) at the nearest training point.
     fn interpolate(
         &self,
         value: impl Fn(usize) -> f64,
-        nearest: &Nearest<'_>,
+        at_points: &[f64],
         queries: &[Xy],
     ) -> Vec<f64> {
         let bary = self.triangulation.barycentric();
@@ -173,7 +196,7 @@ impl<'a> Tin<'a> {
             .map(|&q| {
                 bary.get_weights(Point2::new(q[0], q[1]), &mut weights);
                 if weights.is_empty() {
-                    return nearest.predict(&[q])[0];
+                    return self.nearest.find(q).map_or(f64::NAN, |j| at_points[j]);
                 }
                 weights
                     .iter()
@@ -189,7 +212,7 @@ impl Interpolator for Tin<'_> {
             let vertex = self.triangulation.vertex(FixedVertexHandle::from_index(v));
             vertex.data().z / vertex.data().count
         };
-        self.interpolate(data, &self.nearest, queries)
+        self.interpolate(data, self.nearest.z, queries)
     }
 }
 

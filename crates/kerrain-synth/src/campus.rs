@@ -31,6 +31,10 @@ pub struct Campus {
     pub points: usize,
 }
 
+/// The largest distance (m) between the robot's neighbouring lanes: that of the default
+/// 150 m deep campus (its road and two edges), with room for rounding.
+const MAX_LANE_GAP: f64 = 70.0;
+
 impl Campus {
     pub fn new(scale: f64, seed: u64) -> Self {
         let k = scale.max(1e-3).sqrt();
@@ -71,9 +75,17 @@ impl Campus {
                 trees.push((c, rng.random_range(2.0..5.0)));
             }
         }
-        // The robot drives along the road and back along both edges of the campus.
+        // The robot drives along the road and back along both edges of the campus, and on a
+        // deeper campus along as many lanes between as keep neighbouring lanes at most
+        // `MAX_LANE_GAP` apart: a larger scale is more of the same campus, not wider gaps.
+        let mut lanes = vec![depth / 2.0, 8.0, depth - 8.0];
+        let extra = ((depth / 2.0 - 8.0) / MAX_LANE_GAP).ceil().max(1.0) as usize - 1;
+        for k in 1..=extra {
+            let step = (depth / 2.0 - 8.0) * k as f64 / (extra + 1) as f64;
+            lanes.extend([8.0 + step, depth - 8.0 - step]);
+        }
         let mut path = Vec::new();
-        for lane in [depth / 2.0, 8.0, depth - 8.0] {
+        for lane in lanes {
             let mut x = 5.0;
             while x < width - 5.0 {
                 path.push([x, lane]);
@@ -216,6 +228,19 @@ impl Campus {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_larger_campus_gets_more_lanes_not_wider_gaps() {
+        for (scale, lanes) in [(0.5, 3), (1.0, 3), (4.0, 7), (10.0, 9)] {
+            let c = Campus::new(scale, 3);
+            let mut ys: Vec<f64> = c.path.iter().map(|p| p[1]).collect();
+            ys.sort_by(f64::total_cmp);
+            ys.dedup();
+            assert_eq!(ys.len(), lanes, "scale {scale}: lanes {ys:?}");
+            assert!(ys.windows(2).all(|w| w[1] - w[0] <= MAX_LANE_GAP), "{ys:?}");
+            assert!(ys[0] == 8.0 && ys[lanes - 1] == c.depth - 8.0);
+        }
+    }
 
     #[test]
     fn scene_has_buildings_shadows_canopy_and_falling_density() {

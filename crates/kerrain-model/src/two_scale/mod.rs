@@ -31,7 +31,7 @@ mod params;
 use std::sync::OnceLock;
 
 use faer::Par;
-use kerrain_geom::{GridIndex, Xy};
+use kerrain_geom::{GridIndex, KdTree, Xy};
 use kerrain_gp::stationary::StationaryFit;
 use kerrain_interp::{Interpolator, Tin};
 
@@ -365,15 +365,10 @@ impl Vertices {
                         break chosen;
                     }
                     let xy: Vec<Xy> = chosen.iter().map(|k| [k[0], k[1]]).collect();
-                    let index = GridIndex::new(&xy, 0.125 * margin);
-                    // The largest distance from a deep query to its nearest thinned point; a
-                    // query with a point well within the largest so far cannot raise it.
+                    let tree = KdTree::new(&xy);
+                    // The largest distance from a deep query to its nearest thinned point.
                     let farthest = deep.iter().fold(0.0, |far: f64, &q| {
-                        if far > 0.0 && index.any_within(q, far * (1.0 - 1e-9)) {
-                            far
-                        } else {
-                            far.max(index.nearest(q).map_or(f64::INFINITY, |(_, d)| d))
-                        }
+                        far.max(tree.nearest(q).map_or(f64::INFINITY, |(_, d)| d))
                     });
                     if 2.0 * farthest <= margin {
                         break chosen;
@@ -464,11 +459,17 @@ impl TwoScaleFit {
             let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
             triangulated.predict_other(&self.coarse.at_all(&at), &qs)
         });
+        // A query with no vertex within the support radius is deep in a gap: the grid would
+        // scan every empty cell out to its nearest vertex, a tree visits a few ranges.
+        let mut far = None;
         let nearest: Vec<(usize, f64)> = qs
             .iter()
             .zip(nearest)
             .map(|(&q, &found)| match found {
-                (usize::MAX, _) => index.nearest(q).unwrap_or((usize::MAX, f64::INFINITY)),
+                (usize::MAX, _) => index
+                    .nearest_within(q, vertices.reach)
+                    .or_else(|| far.get_or_insert_with(|| KdTree::new(&xy)).nearest(q))
+                    .unwrap_or((usize::MAX, f64::INFINITY)),
                 found => found,
             })
             .collect();
@@ -481,7 +482,12 @@ impl TwoScaleFit {
             .map(|(i, &(_, d))| (i, ((d - reach) / reach).clamp(0.0, 1.0)))
             .filter(|&(_, lambda)| lambda > 0.0)
             .collect();
-        if !deep.is_empty() && vertices.gap_vertices.len() >= 3 {
+        // Where the gap's vertices are the vertices themselves (a part with no points of its
+        // own), the gap TIN is the TIN above and blending it in changes nothing.
+        if !deep.is_empty()
+            && vertices.gap_vertices.len() >= 3
+            && vertices.gap_vertices != vertices.xyz
+        {
             let gk: Vec<Xy> = vertices.gap_vertices.iter().map(|p| local(p)).collect();
             let gz: Vec<f64> = vertices.gap_vertices.iter().map(|p| p[2]).collect();
             let (lo, hi) = kerrain_geom::bounds(&gk);
