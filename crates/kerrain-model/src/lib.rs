@@ -268,6 +268,17 @@ impl GlobalFit {
         TrainingSet::part_of(points, &self.frame)
     }
 
+    /// For the default model, its coarse trend evaluated once over the absolute box
+    /// `lo..hi` and kept as a table, in place of what it was evaluated from: the same trend
+    /// inside the box, the trend's plane beyond it, and a smaller model wherever the
+    /// table holds fewer nodes than the trend has knots. A map job tabulates the box of
+    /// its data and raster before saving the model.
+    pub fn tabulate_trend(&mut self, lo: Xy, hi: Xy, par: Par) {
+        if let Some(t) = &mut self.two_scale {
+            t.tabulate_trend(lo, hi, par);
+        }
+    }
+
     /// The learned measurement-noise variance (m²), for the GP methods.
     /// For the default model, the noise its variances of a new measurement were calibrated
     /// with (at most the learned one): what to add to the raster's latent variance.

@@ -134,10 +134,17 @@ pub fn learn(
     let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
     drop(points);
     let par = Par::rayon(pool.current_num_threads());
-    let fit = pool
+    let mut fit = pool
         .install(|| GlobalFit::learn(&whole, loaded.method, &loaded.model, obs, par))
         .with_context(|| format!("{}: learning the model", loaded.input.display()))?;
     drop(whole);
+    // Every query a tile makes lies within its buffer of the raster or of the data.
+    let m = &plan.manifest;
+    let (lo, hi) = kerrain_geom::bounds(&m.footprint);
+    let grow = m.buffer + m.resolution;
+    let lo = [lo[0].min(m.extent[0]) - grow, lo[1].min(m.extent[1]) - grow];
+    let hi = [hi[0].max(m.extent[2]) + grow, hi[1].max(m.extent[3]) + grow];
+    pool.install(|| fit.tabulate_trend(lo, hi, par));
     let path = model_path(&loaded.out_dir);
     std::fs::create_dir_all(path.parent().expect("a parent"))
         .with_context(|| format!("{}: cannot create", path.display()))?;

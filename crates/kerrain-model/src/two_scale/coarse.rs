@@ -206,6 +206,27 @@ pub(super) struct CoarseField {
     pub(super) windows: Vec<Option<CoarseTrend>>,
     /// Spacing of the lattice the trend is interpolated from (m), see [`CoarseField::at_all`].
     pub(super) step: f64,
+    /// The lattice's nodes over a box, evaluated once ([`CoarseField::tabulate`]): read
+    /// instead of evaluated wherever a query's nodes lie inside it.
+    pub(super) table: Option<NodeTable>,
+}
+
+/// The trend at the lattice nodes `i0..i0 + cols` x `j0..j0 + rows`, row-major.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub(super) struct NodeTable {
+    i0: i64,
+    j0: i64,
+    cols: usize,
+    rows: usize,
+    values: Vec<f64>,
+}
+
+impl NodeTable {
+    fn at(&self, i: i64, j: i64) -> Option<f64> {
+        let (a, b) = (i.checked_sub(self.i0)?, j.checked_sub(self.j0)?);
+        let (a, b) = (usize::try_from(a).ok()?, usize::try_from(b).ok()?);
+        (a < self.cols && b < self.rows).then(|| self.values[b * self.cols + a])
+    }
 }
 
 impl CoarseField {
@@ -233,6 +254,7 @@ impl CoarseField {
                     knots, z, hyper, plane,
                 )?)],
                 step,
+                table: None,
             });
         }
         let size = COARSE_WINDOW_BLOCKS * block;
@@ -281,7 +303,56 @@ impl CoarseField {
             plane,
             windows,
             step,
+            table: None,
         })
+    }
+
+    /// The lattice nodes around the absolute box `lo..hi`, evaluated once (in parallel by
+    /// chunk) and kept; the windows are then dropped, and a query beyond the table gets
+    /// the plane. A node's value depends on its position alone, so the trend inside the
+    /// box is the same bits as before. Nothing is done when the table would hold more
+    /// nodes than the windows hold knots (short length-scales over a large map): the
+    /// windows are then the smaller.
+    pub(super) fn tabulate(&mut self, lo: Xy, hi: Xy, par: Par) {
+        let node = |t: f64, k: usize| (t - self.origin[k] - self.corner[k]) / self.step;
+        let (i0, i1) = (node(lo[0], 0).floor() - 1.0, node(hi[0], 0).ceil() + 1.0);
+        let (j0, j1) = (node(lo[1], 1).floor() - 1.0, node(hi[1], 1).ceil() + 1.0);
+        let knots: usize = self.windows.iter().flatten().map(|w| w.alpha.len()).sum();
+        let nodes = (i1 - i0 + 1.0) * (j1 - j0 + 1.0);
+        let bound = LATTICE_MAX_COORDINATE;
+        let fits =
+            nodes <= knots as f64 && i0 >= -bound && j0 >= -bound && i1 <= bound && j1 <= bound;
+        if !fits {
+            return;
+        }
+        let (i0, i1, j0, j1) = (i0 as i64, i1 as i64, j0 as i64, j1 as i64);
+        let (cols, rows) = ((i1 - i0 + 1) as usize, (j1 - j0 + 1) as usize);
+        let chunk = LATTICE_CHUNK as i64;
+        let chunks: Vec<[i64; 4]> = (j0..=j1)
+            .step_by(LATTICE_CHUNK)
+            .flat_map(|j| {
+                (i0..=i1)
+                    .step_by(LATTICE_CHUNK)
+                    .map(move |i| [i, (i + chunk - 1).min(i1), j, (j + chunk - 1).min(j1)])
+            })
+            .collect();
+        let filled = kerrain_gp::par_map(par, &chunks, |&bounds| {
+            let mut out = Vec::new();
+            self.fill_chunk(bounds, &mut |i, j, v| out.push((i, j, v)));
+            out
+        });
+        let mut values = vec![0.0; cols * rows];
+        for (i, j, v) in filled.into_iter().flatten() {
+            values[(j - j0) as usize * cols + (i - i0) as usize] = v;
+        }
+        self.table = Some(NodeTable {
+            i0,
+            j0,
+            cols,
+            rows,
+            values,
+        });
+        self.windows.iter_mut().for_each(|w| *w = None);
     }
 
     /// The trend at absolute `qs`: bilinear between its values on a lattice of spacing
@@ -367,8 +438,19 @@ impl CoarseField {
             }
         }
         let mut nodes = vec![f64::NAN; node_cols * (j_hi - j_lo + 1) as usize];
-        for bounds in chunks.iter().flatten() {
-            self.fill_chunk(*bounds, &mut |i, j, value| nodes[node_at(i, j)] = value);
+        for &[a0, a1, b0, b1] in chunks.iter().flatten() {
+            let tabulated = self
+                .table
+                .as_ref()
+                .filter(|t| t.at(a0, b0).is_some() && t.at(a1, b1).is_some());
+            match tabulated {
+                Some(t) => (b0..=b1).for_each(|j| {
+                    (a0..=a1).for_each(|i| nodes[node_at(i, j)] = t.at(i, j).expect("inside"))
+                }),
+                None => self.fill_chunk([a0, a1, b0, b1], &mut |i, j, value| {
+                    nodes[node_at(i, j)] = value
+                }),
+            }
         }
         cells
             .iter()
@@ -571,6 +653,36 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst < 1e-5, "lattice vs exact at the nodes: {worst:e}");
         assert_eq!(windowed.at_all(&nodes[150..170]), lattice[150..170]);
+    }
+
+    #[test]
+    fn the_tabulated_trend_is_the_same_bits_and_the_plane_beyond() {
+        let (knots, z) = knot_grid(56, |x, y| 2.0 * (x / 15.0).sin() + (y / 11.0).cos());
+        let hyper = SeHyper {
+            signal_var: 1.0,
+            length_scales: [6.0, 6.0],
+            noise_var: 1e-4,
+        };
+        let field = || CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0, Par::Seq);
+        let (windowed, mut tabulated) = (field().unwrap(), field().unwrap());
+        tabulated.tabulate([12.0, 25.0], [60.0, 70.0], Par::rayon(2));
+        assert!(tabulated.table.is_some() && tabulated.windows.iter().all(Option::is_none));
+        // A tile's worth of cells, a scatter over the box and single queries on its edges.
+        let mut qs: Vec<Xy> = (0..900)
+            .map(|k| [30.0 + 0.1 * (k % 30) as f64, 40.0 + 0.1 * (k / 30) as f64])
+            .collect();
+        qs.extend((0..300).map(|k| [12.0 + 0.16 * k as f64, 70.0 - 0.15 * k as f64]));
+        assert_eq!(tabulated.at_all(&qs), windowed.at_all(&qs));
+        for q in [[12.0, 25.0], [60.0, 70.0], [12.0, 70.0]] {
+            assert_eq!(tabulated.at_all(&[q]), windowed.at_all(&[q]), "{q:?}");
+        }
+        let beyond = [200.0, 300.0];
+        let plane = plane_at(&tabulated.plane, [beyond[0] - 10.0, beyond[1] - 20.0]);
+        assert!((tabulated.at_all(&[beyond])[0] - plane).abs() < 1e-9);
+        // More nodes than the windows' knots: the windows are kept.
+        let mut wide = field().unwrap();
+        wide.tabulate([-5e3, -5e3], [5e3, 5e3], Par::Seq);
+        assert!(wide.table.is_none() && wide.windows.iter().any(Option::is_some));
     }
 
     #[test]

@@ -408,6 +408,13 @@ struct Blended {
 }
 
 impl TwoScaleFit {
+    /// The coarse trend's lattice evaluated once over the absolute box `lo..hi` (the map's
+    /// data and raster): its windows give way to a table of nodes (see
+    /// [`CoarseField::tabulate`]).
+    pub(crate) fn tabulate_trend(&mut self, lo: Xy, hi: Xy, par: Par) {
+        self.coarse.tabulate(lo, hi, par);
+    }
+
     /// [`Self::gap_points`] indexed by position, in cells of [`GAP_INDEX_CELL`] thinning blocks.
     fn gap_index(&self) -> &GridIndex {
         self.gap_index.get_or_init(|| {
