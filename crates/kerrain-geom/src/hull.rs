@@ -27,7 +27,8 @@ impl ConvexHull {
         }
         let cross =
             |o: Xy, a: Xy, b: Xy| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
-        let mut hull: Vec<Xy> = Vec::with_capacity(2 * p.len());
+        // Grown as it goes: a map's hull has a few dozen vertices, not one per point.
+        let mut hull: Vec<Xy> = Vec::new();
         for pass in 0..2 {
             let start = hull.len();
             let iter: Box<dyn Iterator<Item = &Xy>> = if pass == 0 {

@@ -30,6 +30,24 @@ pub fn fingerprint(parts: &[&[u8]]) -> u64 {
     h.value()
 }
 
+/// A writer that hashes what passes through it (one part of a [`Fingerprint`]).
+struct Hashed<'w, W> {
+    inner: &'w mut W,
+    hash: Fingerprint,
+}
+
+impl<W: std::io::Write> std::io::Write for Hashed<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hash.update(&buf[..n]);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
 /// [`fingerprint`] fed a part piece by piece: the same hash as the whole part at once.
 #[derive(Clone, Copy, Debug)]
 pub struct Fingerprint {
@@ -187,22 +205,43 @@ impl GlobalFit {
 
     /// The file's bytes; `data` is the caller's key of the data it was learned from.
     pub fn to_bytes(&self, data: u64) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        self.write_to(data, &mut out)
+            .expect("a fit serialises into memory");
+        out.into_inner()
+    }
+
+    /// [`GlobalFit::to_bytes`]'s bytes written to `w` as they are encoded (a model that
+    /// carries tens of megabytes of thinned points is never held twice): the header with
+    /// a blank hash, the payload through a streaming hash, then the hash filled in.
+    pub fn write_to<W: std::io::Write + std::io::Seek>(
+        &self,
+        data: u64,
+        w: &mut W,
+    ) -> std::io::Result<()> {
         let payload = PayloadRef {
             revision: MODEL_REVISION,
             data,
             head: self.head(),
             fit: self,
         };
-        // The payload is encoded after the header in place (no second copy of a model that
-        // carries tens of megabytes of thinned points), then its hash is filled in.
-        let mut out = MAGIC.to_vec();
-        out.extend(FORMAT_VERSION.to_le_bytes());
-        out.extend([0u8; 8]);
-        bincode::serde::encode_into_std_write(&payload, &mut out, bincode::config::standard())
-            .expect("a fit serialises into memory");
-        let hash = fingerprint(&[&out[HEADER_BYTES..]]);
-        out[HEADER_BYTES - 8..HEADER_BYTES].copy_from_slice(&hash.to_le_bytes());
-        out
+        let start = w.stream_position()?;
+        w.write_all(MAGIC)?;
+        w.write_all(&FORMAT_VERSION.to_le_bytes())?;
+        w.write_all(&[0u8; 8])?;
+        let mut hashed = Hashed {
+            inner: &mut *w,
+            hash: Fingerprint::new(),
+        };
+        bincode::serde::encode_into_std_write(&payload, &mut hashed, bincode::config::standard())
+            .map_err(std::io::Error::other)?;
+        let mut hash = hashed.hash;
+        hash.end_part();
+        let end = w.stream_position()?;
+        w.seek(std::io::SeekFrom::Start(start + HEADER_BYTES as u64 - 8))?;
+        w.write_all(&hash.value().to_le_bytes())?;
+        w.seek(std::io::SeekFrom::Start(end))?;
+        Ok(())
     }
 
     /// A fit from the bytes of [`GlobalFit::to_bytes`]; an error names what does not match.

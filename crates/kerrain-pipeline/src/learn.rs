@@ -4,7 +4,6 @@
 //! the points it was learned from, the fit). Skipped when the saved model was learned from
 //! these points for this method and config.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -148,11 +147,11 @@ pub fn learn(
     let path = model_path(&loaded.out_dir);
     std::fs::create_dir_all(path.parent().expect("a parent"))
         .with_context(|| format!("{}: cannot create", path.display()))?;
-    let bytes = fit.to_bytes(plan.manifest.points_hash);
+    kerrain_io::write_atomic(&path, |w| fit.write_to(plan.manifest.points_hash, w))?;
     drop(fit);
-    kerrain_io::write_atomic(&path, |w| w.write_all(&bytes))?;
-    let size = bytes.len();
-    drop(bytes);
+    let size = std::fs::metadata(&path)
+        .with_context(|| format!("{}: cannot read", path.display()))?
+        .len();
     let seconds = start.elapsed().as_secs_f64();
     obs.line(&format!(
         "learn: {} ({size} bytes, {seconds:.1} s)",

@@ -4,41 +4,62 @@
 use kerrain_geom::{PlaneFit, Xy};
 
 /// One knot per occupied block of side `block`: the block's mean x, y and median z, the
-/// blocks in order of their (column, row) index. The points are sorted by block once (24
-/// bytes each) rather than gathered into a list per block: at one block per spacing nearly
+/// blocks in order of their (column, row) index. The points are sorted by block once (16
+/// bytes each: the block packed into one word where the map spans fewer than 2^32 blocks
+/// a side) rather than gathered into a list per block: at one block per spacing nearly
 /// every point opens a block of its own.
 pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64>) {
-    let mut keyed: Vec<((i64, i64), usize)> = xy
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
+    assert!(xy.len() < u32::MAX as usize, "too many points to thin");
+    let cell = |p: &Xy| ((p[0] / block).floor() as i64, (p[1] / block).floor() as i64);
+    let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
+    for c in xy.iter().map(cell) {
+        lo = (lo.0.min(c.0), lo.1.min(c.1));
+        hi = (hi.0.max(c.0), hi.1.max(c.1));
+    }
+    let narrow = |a: i64, b: i64| b.checked_sub(a).is_some_and(|s| s < 1 << 32);
+    if xy.is_empty() || (narrow(lo.0, hi.0) && narrow(lo.1, hi.1)) {
+        let keyed = xy.iter().enumerate().map(|(i, p)| {
+            let c = cell(p);
             (
-                ((p[0] / block).floor() as i64, (p[1] / block).floor() as i64),
-                i,
+                (((c.0 - lo.0) as u64) << 32) | (c.1 - lo.1) as u64,
+                i as u32,
             )
-        })
-        .collect();
-    // Unique by the index: the members of a block stay in index order.
+        });
+        knots_of_sorted(keyed.collect(), xy, z)
+    } else {
+        let keyed = xy.iter().enumerate().map(|(i, p)| (cell(p), i as u32));
+        knots_of_sorted(keyed.collect(), xy, z)
+    }
+}
+
+/// [`block_knots`] from each point's block key and index, sorted here: the knots in key
+/// order, each block's members in index order (the index makes every key unique).
+fn knots_of_sorted<K: Ord + Copy>(
+    mut keyed: Vec<(K, u32)>,
+    xy: &[Xy],
+    z: &[f64],
+) -> (Vec<Xy>, Vec<f64>) {
     keyed.sort_unstable();
+    let blocks = keyed.chunk_by(|a, b| a.0 == b.0).count();
+    let (mut knots, mut heights) = (Vec::with_capacity(blocks), Vec::with_capacity(blocks));
     let mut zs = Vec::new();
-    keyed
-        .chunk_by(|a, b| a.0 == b.0)
-        .map(|members| {
-            let n = members.len() as f64;
-            let cx = members.iter().map(|&(_, i)| xy[i][0]).sum::<f64>() / n;
-            let cy = members.iter().map(|&(_, i)| xy[i][1]).sum::<f64>() / n;
-            zs.clear();
-            zs.extend(members.iter().map(|&(_, i)| z[i]));
-            zs.sort_by(f64::total_cmp);
-            let m = zs.len();
-            let median = if m % 2 == 1 {
-                zs[m / 2]
-            } else {
-                0.5 * (zs[m / 2 - 1] + zs[m / 2])
-            };
-            ([cx, cy], median)
-        })
-        .unzip()
+    for members in keyed.chunk_by(|a, b| a.0 == b.0) {
+        let n = members.len() as f64;
+        let cx = members.iter().map(|&(_, i)| xy[i as usize][0]).sum::<f64>() / n;
+        let cy = members.iter().map(|&(_, i)| xy[i as usize][1]).sum::<f64>() / n;
+        zs.clear();
+        zs.extend(members.iter().map(|&(_, i)| z[i as usize]));
+        zs.sort_by(f64::total_cmp);
+        let m = zs.len();
+        let median = if m % 2 == 1 {
+            zs[m / 2]
+        } else {
+            0.5 * (zs[m / 2 - 1] + zs[m / 2])
+        };
+        knots.push([cx, cy]);
+        heights.push(median);
+    }
+    (knots, heights)
 }
 
 /// Least-squares plane `z = c0 + c1 x + c2 y`; a constant when the points are collinear.
