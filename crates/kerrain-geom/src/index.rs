@@ -230,7 +230,7 @@ impl GridIndex {
 
     /// The point nearest to `q` among those within `radius` of it (ties to the lowest
     /// index), with its distance; `None` when there is none. The rings it scans stop at
-    /// `radius`, so a short search on a fine index can hand far queries to a coarse one.
+    /// `radius`, so a short search on the grid can hand far queries to a [`crate::KdTree`].
     pub fn nearest_within(&self, q: Xy, radius: f64) -> Option<(usize, f64)> {
         let r2 = radius * radius;
         let mut best: Option<(usize, f64)> = None;
