@@ -9,6 +9,19 @@ use kerrain_geom::{PlaneFit, Xy};
 /// a side) rather than gathered into a list per block: at one block per spacing nearly
 /// every point opens a block of its own.
 pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64>) {
+    block_knots_as(xy, z, block, |p, h| (p, h))
+        .into_iter()
+        .unzip()
+}
+
+/// [`block_knots`], each knot made by `knot(position, height)`: one vector of the knots'
+/// own size, however the caller keeps them.
+pub(super) fn block_knots_as<T>(
+    xy: &[Xy],
+    z: &[f64],
+    block: f64,
+    knot: impl Fn(Xy, f64) -> T,
+) -> Vec<T> {
     assert!(xy.len() < u32::MAX as usize, "too many points to thin");
     let cell = |p: &Xy| ((p[0] / block).floor() as i64, (p[1] / block).floor() as i64);
     let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
@@ -25,23 +38,24 @@ pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64
                 i as u32,
             )
         });
-        knots_of_sorted(keyed.collect(), xy, z)
+        knots_of_sorted(keyed.collect(), xy, z, knot)
     } else {
         let keyed = xy.iter().enumerate().map(|(i, p)| (cell(p), i as u32));
-        knots_of_sorted(keyed.collect(), xy, z)
+        knots_of_sorted(keyed.collect(), xy, z, knot)
     }
 }
 
-/// [`block_knots`] from each point's block key and index, sorted here: the knots in key
+/// [`block_knots_as`] from each point's block key and index, sorted here: the knots in key
 /// order, each block's members in index order (the index makes every key unique).
-fn knots_of_sorted<K: Ord + Copy>(
+fn knots_of_sorted<K: Ord + Copy, T>(
     mut keyed: Vec<(K, u32)>,
     xy: &[Xy],
     z: &[f64],
-) -> (Vec<Xy>, Vec<f64>) {
+    knot: impl Fn(Xy, f64) -> T,
+) -> Vec<T> {
     keyed.sort_unstable();
     let blocks = keyed.chunk_by(|a, b| a.0 == b.0).count();
-    let (mut knots, mut heights) = (Vec::with_capacity(blocks), Vec::with_capacity(blocks));
+    let mut knots = Vec::with_capacity(blocks);
     let mut zs = Vec::new();
     for members in keyed.chunk_by(|a, b| a.0 == b.0) {
         let n = members.len() as f64;
@@ -56,10 +70,9 @@ fn knots_of_sorted<K: Ord + Copy>(
         } else {
             0.5 * (zs[m / 2 - 1] + zs[m / 2])
         };
-        knots.push([cx, cy]);
-        heights.push(median);
+        knots.push(knot([cx, cy], median));
     }
-    (knots, heights)
+    knots
 }
 
 /// Least-squares plane `z = c0 + c1 x + c2 y`; a constant when the points are collinear.

@@ -38,7 +38,7 @@ use kerrain_interp::{Interpolator, Tin};
 use blend::GapBlend;
 use coarse::{CoarseField, CoarseTrend};
 use gaps::GapBins;
-use knots::block_knots;
+use knots::{block_knots, block_knots_as};
 use params::*;
 
 use crate::{
@@ -55,6 +55,7 @@ pub(crate) struct TwoScaleFit {
     /// The map's points thinned to one per block of [`GAP_POINT_BLOCK`] spacings (absolute
     /// `x, y` and median height): the data a tile reaches across a gap wider than its own
     /// buffer.
+    #[serde(deserialize_with = "decode_gap_points")]
     gap_points: Vec<[f64; 3]>,
     /// `gap_points` indexed by position, built on first use (not saved: it follows from them).
     #[serde(skip)]
@@ -63,6 +64,31 @@ pub(crate) struct TwoScaleFit {
     /// (collinear, or nearly): artificial gaps then measure errors only along the data, and
     /// the variance also grows as if uncalibrated away from it.
     thin: bool,
+}
+
+/// The thinned points as decoded from a saved model: the vector reserved at once for the
+/// count the file gives, up to [`GAP_POINTS_RESERVE`] (beyond, it grows as it fills), so
+/// that tens of megabytes of them are not grown by doubling (a transient of up to twice
+/// their size, on top of a copy), while a count no file could back reserves no more.
+fn decode_gap_points<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<[f64; 3]>, D::Error> {
+    struct Points;
+    impl<'de> serde::de::Visitor<'de> for Points {
+        type Value = Vec<[f64; 3]>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a sequence of points")
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(
+            self,
+            mut seq: A,
+        ) -> Result<Self::Value, A::Error> {
+            let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(GAP_POINTS_RESERVE));
+            while let Some(p) = seq.next_element()? {
+                out.push(p);
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_seq(Points)
 }
 
 /// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is
@@ -78,6 +104,15 @@ pub(crate) fn learn<'t>(
 ) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
     let block = cfg.two_scale.block * train.spacing;
     let seed = GAP_SEED.wrapping_add(cfg.two_scale.gap_seed);
+    // The map's points thinned to one per block of `GAP_POINT_BLOCK` spacings (mean
+    // position, median height): what a tile reaches beyond its buffer across a gap. First,
+    // while nothing else of the map's size is held but the points.
+    let gap_points = block_knots_as(
+        train.index.points(),
+        &train.z,
+        GAP_POINT_BLOCK * train.spacing,
+        |p, z| [p[0] + train.origin[0], p[1] + train.origin[1], z],
+    );
     let (knots, knot_z) = block_knots(train.index.points(), &train.z, block);
     progress.message(&format!(
         "adaptive: coarse trend over {} knots",
@@ -85,9 +120,11 @@ pub(crate) fn learn<'t>(
     ));
     let (hyper, evaluations) = CoarseTrend::learn(&knots, &knot_z, block, par)?;
     progress.message(&format!(
-        "adaptive: coarse hyperparameters learned ({evaluations} likelihood evaluations); conditioning the trend"
+        "adaptive: coarse hyperparameters learned ({evaluations} likelihood evaluations)"
     ));
-    let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block, par)?;
+    // The gap blend is calibrated before the trend is conditioned (the artificial gaps
+    // condition trends of their own), so that the trend's windows and the calibration's
+    // fits are never held at once.
     let mut bins = GapBins::new();
     let mut whole = None;
     if train.len() <= CALIBRATION_POINTS {
@@ -119,6 +156,9 @@ pub(crate) fn learn<'t>(
         }
     }
     let blend = GapBlend::fit(&bins);
+    progress.message("adaptive: conditioning the coarse trend");
+    let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block, par)?;
+    drop((knots, knot_z));
     progress.message(&format!(
         "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
         stationary.hyper.signal_var.sqrt(),
@@ -132,18 +172,6 @@ pub(crate) fn learn<'t>(
     ));
     let footprint = kerrain_geom::ConvexHull::of(train.index.points().iter().copied());
     let thin = footprint.area() < train.spacing * train.extent;
-    // The map's points thinned to one per block of `GAP_POINT_BLOCK` spacings (mean
-    // position, median height): what a tile reaches beyond its buffer across a gap.
-    let (gap_xy, gap_z) = block_knots(
-        train.index.points(),
-        &train.z,
-        GAP_POINT_BLOCK * train.spacing,
-    );
-    let gap_points = gap_xy
-        .iter()
-        .zip(&gap_z)
-        .map(|(p, z)| [p[0] + train.origin[0], p[1] + train.origin[1], *z])
-        .collect();
     Ok((
         TwoScaleFit {
             coarse,
