@@ -55,7 +55,6 @@ pub(crate) struct TwoScaleFit {
     /// The map's points thinned to one per block of [`GAP_POINT_BLOCK`] spacings (absolute
     /// `x, y` and median height): the data a tile reaches across a gap wider than its own
     /// buffer.
-    #[serde(deserialize_with = "decode_gap_points")]
     gap_points: Vec<[f64; 3]>,
     /// `gap_points` indexed by position, built on first use (not saved: it follows from them).
     #[serde(skip)]
@@ -64,31 +63,6 @@ pub(crate) struct TwoScaleFit {
     /// (collinear, or nearly): artificial gaps then measure errors only along the data, and
     /// the variance also grows as if uncalibrated away from it.
     thin: bool,
-}
-
-/// The thinned points as decoded from a saved model: the vector reserved at once for the
-/// count the file gives, up to [`GAP_POINTS_RESERVE`] (beyond, it grows as it fills), so
-/// that tens of megabytes of them are not grown by doubling (a transient of up to twice
-/// their size, on top of a copy), while a count no file could back reserves no more.
-fn decode_gap_points<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<[f64; 3]>, D::Error> {
-    struct Points;
-    impl<'de> serde::de::Visitor<'de> for Points {
-        type Value = Vec<[f64; 3]>;
-        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-            f.write_str("a sequence of points")
-        }
-        fn visit_seq<A: serde::de::SeqAccess<'de>>(
-            self,
-            mut seq: A,
-        ) -> Result<Self::Value, A::Error> {
-            let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(GAP_POINTS_RESERVE));
-            while let Some(p) = seq.next_element()? {
-                out.push(p);
-            }
-            Ok(out)
-        }
-    }
-    d.deserialize_seq(Points)
 }
 
 /// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is

@@ -78,6 +78,3 @@ pub(super) const KNOT_MARGIN_REACHES: f64 = 2.0;
 /// Cell side of the index over the thinned points, in mean spacings of those points: a
 /// tile's margin box spans tens of them.
 pub(super) const GAP_INDEX_CELL: f64 = 8.0;
-/// Most thinned points a saved model's decoder reserves room for at once (96 MB): a map of
-/// a few million reduced points decodes them into one allocation of their size.
-pub(super) const GAP_POINTS_RESERVE: usize = 1 << 22;
