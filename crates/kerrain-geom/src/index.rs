@@ -382,13 +382,7 @@ mod tests {
     }
 
     fn lcg_points(n: usize) -> Vec<Xy> {
-        let mut s = 12345u64;
-        let mut next = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::lcg(12345);
         (0..n).map(|_| [next() * 50.0, next() * 20.0]).collect()
     }
 

@@ -110,13 +110,7 @@ mod tests {
     fn the_tree_finds_what_the_grid_finds_ties_included() {
         // A jittered lattice with repeated points and exact ties, queried near and far.
         let mut points = Vec::new();
-        let mut state = 7u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::lcg(7);
         for i in 0..40 {
             for j in 0..25 {
                 let jitter = if (i + j) % 3 == 0 { 0.0 } else { 0.3 * next() };

@@ -44,3 +44,15 @@ pub use sym2::{Eigen2, Sym2};
 
 /// A point in the plane, in metres relative to a local origin.
 pub type Xy = [f64; 2];
+
+/// Uniform draws in `[0, 1)` from a seeded linear congruential generator, for tests.
+#[cfg(test)]
+pub(crate) fn lcg(seed: u64) -> impl FnMut() -> f64 {
+    let mut state = seed;
+    move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    }
+}

@@ -42,8 +42,8 @@ impl<'a> Nearest<'a> {
         }
     }
 
-    /// The training point nearest to `q` (the lowest index on a tie).
-    fn find(&self, q: Xy) -> Option<usize> {
+    /// The training point nearest to `q` and its distance (the lowest index on a tie).
+    fn find(&self, q: Xy) -> Option<(usize, f64)> {
         self.index
             .nearest_within(q, NEAR_CELLS * self.index.cell())
             .or_else(|| {
@@ -51,7 +51,6 @@ impl<'a> Nearest<'a> {
                     .get_or_init(|| KdTree::new(self.index.points()))
                     .nearest(q)
             })
-            .map(|(j, _)| j)
     }
 }
 
@@ -59,7 +58,7 @@ impl Interpolator for Nearest<'_> {
     fn predict(&self, queries: &[Xy]) -> Vec<f64> {
         queries
             .iter()
-            .map(|&q| self.find(q).map_or(f64::NAN, |j| self.z[j]))
+            .map(|&q| self.find(q).map_or(f64::NAN, |(j, _)| self.z[j]))
             .collect()
     }
 }
@@ -166,6 +165,13 @@ impl<'a> Tin<'a> {
         }
     }
 
+    /// The training point nearest to `q` and its distance (the lowest index on a tie), as
+    /// [`GridIndex::nearest`] on the index the TIN was built from gives it; far queries go
+    /// to a tree built once.
+    pub fn nearest(&self, q: Xy) -> Option<(usize, f64)> {
+        self.nearest.find(q)
+    }
+
     /// The interpolation of another height per training point, `other`, over the same
     /// triangulation (merged points averaged the same way; the nearest point's value
     /// outside the hull): [`Interpolator::predict`] of a TIN built on `other`, without
@@ -196,7 +202,7 @@ impl<'a> Tin<'a> {
             .map(|&q| {
                 bary.get_weights(Point2::new(q[0], q[1]), &mut weights);
                 if weights.is_empty() {
-                    return self.nearest.find(q).map_or(f64::NAN, |j| at_points[j]);
+                    return self.nearest(q).map_or(f64::NAN, |(j, _)| at_points[j]);
                 }
                 weights
                     .iter()

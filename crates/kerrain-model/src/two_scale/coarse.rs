@@ -604,6 +604,15 @@ mod tests {
         assert!((l[0].1 - 0.5).abs() < 1e-6 && (r[0].1 - 0.5).abs() < 1e-6);
     }
 
+    /// Unit signal variance, little noise and an isotropic `length`.
+    fn unit_hyper(length: f64) -> SeHyper {
+        SeHyper {
+            signal_var: 1.0,
+            length_scales: [length, length],
+            noise_var: 1e-4,
+        }
+    }
+
     /// Knots on the integer grid `side x side` with heights `height(x, y)`.
     fn knot_grid(side: usize, height: impl Fn(f64, f64) -> f64) -> (Vec<Xy>, Vec<f64>) {
         (0..side * side)
@@ -621,11 +630,7 @@ mod tests {
         let (knots, z) = knot_grid(56, |x, y| {
             2.0 * (x / 15.0).sin() + (y / 11.0).cos() + 0.01 * x
         });
-        let hyper = SeHyper {
-            signal_var: 1.0,
-            length_scales: [6.0, 6.0],
-            noise_var: 1e-4,
-        };
+        let hyper = unit_hyper(6.0);
         let windowed =
             CoarseField::condition([0.0, 0.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
         assert!(windowed.windows.len() > 1);
@@ -658,11 +663,7 @@ mod tests {
     #[test]
     fn the_tabulated_trend_is_the_same_bits_and_the_plane_beyond() {
         let (knots, z) = knot_grid(56, |x, y| 2.0 * (x / 15.0).sin() + (y / 11.0).cos());
-        let hyper = SeHyper {
-            signal_var: 1.0,
-            length_scales: [6.0, 6.0],
-            noise_var: 1e-4,
-        };
+        let hyper = unit_hyper(6.0);
         let field = || CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0, Par::Seq);
         let (windowed, mut tabulated) = (field().unwrap(), field().unwrap());
         tabulated.tabulate([12.0, 25.0], [60.0, 70.0], Par::rayon(2));
@@ -688,11 +689,7 @@ mod tests {
     #[test]
     fn the_interpolated_trend_is_close_and_does_not_depend_on_the_query_set() {
         let (knots, z) = knot_grid(30, |x, y| 2.0 * (x / 5.0).sin() + (y / 4.0).cos());
-        let hyper = SeHyper {
-            signal_var: 1.0,
-            length_scales: [3.0, 3.0],
-            noise_var: 1e-4,
-        };
+        let hyper = unit_hyper(3.0);
         let field = CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
         let qs: Vec<Xy> = (0..500)
             .map(|k| [12.0 + 0.051 * k as f64, 21.0 + 0.047 * k as f64])

@@ -468,16 +468,12 @@ impl TwoScaleFit {
             let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
             triangulated.predict_other(&self.coarse.at_all(&at), &qs)
         });
-        // A query with no vertex within the support radius is deep in a gap: the grid would
-        // scan every empty cell out to its nearest vertex, a tree visits a few ranges.
-        let mut far = None;
         let nearest: Vec<(usize, f64)> = qs
             .iter()
             .zip(nearest)
             .map(|(&q, &found)| match found {
-                (usize::MAX, _) => index
-                    .nearest_within(q, vertices.reach)
-                    .or_else(|| far.get_or_insert_with(|| KdTree::new(&xy)).nearest(q))
+                (usize::MAX, _) => triangulated
+                    .nearest(q)
                     .unwrap_or((usize::MAX, f64::INFINITY)),
                 found => found,
             })
