@@ -1,30 +1,70 @@
 #!/usr/bin/env bash
-# Leave-one-dataset-out choice of the default model's block size (`two_scale.block`, in
-# spacings): `kerrain eval --methods adaptive` on every real split for each candidate,
-# then, for each split, the candidate with the best geometric-mean MSE ratio on the other
-# splits is scored on it (scripts/loo-summary.py). Writes out/loo/<block>/<split>.json and
-# docs/results/loo-defaults.md. Needs ../shared/data and the splits of scripts/real-splits.sh.
-# Usage: scripts/loo-defaults.sh [BLOCKS...]   (default: 3 4.5 6 9 12)
+# Leave-one-dataset-out choice of the default model's tuned `[two_scale]` keys: for each key
+# and candidate value, `kerrain eval --methods adaptive` on every real split (the other keys
+# at their defaults); then, for each split, the value with the best score on the other five
+# splits is scored on it (scripts/loo-summary.py). Keys that move the mean are scored by the
+# geometric mean of the MSE ratios, `covered` (variances only) by the mean NLPD.
+# Writes out/loo/<key>/<value>/<split>.json (kept: a rerun evaluates only what is missing)
+# and docs/results/loo-defaults.md. Needs ../shared/data and the splits of
+# scripts/real-splits.sh.
+# Usage: scripts/loo-defaults.sh            every key below, into docs/results/loo-defaults.md
+#        scripts/loo-defaults.sh KEY V...   one key's table on standard output
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -n "${KERRAIN:-}" ] || cargo build --release --quiet
 k=${KERRAIN:-target/release/kerrain}
 S=../shared/data
-blocks=("$@"); [ ${#blocks[@]} -gt 0 ] || blocks=(3 4.5 6 9 12)
 splits=(
   "lone-star|$S/gh/lone_star_tls/split" "autzen|$S/gh/autzen_trim/split"
   "topography|out/splits/topography" "hexbin|out/splits/hexbin"
   "nebraska|out/splits/nebraska" "jacksboro|out/splits/jacksboro"
 )
-for b in "${blocks[@]}"; do
-  mkdir -p "out/loo/$b"
-  printf '[two_scale]\nblock = %s\n' "$b" >"out/loo/$b/config.toml"
-  for entry in "${splits[@]}"; do
-    IFS='|' read -r name dir <<<"$entry"
-    [ -f "out/loo/$b/$name.json" ] && continue
-    "$k" eval --train "$dir/train.xyz" --test "$dir/test.xyz" --methods adaptive \
-      --config "out/loo/$b/config.toml" --out "out/loo/$b/$name" >/dev/null
+# key|criterion|candidates (the default among them)
+keys=(
+  "block|mse|3 4.5 6 9 12"
+  "max_weight|mse|0.25 0.5 0.75 1"
+  "covered|nlpd|0.9 0.93 0.95 0.97"
+)
+one_key() {
+  local key=$1 by=$2
+  shift 2
+  for v in "$@"; do
+    local dir=out/loo/$key/$v
+    mkdir -p "$dir"
+    printf '[two_scale]\n%s = %s\n' "$key" "$v" >"$dir/config.toml"
+    for entry in "${splits[@]}"; do
+      IFS='|' read -r name data <<<"$entry"
+      [ -f "$dir/$name.json" ] && continue
+      "$k" eval --train "$data/train.xyz" --test "$data/test.xyz" --methods adaptive \
+        --config "$dir/config.toml" --out "$dir/$name" >/dev/null
+    done
   done
-done
-python3 scripts/loo-summary.py out/loo "${blocks[@]}" >docs/results/loo-defaults.md
+  python3 scripts/loo-summary.py out/loo "$key" "$by" "$@"
+}
+if [ $# -gt 0 ]; then
+  key=$1
+  shift
+  by=mse
+  for entry in "${keys[@]}"; do
+    IFS='|' read -r name criterion _ <<<"$entry"
+    [ "$name" = "$key" ] && by=$criterion
+  done
+  one_key "$key" "$by" "$@"
+  exit
+fi
+{
+  echo "# Leave-one-dataset-out: the default model's tuned keys"
+  echo
+  echo "Made by \`scripts/loo-defaults.sh\`: one \`[two_scale]\` key at a time, the others at"
+  echo "their defaults. Ratio: the default model's MSE over the best of TIN, IDW and the"
+  echo "stationary GP on the split (all test points / occluded ones); cover 2σ and NLPD with"
+  echo "the learned noise, as in docs/results/real.md."
+  for entry in "${keys[@]}"; do
+    IFS='|' read -r key by values <<<"$entry"
+    echo
+    # shellcheck disable=SC2086
+    one_key "$key" "$by" $values
+  done
+} >docs/results/loo-defaults.md.tmp
+mv docs/results/loo-defaults.md.tmp docs/results/loo-defaults.md
 cat docs/results/loo-defaults.md

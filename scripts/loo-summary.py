@@ -1,8 +1,11 @@
 #!/usr/bin/env python3
-"""Leave-one-dataset-out table for scripts/loo-defaults.sh: OUT_DIR BLOCK... -> markdown.
+"""Leave-one-dataset-out table for scripts/loo-defaults.sh: OUT_DIR KEY CRITERION VALUE... -> markdown.
 
-Ratios are the default model's MSE over the best of TIN, IDW and the stationary GP on the
-same split (docs/results/real-<split>.json, written by scripts/real-splits.sh)."""
+CRITERION `mse`: a value's score on a set of splits is the geometric mean of its MSE ratios
+(the default model's MSE over the best of TIN, IDW and the stationary GP on the same split,
+docs/results/real-<split>.json, written by scripts/real-splits.sh); `nlpd`: the mean NLPD.
+Lower is better. For each split, the value with the best score on the other splits is
+scored on it."""
 import json
 import math
 import sys
@@ -15,40 +18,57 @@ def gmean(xs):
 
 
 def main():
-    out, blocks = sys.argv[1], sys.argv[2:]
+    out, key, by, values = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
     best, best_occ = {}, {}
     for s in SPLITS:
         m = {r["method"]: r for r in json.load(open(f"docs/results/real-{s}.json"))["methods"]}
         best[s] = min(m[k]["mse"] for k in ("tin", "idw", "standard"))
         best_occ[s] = min(m[k]["mse_occluded"] for k in ("tin", "idw", "standard"))
-    ratio, ratio_occ, cover = {}, {}, {}
-    for b in blocks:
+    ratio, ratio_occ, cover, nlpd = {}, {}, {}, {}
+    for v in values:
         for s in SPLITS:
-            r = [x for x in json.load(open(f"{out}/{b}/{s}.json"))["methods"] if x["method"] == "adaptive"][0]
-            ratio[b, s] = r["mse"] / best[s]
-            ratio_occ[b, s] = r["mse_occluded"] / best_occ[s]
-            cover[b, s] = r["cover2"]
-    print("# Leave-one-dataset-out: the default model's block size\n")
-    print("Made by `scripts/loo-defaults.sh " + " ".join(blocks) + "`. Ratio: the default model's MSE over")
-    print("the best of TIN, IDW and the stationary GP on the split (all test points / occluded ones).\n")
-    print("| block (spacings) | " + " | ".join(SPLITS) + " | geometric mean |")
-    print("|---" * (len(SPLITS) + 2) + "|")
-    for b in blocks:
-        cells = ["%.3f / %.3f" % (ratio[b, s], ratio_occ[b, s]) for s in SPLITS]
-        g = (gmean([ratio[b, s] for s in SPLITS]), gmean([ratio_occ[b, s] for s in SPLITS]))
-        print(f"| {b} | " + " | ".join(cells) + " | %.3f / %.3f |" % g)
-    print("\nLeave one out: for each split, the block with the best geometric-mean ratio (all test")
-    print("points) on the other five, scored on the held-out split.\n")
-    print("| held-out split | block chosen on the others | ratio | ratio occluded | cover 2σ |")
-    print("|---|---|---|---|---|")
+            r = [x for x in json.load(open(f"{out}/{key}/{v}/{s}.json"))["methods"] if x["method"] == "adaptive"][0]
+            ratio[v, s] = r["mse"] / best[s]
+            ratio_occ[v, s] = r["mse_occluded"] / best_occ[s]
+            cover[v, s] = r["cover2"]
+            nlpd[v, s] = r["nlpd"]
+
+    def score(v, splits):
+        if by == "mse":
+            return gmean([ratio[v, t] for t in splits])
+        return sum(nlpd[v, t] for t in splits) / len(splits)
+
+    what = "geometric-mean MSE ratio" if by == "mse" else "mean NLPD"
+    print(f"## `two_scale.{key}`\n")
+    print(f"`scripts/loo-defaults.sh {key} {' '.join(values)}`; chosen by the {what}.\n")
+    if by == "mse":
+        print("| value | " + " | ".join(SPLITS) + " | geometric mean |")
+        print("|---" * (len(SPLITS) + 2) + "|")
+        for v in values:
+            cells = ["%.3f / %.3f" % (ratio[v, s], ratio_occ[v, s]) for s in SPLITS]
+            g = (gmean([ratio[v, s] for s in SPLITS]), gmean([ratio_occ[v, s] for s in SPLITS]))
+            print(f"| {v} | " + " | ".join(cells) + " | %.3f / %.3f |" % g)
+    else:
+        print("Cover 2σ / NLPD per split (the MSEs do not change with it):\n")
+        print("| value | " + " | ".join(SPLITS) + " | mean NLPD |")
+        print("|---" * (len(SPLITS) + 2) + "|")
+        for v in values:
+            cells = ["%.3f / %.3f" % (cover[v, s], nlpd[v, s]) for s in SPLITS]
+            print(f"| {v} | " + " | ".join(cells) + " | %.3f |" % score(v, SPLITS))
+    print(f"\nLeave one out: for each split, the value with the best {what} on the other five,")
+    print("scored on the held-out split.\n")
+    print("| held-out split | value chosen on the others | ratio | ratio occluded | cover 2σ | NLPD |")
+    print("|---|---|---|---|---|---|")
     loo, loo_occ = [], []
     for s in SPLITS:
         others = [t for t in SPLITS if t != s]
-        b = min(blocks, key=lambda b: gmean([ratio[b, t] for t in others]))
-        loo.append(ratio[b, s])
-        loo_occ.append(ratio_occ[b, s])
-        print(f"| {s} | {b} | %.3f | %.3f | %.3f |" % (ratio[b, s], ratio_occ[b, s], cover[b, s]))
-    print("| **geometric mean** | | **%.3f** | **%.3f** | |" % (gmean(loo), gmean(loo_occ)))
+        v = min(values, key=lambda v: score(v, others))
+        loo.append(ratio[v, s])
+        loo_occ.append(ratio_occ[v, s])
+        print(f"| {s} | {v} | %.3f | %.3f | %.3f | %.3f |" % (ratio[v, s], ratio_occ[v, s], cover[v, s], nlpd[v, s]))
+    print("| **geometric mean** | | **%.3f** | **%.3f** | | |" % (gmean(loo), gmean(loo_occ)))
+    v = min(values, key=lambda v: score(v, SPLITS))
+    print(f"\nOn all six splits the best value is {v}.")
 
 
 if __name__ == "__main__":

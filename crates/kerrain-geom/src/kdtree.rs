@@ -117,7 +117,7 @@ mod tests {
                 points.push([i as f64 + jitter, j as f64 - jitter]);
             }
         }
-        points.extend_from_slice(&points[..50].to_vec());
+        points.extend_from_within(..50);
         let grid = GridIndex::new(&points, 0.7);
         let tree = KdTree::new(&points);
         for k in 0..2000 {

@@ -54,6 +54,14 @@ pub struct TwoScaleConfig {
     /// seed draws other gaps: the spread of a map's figures over seeds is how much of them
     /// is the draw (`scripts/seed-spread.sh`, docs/results/whole-map.md).
     pub gap_seed: u64,
+    /// The largest weight of a trend against TIN in the gap blend, in `(0, 1]`. 0.5: chosen
+    /// leave one dataset out on the real splits (docs/results/loo-defaults.md).
+    pub max_weight: f64,
+    /// The fraction of the artificial gaps' errors that 2 predicted standard deviations
+    /// cover, in each disagreement group and by the pooled line (`[0.5, 1)`). 0.95: the
+    /// nominal 2-sigma coverage; docs/results/loo-defaults.md scores others leave one
+    /// dataset out.
+    pub covered: f64,
 }
 
 impl Default for TwoScaleConfig {
@@ -66,6 +74,8 @@ impl Default for TwoScaleConfig {
             iterations: 1,
             taper_factor: 2.0,
             gap_seed: 0,
+            max_weight: 0.5,
+            covered: 0.95,
         }
     }
 }
@@ -381,6 +391,18 @@ impl ModelConfig {
             return err(
                 "two_scale.taper_factor",
                 format!("must be positive, got {}", t.taper_factor),
+            );
+        }
+        if !(t.max_weight > 0.0 && t.max_weight <= 1.0) {
+            return err(
+                "two_scale.max_weight",
+                format!("must be in (0, 1], got {}", t.max_weight),
+            );
+        }
+        if !(t.covered >= 0.5 && t.covered < 1.0) {
+            return err(
+                "two_scale.covered",
+                format!("must be in [0.5, 1), got {}", t.covered),
             );
         }
         if t.fine == crate::Method::TwoScale || !t.fine.is_gp() {

@@ -25,6 +25,9 @@ pub use learning::learn_stationary;
 pub(crate) use learning::patches;
 pub use method::Method;
 pub use saved::{fingerprint, Fingerprint, FitHead, SavedFit, SavedHead, MODEL_REVISION};
+pub use two_scale::{Detached, ThinnedPoints};
+
+use std::sync::Arc;
 
 use kerrain_geom::{median_spacing, GridIndex, Sym2, Xy};
 use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, FieldSolver};
@@ -53,6 +56,9 @@ pub enum ModelError {
     /// A saved [`GlobalFit`] that cannot be read.
     #[error("saved model: {0}")]
     Saved(String),
+    /// Detached thinned points that cannot be read or do not belong to the fit.
+    #[error("thinned points: {0}")]
+    Thinned(String),
 }
 
 /// Training points in a local frame, with the derived quantities every method needs.
@@ -174,6 +180,10 @@ struct Frame {
     extent: f64,
 }
 
+/// Takes the default model's thinned points (absolute `x, y, z`, in the model's order),
+/// stores them and returns their hash ([`GlobalFit::learn_detaching_thinned`]).
+pub type KeepThinned<'a> = dyn FnMut(&[[f64; 3]]) -> Result<u64, ModelError> + 'a;
+
 /// What a method learns once from the whole map, before the map is cut into tiles, so
 /// that every tile predicts with the same model and tiles agree where they overlap: the
 /// length unit (point spacing), the mean height, the stationary hyperparameters and, for
@@ -206,6 +216,32 @@ impl GlobalFit {
         Ok(Self::learn_reusing(whole, method, cfg, progress, par)?.0)
     }
 
+    /// [`GlobalFit::learn`], handing the default model's thinned points (what tiles reach
+    /// for across gaps wider than their buffer) to `keep` as soon as they are made: `keep`
+    /// stores them and returns their hash, and the fit records only their count and that
+    /// hash, so that learning never holds them beside its own peak and the saved fit does
+    /// not carry them. A fit read back predicts parts of the map only once
+    /// [`GlobalFit::attach_thinned`] gives it a source of them. A map job keeps them in a
+    /// file of their own that a tile reads by box.
+    pub fn learn_detaching_thinned(
+        whole: &TrainingSet,
+        method: Method,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+        par: Par,
+        keep: &mut KeepThinned<'_>,
+    ) -> Result<Self, ModelError> {
+        let mut fit = Self {
+            frame: whole.frame(),
+            stationary: None,
+            two_scale: None,
+            method,
+            config: cfg.clone(),
+        };
+        fit.complete(whole, method, cfg, progress, par, Some(keep))?;
+        Ok(fit)
+    }
+
     /// Only the stationary hyperparameters (what every GP method but the default needs);
     /// [`predict`] learns the rest from its training set when a method needs more.
     pub fn stationary_only(
@@ -232,11 +268,12 @@ impl GlobalFit {
             method,
             config: cfg.clone(),
         };
-        let fine = fit.complete(whole, method, cfg, progress, par)?;
+        let fine = fit.complete(whole, method, cfg, progress, par, None)?;
         Ok((fit, fine))
     }
 
-    /// Learns from `train` what `method` needs and `self` lacks.
+    /// Learns from `train` what `method` needs and `self` lacks; `keep`, if any, takes the
+    /// default model's thinned points ([`GlobalFit::learn_detaching_thinned`]).
     fn complete<'t>(
         &mut self,
         train: &'t TrainingSet,
@@ -244,6 +281,7 @@ impl GlobalFit {
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
         par: Par,
+        keep: Option<&mut KeepThinned<'_>>,
     ) -> Result<Option<FittedGp<'t>>, ModelError> {
         if method.is_gp() && self.stationary.is_none() {
             progress.message(&format!(
@@ -257,7 +295,7 @@ impl GlobalFit {
             return Ok(None);
         }
         let stationary = self.stationary.as_ref().expect("learned above");
-        let (two_scale, fine) = two_scale::learn(train, stationary, cfg, progress, par)?;
+        let (two_scale, fine) = two_scale::learn(train, stationary, cfg, progress, par, keep)?;
         self.two_scale = Some(two_scale);
         Ok(fine)
     }
@@ -300,17 +338,27 @@ impl GlobalFit {
         points: &[[f64; 3]],
         queries: &[Xy],
         support: f64,
-    ) -> Option<ModelOutput> {
-        let fit = self.two_scale.as_ref()?;
+    ) -> Result<Option<ModelOutput>, ModelError> {
+        let Some(fit) = self.two_scale.as_ref() else {
+            return Ok(None);
+        };
         let noise_var = self.stationary.as_ref().map_or(0.0, |s| s.hyper.noise_var);
-        Some(two_scale::predict_without_fine(
-            fit,
-            points,
-            queries,
-            noise_var,
-            self.frame.extent,
-            support,
-        ))
+        two_scale::predict_without_fine(fit, points, queries, noise_var, self.frame.extent, support)
+            .map(Some)
+    }
+
+    /// How many thinned points were detached and the hash `keep` gave them, if they were.
+    pub fn detached_thinned(&self) -> Option<two_scale::Detached> {
+        self.two_scale.as_ref()?.detached_thinned()
+    }
+
+    /// Gives a fit whose thinned points were detached a source of them (as many as it
+    /// detached).
+    pub fn attach_thinned(&mut self, source: Arc<dyn ThinnedPoints>) -> Result<(), ModelError> {
+        match &mut self.two_scale {
+            Some(t) => t.attach_thinned(source),
+            None => Err(ModelError::Thinned("not the default model's fit".into())),
+        }
     }
 }
 
@@ -422,7 +470,7 @@ pub fn predict_reporting(
             (g, None)
         }
         _ => {
-            let fine = learned.complete(train, method, cfg, progress, Par::Seq)?;
+            let fine = learned.complete(train, method, cfg, progress, Par::Seq, None)?;
             (&learned, fine)
         }
     };

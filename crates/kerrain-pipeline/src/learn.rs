@@ -1,17 +1,20 @@
 //! The learn stage: the global model (spacing, mean, stationary hyperparameters, the
 //! default model's coarse trend and gap blend) learned once from the plan's points and
 //! saved as `model/model.bin` (kerrain-model's versioned file: method, config, the hash of
-//! the points it was learned from, the fit). Skipped when the saved model was learned from
+//! the points it was learned from, the fit) and, for the default model, its thinned points
+//! beside it in `model/thinned-<hash>.bin` ([`crate::thinned`]). Skipped when the saved model was learned from
 //! these points for this method and config.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use kerrain_model::{FitHead, GlobalFit, Par, TrainingSet};
+use kerrain_model::{FitHead, GlobalFit, ModelError, Par, TrainingSet};
 
 use crate::job::Loaded;
 use crate::plan::Planned;
+use crate::thinned::{self, ThinnedFile};
 use crate::Observer;
 
 /// A saved model read back, whole or its head alone ([`Reading`]).
@@ -52,7 +55,12 @@ impl Model {
         let ctx = || path.display().to_string();
         let (head, fit, hash, data) = match reading {
             Reading::Whole => {
-                let saved = GlobalFit::from_reader(file).with_context(ctx)?;
+                let mut saved = GlobalFit::from_reader(file).with_context(ctx)?;
+                if let Some(d) = saved.fit.detached_thinned() {
+                    let dir = path.parent().expect("a parent");
+                    let file = ThinnedFile::open(dir, d.count, d.hash)?;
+                    saved.fit.attach_thinned(Arc::new(file)).with_context(ctx)?;
+                }
                 (saved.fit.head(), Some(saved.fit), saved.hash, saved.data)
             }
             Reading::Head => {
@@ -133,8 +141,26 @@ pub fn learn(
     let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
     drop(points);
     let par = Par::rayon(pool.current_num_threads());
+    let path = model_path(&loaded.out_dir);
+    let dir = path.parent().expect("a parent");
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    // The thinned points go to a file named by their hash as soon as they are made: a
+    // learn killed before the model is renamed into place leaves the previous model and
+    // its file intact.
+    let mut keep = |points: &[[f64; 3]]| {
+        thinned::write(dir, points).map_err(|e| ModelError::Thinned(format!("{e:#}")))
+    };
     let mut fit = pool
-        .install(|| GlobalFit::learn(&whole, loaded.method, &loaded.model, obs, par))
+        .install(|| {
+            GlobalFit::learn_detaching_thinned(
+                &whole,
+                loaded.method,
+                &loaded.model,
+                obs,
+                par,
+                &mut keep,
+            )
+        })
         .with_context(|| format!("{}: learning the model", loaded.input.display()))?;
     drop(whole);
     // Every query a tile makes lies within its buffer of the raster or of the data.
@@ -144,10 +170,8 @@ pub fn learn(
     let lo = [lo[0].min(m.extent[0]) - grow, lo[1].min(m.extent[1]) - grow];
     let hi = [hi[0].max(m.extent[2]) + grow, hi[1].max(m.extent[3]) + grow];
     pool.install(|| fit.tabulate_trend(lo, hi, par));
-    let path = model_path(&loaded.out_dir);
-    std::fs::create_dir_all(path.parent().expect("a parent"))
-        .with_context(|| format!("{}: cannot create", path.display()))?;
     kerrain_io::write_atomic(&path, |w| fit.write_to(plan.manifest.points_hash, w))?;
+    thinned::remove_others(dir, fit.detached_thinned().map(|d| d.hash));
     drop(fit);
     let size = std::fs::metadata(&path)
         .with_context(|| format!("{}: cannot read", path.display()))?

@@ -2,7 +2,7 @@
 //! and the stages over one output directory, each a function front ends call ([`run`]):
 //! [`plan`] (ingest, grid, tiling, the reduced points in a store bucketed by tile; its
 //! passes over the map band by band on disk, [`banded`]),
-//! [`learn`] (the global model, saved), [`tiles`] (one shard's tiles, [`shard`];
+//! [`learn`] (the global model, saved; its thinned points bucketed apart, [`thinned`]), [`tiles`] (one shard's tiles, [`shard`];
 //! [`checkpoint`]s), [`stitch`] (the rasters and report, [`outputs`]). The `kerrain`
 //! binary parses arguments and draws progress through an [`Observer`].
 
@@ -18,6 +18,7 @@ pub mod plan;
 pub mod run;
 pub mod shard;
 pub mod stitch;
+pub mod thinned;
 pub mod tiles;
 
 /// Where a job reports what it does; the front end decides how to show it.

@@ -150,7 +150,9 @@ fn compute_tile(c: &TileContext, tile: &Tile, pts: &[[f64; 3]], key: u64) -> Res
             predict(&train, Some(global), &queries, method, &c.loaded.model)
                 .with_context(|| format!("tile {}", tile.id))?,
         ),
-        Err(_) => global.predict_without_points(pts, &queries, support),
+        Err(_) => global
+            .predict_without_points(pts, &queries, support)
+            .with_context(|| format!("tile {}", tile.id))?,
     };
     let Some(out) = out else {
         return Ok(result);

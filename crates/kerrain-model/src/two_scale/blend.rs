@@ -99,7 +99,7 @@ pub(super) fn relative_errors(bin: &[GapError], trend: Trend) -> Vec<RelativeErr
     }
 }
 
-/// `trend`'s weight in one distance bin (in `[0, MAX_WEIGHT]`) and the blend's error
+/// `trend`'s weight in one distance bin (in `[0, max_weight]`) and the blend's error
 /// relative to TIN's there: the weight minimises the geometric mean over gap groups of the
 /// blend's squared error relative to TIN's — the statistic the real splits are scored by —
 /// so each group counts the same whatever the size of its errors, and a weight that halves
@@ -108,14 +108,14 @@ pub(super) fn relative_errors(bin: &[GapError], trend: Trend) -> Vec<RelativeErr
 /// and the median of the groups' own optima ignores what a weight costs where it is wrong
 /// (jacksboro, 6-12 spacings: optima from -0.37 to 3.2, median 0.36, a third worse than
 /// TIN on the test gaps there).
-pub(super) fn balanced_weight(bin: &[GapError], trend: Trend) -> (f64, f64) {
+pub(super) fn balanced_weight(bin: &[GapError], trend: Trend, max_weight: f64) -> (f64, f64) {
     let groups = relative_errors(bin, trend);
     let error = |w: f64| {
         let logs: f64 = groups.iter().map(|g| g.at(w).max(1e-12).ln()).sum();
         (logs / groups.len() as f64).exp()
     };
     (0..=WEIGHT_STEPS)
-        .map(|k| MAX_WEIGHT * k as f64 / WEIGHT_STEPS as f64)
+        .map(|k| max_weight * k as f64 / WEIGHT_STEPS as f64)
         .map(|w| (w, error(w)))
         .fold(
             (0.0, f64::INFINITY),
@@ -124,13 +124,15 @@ pub(super) fn balanced_weight(bin: &[GapError], trend: Trend) -> (f64, f64) {
 }
 
 impl GapBlend {
-    pub(super) fn fit(bins: &GapBins) -> Self {
+    /// Fitted with weights up to `max_weight` and variances whose 2 sd cover `covered` of
+    /// the errors (`two_scale.max_weight`, `two_scale.covered`).
+    pub(super) fn fit(bins: &GapBins, max_weight: f64, covered: f64) -> Self {
         let mut out = Self::empty();
         for bin in bins.bins.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
             // The trend that brings the blend's error furthest below TIN's (the coarse
             // trend on a tie: nothing to bend).
             let [coarse, bent] = [Trend::Coarse, Trend::Bent].map(|t| {
-                let (w, error) = balanced_weight(bin, t);
+                let (w, error) = balanced_weight(bin, t, max_weight);
                 (error, w, t)
             });
             let (_, w, trend) = if bent.0 < coarse.0 { bent } else { coarse };
@@ -150,8 +152,9 @@ impl GapBlend {
                 Trend::Coarse => [w, 0.0],
                 Trend::Bent => [0.0, w],
             });
-            out.pooled.push(pooled_line(&pairs));
-            out.var.push(calibrated_by_disagreement(&mut pairs));
+            out.pooled.push(pooled_line(&pairs, covered));
+            out.var
+                .push(calibrated_by_disagreement(&mut pairs, covered));
         }
         out
     }
@@ -271,10 +274,10 @@ impl GapBlend {
 }
 
 /// `[a, b]` of `e² ≈ a + b δ²` by least squares over a bin's `(δ², e²)` pairs (`a, b >= 0`),
-/// then both scaled so that 2 standard deviations cover [`COVERED`] of the bin's errors:
+/// then both scaled so that 2 standard deviations cover `covered` of the bin's errors:
 /// gap errors mix many small and a few large ones, and at the least-squares variance
 /// 2-sigma intervals covered 0.88 of autzen's test points.
-fn pooled_line(pairs: &[(f64, f64)]) -> [f64; 2] {
+fn pooled_line(pairs: &[(f64, f64)], covered: f64) -> [f64; 2] {
     let m = pairs.len() as f64;
     let (md, me) = (
         pairs.iter().map(|p| p.0).sum::<f64>() / m,
@@ -300,7 +303,7 @@ fn pooled_line(pairs: &[(f64, f64)]) -> [f64; 2] {
         .collect();
     if !spread.is_empty() {
         spread.sort_by(f64::total_cmp);
-        let q = spread[((COVERED * spread.len() as f64) as usize).min(spread.len() - 1)];
+        let q = spread[((covered * spread.len() as f64) as usize).min(spread.len() - 1)];
         let scale = q / (COVERED_SDS * COVERED_SDS);
         a *= scale;
         b *= scale;
@@ -311,7 +314,7 @@ fn pooled_line(pairs: &[(f64, f64)]) -> [f64; 2] {
 /// A bin's variance of a new measurement as a function of the squared disagreement `δ²`:
 /// the bin's `(δ², e²)` pairs in [`DISAGREEMENT_GROUPS`] groups of equal size by `δ²`
 /// (fewer when the bin is small, each at least [`MIN_BIN_POINTS`]); in each group the
-/// variance at which 2 standard deviations cover [`COVERED`] of its errors, at the group's
+/// variance at which 2 standard deviations cover `covered` of its errors, at the group's
 /// median `δ²`, made non-decreasing in `δ²`. Calibrating each group on its own keeps the
 /// intervals honest where the disagreement is small (flat ground near the data) as well as
 /// where it is large; one least-squares line through all of a bin's errors put most of
@@ -319,7 +322,7 @@ fn pooled_line(pairs: &[(f64, f64)]) -> [f64; 2] {
 /// variance is the larger of this and [`pooled_line`], which holds where test gaps differ
 /// from the artificial ones as a whole, as autzen's river-bank shadows do). No variance is
 /// below [`MIN_VARIANCE_FRACTION`] of the bin's mean squared error.
-fn calibrated_by_disagreement(pairs: &mut [(f64, f64)]) -> Vec<(f64, f64)> {
+fn calibrated_by_disagreement(pairs: &mut [(f64, f64)], covered: f64) -> Vec<(f64, f64)> {
     // Stable: pairs of equal disagreement keep their (seeded, deterministic) order, so a
     // group is not biased towards small or large errors.
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -331,7 +334,7 @@ fn calibrated_by_disagreement(pairs: &mut [(f64, f64)]) -> Vec<(f64, f64)> {
         let group = &pairs[g * pairs.len() / groups..(g + 1) * pairs.len() / groups];
         let mut e2: Vec<f64> = group.iter().map(|p| p.1).collect();
         e2.sort_by(f64::total_cmp);
-        let q = e2[((COVERED * e2.len() as f64) as usize).min(e2.len() - 1)];
+        let q = e2[((covered * e2.len() as f64) as usize).min(e2.len() - 1)];
         let v = (q / (COVERED_SDS * COVERED_SDS)).max(floor);
         let v = out.last().map_or(v, |&(_, prev)| v.max(prev));
         out.push((group[group.len() / 2].0, v));
@@ -360,6 +363,10 @@ fn interpolate(points: &[(f64, f64)], x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The defaults of `two_scale.max_weight` and `two_scale.covered`.
+    const MAX_WEIGHT: f64 = 0.5;
+    const COVERED: f64 = 0.95;
 
     #[test]
     fn gap_blend_starts_at_the_data_and_keeps_growing_past_the_last_bin() {
@@ -411,7 +418,7 @@ mod tests {
                 (delta2, e * e)
             })
             .collect();
-        let var = calibrated_by_disagreement(&mut pairs);
+        let var = calibrated_by_disagreement(&mut pairs, COVERED);
         assert_eq!(var.len(), DISAGREEMENT_GROUPS);
         assert!(var.windows(2).all(|w| w[0].1 <= w[1].1));
         for &(delta2, v) in &var {
@@ -452,14 +459,22 @@ mod tests {
                 });
             }
         }
-        let (w, error) = balanced_weight(&bin, Trend::Coarse);
+        let defaults = crate::config::TwoScaleConfig::default();
+        assert_eq!(
+            (defaults.max_weight, defaults.covered),
+            (MAX_WEIGHT, COVERED)
+        );
+        let (w, error) = balanced_weight(&bin, Trend::Coarse, MAX_WEIGHT);
         assert!(w < 0.05, "{w}");
         assert!((error - 1.0).abs() < 0.05, "{error}");
         // The bent TIN equal to TIN changes nothing.
-        assert_eq!(balanced_weight(&bin, Trend::Bent), (0.0, 1.0));
+        assert_eq!(balanced_weight(&bin, Trend::Bent, MAX_WEIGHT), (0.0, 1.0));
         // Too few points per group: the pooled optimum (ruled by group 3), capped.
         let few: Vec<GapError> = bin.iter().step_by(4).copied().collect();
-        assert_eq!(balanced_weight(&few, Trend::Coarse).0, MAX_WEIGHT);
+        assert_eq!(
+            balanced_weight(&few, Trend::Coarse, MAX_WEIGHT).0,
+            MAX_WEIGHT
+        );
         // Groups where the trend is TIN do not dilute the weight of one that it fixes.
         let fixes = |group| GapError {
             distance: 1.0,
@@ -475,7 +490,7 @@ mod tests {
                 ..fixes(group)
             }));
         }
-        let (w, error) = balanced_weight(&bin, Trend::Coarse);
+        let (w, error) = balanced_weight(&bin, Trend::Coarse, MAX_WEIGHT);
         assert_eq!(w, MAX_WEIGHT);
         assert!((error - 0.25f64.powf(0.25)).abs() < 1e-12, "{error}");
     }

@@ -27,8 +27,12 @@ mod coarse;
 mod gaps;
 mod knots;
 mod params;
+mod thinned;
 
-use std::sync::OnceLock;
+use thinned::HeldThinned;
+pub use thinned::ThinnedPoints;
+
+use std::sync::{Arc, OnceLock};
 
 use faer::Par;
 use kerrain_geom::{GridIndex, KdTree, Xy};
@@ -46,6 +50,13 @@ use crate::{
     Wanted,
 };
 
+/// Thinned points detached from a fit ([`crate::GlobalFit::learn_detaching_thinned`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Detached {
+    pub count: u64,
+    pub hash: u64,
+}
+
 /// What the default model learns once from the whole map: the coarse trend and the gap
 /// blend. Tiles share it, so they differ only in the fine GP on their own points.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -54,18 +65,25 @@ pub(crate) struct TwoScaleFit {
     blend: GapBlend,
     /// The map's points thinned to one per block of [`GAP_POINT_BLOCK`] spacings (absolute
     /// `x, y` and median height): the data a tile reaches across a gap wider than its own
-    /// buffer.
+    /// buffer. Empty when detached ([`crate::GlobalFit::learn_detaching_thinned`]).
     gap_points: Vec<[f64; 3]>,
     /// `gap_points` indexed by position, built on first use (not saved: it follows from them).
     #[serde(skip)]
     gap_index: OnceLock<GridIndex>,
+    /// Where the thinned points went when detached: how many and the hash their keeper
+    /// gave them (saved, so that the model's hash covers them).
+    detached: Option<Detached>,
+    /// The detached thinned points, attached back for predicting ([`TwoScaleFit::attach_thinned`]).
+    #[serde(skip)]
+    attached: Option<Arc<dyn ThinnedPoints>>,
     /// The map's points cover less area than a strip one spacing wide along its extent
     /// (collinear, or nearly): artificial gaps then measure errors only along the data, and
     /// the variance also grows as if uncalibrated away from it.
     thin: bool,
 }
 
-/// Learns the coarse trend and the gap blend from `train` (the whole map). The blend is
+/// Learns the coarse trend and the gap blend from `train` (the whole map), its thinned
+/// points handed to `keep` when given ([`crate::GlobalFit::learn_detaching_thinned`]). The blend is
 /// calibrated on all of `train` up to [`CALIBRATION_POINTS`], else on windows around
 /// seeded points; in the first case the fine GP fitted on all of `train` is handed back
 /// for reuse.
@@ -75,18 +93,29 @@ pub(crate) fn learn<'t>(
     cfg: &'t ModelConfig,
     progress: &dyn Progress,
     par: Par,
+    keep: Option<&mut crate::KeepThinned<'_>>,
 ) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
     let block = cfg.two_scale.block * train.spacing;
     let seed = GAP_SEED.wrapping_add(cfg.two_scale.gap_seed);
     // The map's points thinned to one per block of `GAP_POINT_BLOCK` spacings (mean
     // position, median height): what a tile reaches beyond its buffer across a gap. First,
-    // while nothing else of the map's size is held but the points.
-    let gap_points = block_knots_as(
+    // while nothing else of the map's size is held but the points, and handed to `keep`
+    // (if any) at once.
+    let mut gap_points = block_knots_as(
         train.index.points(),
         &train.z,
         GAP_POINT_BLOCK * train.spacing,
         |p, z| [p[0] + train.origin[0], p[1] + train.origin[1], z],
     );
+    let detached = match keep {
+        Some(keep) => {
+            let hash = keep(&gap_points)?;
+            let count = gap_points.len() as u64;
+            gap_points = Vec::new();
+            Some(Detached { count, hash })
+        }
+        None => None,
+    };
     let (knots, knot_z) = block_knots(train.index.points(), &train.z, block);
     progress.message(&format!(
         "adaptive: coarse trend over {} knots",
@@ -129,7 +158,7 @@ pub(crate) fn learn<'t>(
             bins.append(window_bins?);
         }
     }
-    let blend = GapBlend::fit(&bins);
+    let blend = GapBlend::fit(&bins, cfg.two_scale.max_weight, cfg.two_scale.covered);
     progress.message("adaptive: conditioning the coarse trend");
     let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block, par)?;
     drop((knots, knot_z));
@@ -152,6 +181,8 @@ pub(crate) fn learn<'t>(
             blend,
             gap_points,
             gap_index: OnceLock::new(),
+            detached,
+            attached: None,
             thin,
         },
         whole,
@@ -241,7 +272,7 @@ pub(crate) fn predict(
             Reach::Own
         },
         Some((train.origin, train.spacing)),
-    );
+    )?;
     let mut blended = fit.blend_at(&vertices, queries, &nearest, noise_var, train.extent);
     if let Some(var) = gp_var {
         blended.var = var;
@@ -265,23 +296,23 @@ pub(crate) fn predict_without_fine(
     noise_var: f64,
     extent: f64,
     reach: f64,
-) -> ModelOutput {
+) -> Result<ModelOutput, ModelError> {
     let at_data = vec![
         fit.blend
             .near_data_var()
             .map_or(noise_var, |v| (v - noise_var).max(0.0));
         points.len()
     ];
-    let vertices = Vertices::of(fit, points, &at_data, queries, Reach::Part(reach), None);
+    let vertices = Vertices::of(fit, points, &at_data, queries, Reach::Part(reach), None)?;
     let nearest = vec![(usize::MAX, f64::INFINITY); queries.len()];
     let blended = fit.blend_at(&vertices, queries, &nearest, noise_var, extent);
-    ModelOutput {
+    Ok(ModelOutput {
         mean: blended.mean,
         var: Some(blended.var),
         noise_var: Some(fit.effective_noise(noise_var)),
         gp: None,
         parts: Some(blended.parts),
-    }
+    })
 }
 
 /// What TIN interpolates between: the part's points (absolute `x, y` and denoised height)
@@ -326,10 +357,25 @@ impl Vertices {
         deep: &[Xy],
         reach: Reach,
         frame: Option<(Xy, f64)>,
-    ) -> Self {
+    ) -> Result<Self, ModelError> {
         let mut xyz = points.to_vec();
         let mut gap_vertices = Vec::new();
-        let knots = &fit.gap_points;
+        let held;
+        let knots: &dyn ThinnedPoints = match &fit.attached {
+            Some(source) => source.as_ref(),
+            None if fit.detached.is_some() => {
+                return Err(ModelError::Thinned(
+                    "the model's thinned points were detached and not attached back".into(),
+                ))
+            }
+            None => {
+                held = HeldThinned {
+                    points: &fit.gap_points,
+                    index: &fit.gap_index,
+                };
+                &held
+            }
+        };
         match reach {
             _ if knots.is_empty() => {}
             Reach::Own => {}
@@ -343,24 +389,13 @@ impl Vertices {
                     k[0] >= lo[0] - m && k[0] <= hi[0] + m && k[1] >= lo[1] - m && k[1] <= hi[1] + m
                 };
                 // The thinned points within a margin of the box, in their own order.
-                let index = fit.gap_index();
-                let around = |m: f64| {
-                    let mut ids = Vec::new();
-                    index.for_each_in_box([lo[0] - m, lo[1] - m], [hi[0] + m, hi[1] + m], |i| {
-                        ids.push(i)
-                    });
-                    ids.sort_unstable();
-                    ids
-                };
-                let mut inside = 0;
-                index.for_each_in_box(lo, hi, |_| inside += 1);
-                let outside = knots.len() - inside;
+                let around = |m: f64| knots.in_box([lo[0] - m, lo[1] - m], [hi[0] + m, hi[1] + m]);
+                let outside = knots.len() - knots.count_in_box(lo, hi)?;
                 // Each pass widens the margin.
                 let mut margin = KNOT_MARGIN_REACHES * reach;
                 let chosen = loop {
-                    let chosen: Vec<[f64; 3]> = around(margin)
+                    let chosen: Vec<[f64; 3]> = around(margin)?
                         .into_iter()
-                        .map(|i| knots[i])
                         .filter(|k| !within(k, 0.0))
                         .collect();
                     if deep.is_empty() || chosen.len() == outside {
@@ -384,12 +419,12 @@ impl Vertices {
                 };
                 xyz.extend(chosen);
                 if !deep.is_empty() {
-                    gap_vertices = around(margin).into_iter().map(|i| knots[i]).collect();
+                    gap_vertices = around(margin)?;
                 }
             }
         }
         let frame = frame.filter(|_| xyz.len() == points.len());
-        Self {
+        Ok(Self {
             xyz,
             at_data: at_data.to_vec(),
             frame,
@@ -398,7 +433,7 @@ impl Vertices {
                 Reach::Part(r) => r,
                 _ => f64::INFINITY,
             },
-        }
+        })
     }
 }
 
@@ -417,14 +452,30 @@ impl TwoScaleFit {
         self.coarse.tabulate(lo, hi, par);
     }
 
-    /// [`Self::gap_points`] indexed by position, in cells of [`GAP_INDEX_CELL`] thinning blocks.
-    fn gap_index(&self) -> &GridIndex {
-        self.gap_index.get_or_init(|| {
-            let xy: Vec<Xy> = self.gap_points.iter().map(|k| [k[0], k[1]]).collect();
-            let (lo, hi) = kerrain_geom::bounds(&xy);
-            let spacing = ((hi[0] - lo[0]) * (hi[1] - lo[1]) / xy.len().max(1) as f64).sqrt();
-            GridIndex::new(&xy, GAP_INDEX_CELL * spacing)
-        })
+    /// How many thinned points were detached and their hash, if they were.
+    pub(crate) fn detached_thinned(&self) -> Option<Detached> {
+        self.detached
+    }
+
+    /// The detached thinned points, read from `source` (which must hold as many).
+    pub(crate) fn attach_thinned(
+        &mut self,
+        source: Arc<dyn ThinnedPoints>,
+    ) -> Result<(), ModelError> {
+        match self.detached {
+            Some(d) if d.count == source.len() as u64 => {
+                self.attached = Some(source);
+                Ok(())
+            }
+            Some(d) => Err(ModelError::Thinned(format!(
+                "{} thinned points, the model detached {}",
+                source.len(),
+                d.count
+            ))),
+            None => Err(ModelError::Thinned(
+                "the model holds its thinned points itself".into(),
+            )),
+        }
     }
 
     /// The noise in the gap blend's variances of a new measurement: the learned one, but
@@ -617,6 +668,84 @@ mod tests {
             .count() as f64
             / gap.len() as f64;
         assert!(covered >= 0.8, "2-sigma coverage in the gap {covered:.3}");
+    }
+
+    /// Thinned points by brute force: every query scans them all.
+    struct Scan(Vec<[f64; 3]>);
+
+    impl ThinnedPoints for Scan {
+        fn len(&self) -> usize {
+            self.0.len()
+        }
+
+        fn in_box(&self, lo: Xy, hi: Xy) -> Result<Vec<[f64; 3]>, ModelError> {
+            Ok(self
+                .0
+                .iter()
+                .filter(|p| p[0] >= lo[0] && p[0] <= hi[0] && p[1] >= lo[1] && p[1] <= hi[1])
+                .copied()
+                .collect())
+        }
+
+        fn count_in_box(&self, lo: Xy, hi: Xy) -> Result<usize, ModelError> {
+            Ok(self.in_box(lo, hi)?.len())
+        }
+    }
+
+    /// A part of the map predicts the same bits with the thinned points held in the fit as
+    /// with them detached and read back through another source; detached and not attached
+    /// back, or attached from a source of another size, it is refused.
+    #[test]
+    fn detached_thinned_points_read_back_predict_the_same_bits() {
+        let (train, gap) = curved_with_gap();
+        let set = TrainingSet::new(&train).unwrap();
+        let cfg = ModelConfig::default();
+        let held =
+            crate::GlobalFit::learn(&set, Method::TwoScale, &cfg, &Silent, Par::Seq).unwrap();
+        let mut kept = Vec::new();
+        let mut keep = |points: &[[f64; 3]]| {
+            kept = points.to_vec();
+            Ok(7)
+        };
+        let mut detached = crate::GlobalFit::learn_detaching_thinned(
+            &set,
+            Method::TwoScale,
+            &cfg,
+            &Silent,
+            Par::Seq,
+            &mut keep,
+        )
+        .unwrap();
+        assert_eq!(
+            detached.detached_thinned(),
+            Some(Detached {
+                count: kept.len() as u64,
+                hash: 7
+            })
+        );
+        // A tile: the points west of the gap's centre; queries across the gap and beyond.
+        let part: Vec<[f64; 3]> = train.iter().filter(|p| p[0] < 500_016.0).copied().collect();
+        let queries: Vec<Xy> = gap
+            .iter()
+            .map(|p| [p[0], p[1]])
+            .chain((0..30).map(|k| [500_000.0 + k as f64 * 1.3, 4_000_035.5]))
+            .collect();
+        let part_set = held.part(&part).unwrap();
+        let ours = |fit: &crate::GlobalFit| {
+            predict(&part_set, Some(fit), &queries, Method::TwoScale, &cfg)
+        };
+        assert!(matches!(ours(&detached), Err(ModelError::Thinned(_))));
+        let wrong = Scan(kept[1..].to_vec());
+        assert!(detached.attach_thinned(Arc::new(wrong)).is_err());
+        let raised: Vec<[f64; 3]> = kept.iter().map(|p| [p[0], p[1], p[2] + 1.0]).collect();
+        detached.attach_thinned(Arc::new(Scan(kept))).unwrap();
+        let (a, b) = (ours(&held).unwrap(), ours(&detached).unwrap());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.mean), bits(&b.mean));
+        assert_eq!(bits(a.var.as_ref().unwrap()), bits(b.var.as_ref().unwrap()));
+        // The part reads its source: other heights there, another map.
+        detached.attach_thinned(Arc::new(Scan(raised))).unwrap();
+        assert_ne!(bits(&ours(&detached).unwrap().mean), bits(&a.mean));
     }
 
     /// The gap blend's variance at the data, `sigma_n² (1 - sigma_n² Z_ii)` from the sparse

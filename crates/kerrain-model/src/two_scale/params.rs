@@ -21,12 +21,10 @@ pub(super) const GAP_RANDOM_DIVISOR: usize = 10;
 /// Independent rounds of artificial gaps (different seeds), pooled.
 pub(super) const GAP_ROUNDS: usize = 4;
 pub(super) const GAP_SEED: u64 = 0x6761_7073;
-pub(super) const MAX_WEIGHT: f64 = 0.5;
-/// Weights tried in `[0, MAX_WEIGHT]` ([`balanced_weight`]).
+/// Weights tried in `[0, two_scale.max_weight]` ([`balanced_weight`]).
 pub(super) const WEIGHT_STEPS: usize = 50;
-/// Fraction of a distance bin's artificial-gap errors within `COVERED_SDS` predicted
-/// standard deviations.
-pub(super) const COVERED: f64 = 0.95;
+/// The variances are calibrated so that this many predicted standard deviations cover
+/// `two_scale.covered` of a distance bin's artificial-gap errors.
 pub(super) const COVERED_SDS: f64 = 2.0;
 /// Groups of a distance bin's gap errors by the disagreement of TIN and the coarse trend,
 /// each calibrated on its own (`blend::calibrated_by_disagreement`).
