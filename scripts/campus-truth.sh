@@ -5,7 +5,8 @@
 # the draw of the 1000 points the hyperparameters are learned on. Prints a Markdown table.
 # Usage: scripts/campus-truth.sh SCALE [SEED...]   (default seeds: 0 1 2). Needs tifffile and
 # imagecodecs (the rasters use the floating-point predictor). OVERHANG_RADIUS=R sets
-# `mls.overhang_radius` (0: keep the points over other surfaces).
+# `mls.overhang_radius` (0: keep the points over other surfaces); COVERED=C sets
+# `two_scale.covered` in the model preset.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=$1
@@ -24,6 +25,7 @@ echo "| stationary.seed | learned noise sd (m) | MSE | cover 2σ | by fifth of p
 echo "|---|---|---|---|---|---|---|---|---|"
 for seed in "${seeds[@]}"; do
   printf '[stationary]\nseed = %s\n' "$seed" >"$dir/model-$seed.toml"
+  [ -z "${COVERED:-}" ] || printf '[two_scale]\ncovered = %s\n' "$COVERED" >>"$dir/model-$seed.toml"
   cat >"$dir/job-$seed.toml" <<EOF
 [input]
 path = "scene/points.xyz"

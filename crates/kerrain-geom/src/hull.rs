@@ -49,6 +49,53 @@ impl ConvexHull {
         Self { vertices: hull }
     }
 
+    /// [`ConvexHull::of`] `points`, without copying them: the points strictly inside the
+    /// polygon of the extreme points in eight directions (Akl and Toussaint) cannot be
+    /// vertices and are skipped before the chain, which sees only the others (with a
+    /// margin: a point near that polygon's edges goes to the chain). The same vertices as
+    /// [`ConvexHull::of`] (a test compares them); a map's millions of points need a few
+    /// hundred in memory, not a copy.
+    pub fn of_slice(points: &[Xy]) -> Self {
+        let finite = || {
+            points
+                .iter()
+                .filter(|q| q[0].is_finite() && q[1].is_finite())
+        };
+        let directions: [Xy; 8] = [
+            [1.0, 0.0],
+            [-1.0, 0.0],
+            [0.0, 1.0],
+            [0.0, -1.0],
+            [1.0, 1.0],
+            [-1.0, -1.0],
+            [1.0, -1.0],
+            [-1.0, 1.0],
+        ];
+        let extremes = directions.map(|u| {
+            finite()
+                .copied()
+                .fold(None, |best: Option<Xy>, q| match best {
+                    Some(b) if u[0] * b[0] + u[1] * b[1] >= u[0] * q[0] + u[1] * q[1] => Some(b),
+                    _ => Some(q),
+                })
+        });
+        let inner = Self::of(extremes.into_iter().flatten());
+        let v = &inner.vertices;
+        if v.len() < 3 {
+            return Self::of(finite().copied());
+        }
+        let (lo, hi) = crate::bounds(v);
+        let scale = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        let margin = HOLDS_BOX_MARGIN * scale * scale;
+        let strictly_inside = |q: &Xy| {
+            (0..v.len()).all(|i| {
+                let (a, b) = (v[i], v[(i + 1) % v.len()]);
+                (b[0] - a[0]) * (q[1] - a[1]) - (b[1] - a[1]) * (q[0] - a[0]) > margin
+            })
+        };
+        Self::of(finite().filter(|q| !strictly_inside(q)).copied())
+    }
+
     pub fn vertices(&self) -> &[Xy] {
         &self.vertices
     }
@@ -125,6 +172,55 @@ mod tests {
         let line = ConvexHull::of([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]);
         assert!(!line.contains([1.0, 1.0]));
         assert_eq!(line.area(), 0.0);
+    }
+
+    #[test]
+    fn the_hull_of_a_slice_is_the_hull_of_its_points() {
+        let mut next = crate::lcg(99);
+        let uniform: Vec<Xy> = (0..5000)
+            .map(|_| [1e5 + 300.0 * next(), 4e6 + 150.0 * next()])
+            .collect();
+        let disc: Vec<Xy> = (0..3000)
+            .map(|_| {
+                let (r, t) = (next().sqrt(), std::f64::consts::TAU * next());
+                [r * t.cos(), r * t.sin()]
+            })
+            .collect();
+        let circle: Vec<Xy> = (0..500)
+            .map(|k| {
+                let t = k as f64 * std::f64::consts::TAU / 500.0;
+                [t.cos(), t.sin()]
+            })
+            .collect();
+        let grid: Vec<Xy> = (0..400)
+            .map(|k| [(k % 20) as f64, (k / 20) as f64])
+            .collect();
+        let mut doubled = grid.clone();
+        doubled.extend_from_within(..);
+        let line: Vec<Xy> = (0..50).map(|k| [k as f64, 2.0 * k as f64]).collect();
+        let with_nan = vec![
+            [f64::NAN, 0.0],
+            [0.0, 0.0],
+            [1.0, 0.0],
+            [0.0, 1.0],
+            [0.2, 0.2],
+        ];
+        for points in [
+            uniform,
+            disc,
+            circle,
+            grid,
+            doubled,
+            line,
+            with_nan,
+            vec![[1.0, 1.0]],
+            vec![],
+        ] {
+            assert_eq!(
+                ConvexHull::of_slice(&points).vertices(),
+                ConvexHull::of(points.iter().copied()).vertices()
+            );
+        }
     }
 
     #[test]

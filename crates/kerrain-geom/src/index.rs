@@ -23,6 +23,11 @@ impl GridIndex {
     /// finite, extents whose width overflows, and non-finite points (bucketed into cell 0)
     /// are therefore handled without a panic.
     pub fn new(points: &[Xy], cell: f64) -> Self {
+        Self::from_vec(points.to_vec(), cell)
+    }
+
+    /// [`GridIndex::new`] over `points` taken as they are (no copy).
+    pub fn from_vec(points: Vec<Xy>, cell: f64) -> Self {
         assert!(
             points.len() < u32::MAX as usize,
             "too many points for one index"
@@ -64,7 +69,7 @@ impl GridIndex {
             let iy = (((p[1] - lo[1]) / cell) as usize).min(ny - 1);
             iy * nx + ix
         };
-        for p in points {
+        for p in &points {
             counts[cell_of(p) + 1] += 1;
         }
         for c in 1..counts.len() {
@@ -84,7 +89,7 @@ impl GridIndex {
             ny,
             start: counts,
             order,
-            points: points.to_vec(),
+            points,
         }
     }
 
@@ -320,10 +325,8 @@ pub fn bounds<P: AsRef<[f64]>>(points: &[P]) -> (Xy, Xy) {
 /// Median distance from each point to its nearest distinct neighbour (points at the same
 /// location are skipped). `None` when fewer than two distinct locations exist.
 pub fn median_spacing(points: &[Xy]) -> Option<f64> {
-    let mut nn: Vec<f64> = nearest_distinct(points, 0..points.len())
-        .into_iter()
-        .flatten()
-        .collect();
+    let mut nn: Vec<f64> = Vec::new();
+    for_each_nearest_distinct(points, 0..points.len(), |d| nn.extend(d));
     if nn.is_empty() {
         return None;
     }
@@ -335,14 +338,27 @@ pub fn median_spacing(points: &[Xy]) -> Option<f64> {
 /// another location (`None` where every point shares its location). The distances are
 /// those of [`median_spacing`], whatever else `points` holds beyond the neighbours.
 pub fn nearest_distinct(points: &[Xy], targets: std::ops::Range<usize>) -> Vec<Option<f64>> {
+    let mut out = Vec::with_capacity(targets.len());
+    for_each_nearest_distinct(points, targets, |d| out.push(d));
+    out
+}
+
+/// [`nearest_distinct`], each distance handed to `each` in target order.
+fn for_each_nearest_distinct(
+    points: &[Xy],
+    targets: std::ops::Range<usize>,
+    mut each: impl FnMut(Option<f64>),
+) {
     if points.len() < 2 {
-        return vec![None; targets.len()];
+        targets.for_each(|_| each(None));
+        return;
     }
     let (lo, hi) = bounds(points);
     let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(0.0);
     let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
     if extent <= 0.0 {
-        return vec![None; targets.len()];
+        targets.for_each(|_| each(None));
+        return;
     }
     // A cell near the mean spacing keeps a few points per cell.
     let guess = if area > 0.0 {
@@ -352,23 +368,21 @@ pub fn nearest_distinct(points: &[Xy], targets: std::ops::Range<usize>) -> Vec<O
     };
     let index = GridIndex::new(points, guess.max(extent * 1e-9));
     let mut buf = Vec::new();
-    points[targets]
-        .iter()
-        .map(|p| {
-            // Skip coincident points: ask for more neighbours until a distinct one appears.
-            let mut k = 2;
-            loop {
-                index.k_nearest(*p, k, &mut buf);
-                if let Some(&(_, d2)) = buf.iter().find(|(_, d2)| *d2 > 0.0) {
-                    return Some(d2.sqrt());
-                }
-                if buf.len() < k {
-                    return None;
-                }
-                k *= 2;
+    for p in &points[targets] {
+        // Skip coincident points: ask for more neighbours until a distinct one appears.
+        let mut k = 2;
+        let distance = loop {
+            index.k_nearest(*p, k, &mut buf);
+            if let Some(&(_, d2)) = buf.iter().find(|(_, d2)| *d2 > 0.0) {
+                break Some(d2.sqrt());
             }
-        })
-        .collect()
+            if buf.len() < k {
+                break None;
+            }
+            k *= 2;
+        };
+        each(distance);
+    }
 }
 
 #[cfg(test)]

@@ -55,12 +55,15 @@ pub struct TwoScaleConfig {
     /// is the draw (`scripts/seed-spread.sh`, docs/results/whole-map.md).
     pub gap_seed: u64,
     /// The largest weight of a trend against TIN in the gap blend, in `(0, 1]`. 0.5: chosen
-    /// leave one dataset out on the real splits (docs/results/loo-defaults.md).
+    /// leave one dataset out on the real splits, in five of the six folds (jacksboro's picks
+    /// 0.75; docs/results/loo-defaults.md).
     pub max_weight: f64,
     /// The fraction of the artificial gaps' errors that 2 predicted standard deviations
-    /// cover, in each disagreement group and by the pooled line (`[0.5, 1)`). 0.95: the
-    /// nominal 2-sigma coverage; docs/results/loo-defaults.md scores others leave one
-    /// dataset out.
+    /// cover, in each disagreement group and by the pooled line (`[0.5, 1)`). A bin's
+    /// variance is the larger of the two, so it covers more than either. 0.95, the nominal
+    /// coverage: leave one dataset out by the mean NLPD every fold picks 0.93, but at 0.93
+    /// the synthetic campus's deep gaps are covered less than 0.85
+    /// (docs/results/loo-defaults.md, docs/results/whole-map.md).
     pub covered: f64,
 }
 

@@ -61,27 +61,18 @@ pub enum ModelError {
     Thinned(String),
 }
 
-/// Training points in a local frame, with the derived quantities every method needs.
-pub struct TrainingSet {
+/// Training points in their canonical order (by x, then y, then z) in a local frame: what
+/// a [`TrainingSet`] is made of.
+struct Sorted {
     origin: Xy,
-    index: GridIndex,
+    xy: Vec<Xy>,
     z: Vec<f64>,
-    mean: f64,
-    spacing: f64,
-    extent: f64,
-    /// Whether this is a part of a larger set (a tile), whose gaps may be wider than the
-    /// part can see.
-    part: bool,
+    lo: Xy,
+    hi: Xy,
 }
 
-impl TrainingSet {
-    /// `points` are absolute `x, y, z`.
-    pub fn new(points: &[[f64; 3]]) -> Result<Self, ModelError> {
-        Self::with_spacing(points, None)
-    }
-
-    /// `spacing`: the length unit when known (a part of a larger set), else measured.
-    fn with_spacing(points: &[[f64; 3]], spacing: Option<f64>) -> Result<Self, ModelError> {
+impl Sorted {
+    fn of(points: &[[f64; 3]]) -> Result<Self, ModelError> {
         if points.len() < 3 {
             return Err(ModelError::TooFewPoints(points.len()));
         }
@@ -105,22 +96,73 @@ impl TrainingSet {
             .map(|&i| points[i])
             .map(|p| [p[0] - origin[0], p[1] - origin[1]])
             .collect();
+        let z: Vec<f64> = order.iter().map(|&i| points[i][2]).collect();
+        Ok(Self {
+            origin,
+            xy,
+            z,
+            lo,
+            hi,
+        })
+    }
+
+    /// `spacing`: the length unit when known (a part of a larger set), else measured.
+    fn into_set(self, spacing: Option<f64>) -> Result<TrainingSet, ModelError> {
+        let Self {
+            origin,
+            xy,
+            z,
+            lo,
+            hi,
+        } = self;
         let spacing = match spacing {
             Some(s) if lo != hi => s,
             Some(_) => return Err(ModelError::Degenerate),
             None => median_spacing(&xy).ok_or(ModelError::Degenerate)?,
         };
-        let z: Vec<f64> = order.iter().map(|&i| points[i][2]).collect();
         let mean = z.iter().sum::<f64>() / z.len() as f64;
-        Ok(Self {
+        Ok(TrainingSet {
             origin,
-            index: GridIndex::new(&xy, spacing),
+            index: GridIndex::from_vec(xy, spacing),
             z,
             mean,
             spacing,
             extent: (hi[0] - lo[0]).hypot(hi[1] - lo[1]),
             part: false,
         })
+    }
+}
+
+/// Training points in a local frame, with the derived quantities every method needs.
+pub struct TrainingSet {
+    origin: Xy,
+    index: GridIndex,
+    z: Vec<f64>,
+    mean: f64,
+    spacing: f64,
+    extent: f64,
+    /// Whether this is a part of a larger set (a tile), whose gaps may be wider than the
+    /// part can see.
+    part: bool,
+}
+
+impl TrainingSet {
+    /// `points` are absolute `x, y, z`.
+    pub fn new(points: &[[f64; 3]]) -> Result<Self, ModelError> {
+        Self::with_spacing(points, None)
+    }
+
+    /// [`TrainingSet::new`] from points it may drop as soon as it has sorted them: a whole
+    /// map's points are then never held twice.
+    pub fn from_points(points: Vec<[f64; 3]>) -> Result<Self, ModelError> {
+        let sorted = Sorted::of(&points)?;
+        drop(points);
+        sorted.into_set(None)
+    }
+
+    /// `spacing`: the length unit when known (a part of a larger set), else measured.
+    fn with_spacing(points: &[[f64; 3]], spacing: Option<f64>) -> Result<Self, ModelError> {
+        Sorted::of(points)?.into_set(spacing)
     }
 
     /// A part of a larger set (a tile, a calibration window) that keeps the larger set's

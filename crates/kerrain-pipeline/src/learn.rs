@@ -137,9 +137,8 @@ pub fn learn(
         }
     }
     let start = Instant::now();
-    let points = plan.points()?;
-    let whole = TrainingSet::new(&points).with_context(|| loaded.input.display().to_string())?;
-    drop(points);
+    let whole = TrainingSet::from_points(plan.points()?)
+        .with_context(|| loaded.input.display().to_string())?;
     let par = Par::rayon(pool.current_num_threads());
     let path = model_path(&loaded.out_dir);
     let dir = path.parent().expect("a parent");

@@ -58,16 +58,25 @@ fn bucket_of(p: Xy, origin: Xy, cell: f64, nx: u64, ny: u64) -> u64 {
 /// and returns their hash. The file is written under a temporary name and renamed: a
 /// killed learn leaves no half-written file under the name a model points to.
 pub fn write(model_dir: &Path, points: &[[f64; 3]]) -> Result<u64> {
+    if points.len() >= u32::MAX as usize {
+        bail!(
+            "{}: {} thinned points, more than one file holds",
+            model_dir.display(),
+            points.len()
+        );
+    }
     let (origin, cell, nx, ny) = grid_of(points);
-    let buckets: Vec<u64> = points
-        .iter()
-        .map(|p| bucket_of([p[0], p[1]], origin, cell, nx, ny))
-        .collect();
+    // Buckets are recomputed where needed rather than held: one per point would be a
+    // third of the points' own size.
+    let bucket = |i: u32| {
+        let p = points[i as usize];
+        bucket_of([p[0], p[1]], origin, cell, nx, ny)
+    };
     let mut order: Vec<u32> = (0..points.len() as u32).collect();
-    order.sort_by_key(|&i| (buckets[i as usize], i));
+    order.sort_unstable_by_key(|&i| (bucket(i), i));
     let mut offsets = vec![0u64; (nx * ny + 1) as usize];
-    for &b in &buckets {
-        offsets[b as usize + 1] += 1;
+    for i in 0..points.len() as u32 {
+        offsets[bucket(i) as usize + 1] += 1;
     }
     for b in 1..offsets.len() {
         offsets[b] += offsets[b - 1];

@@ -173,7 +173,7 @@ pub(crate) fn learn<'t>(
         coarse.windows.len(),
         blend.describe(train.spacing)
     ));
-    let footprint = kerrain_geom::ConvexHull::of(train.index.points().iter().copied());
+    let footprint = kerrain_geom::ConvexHull::of_slice(train.index.points());
     let thin = footprint.area() < train.spacing * train.extent;
     Ok((
         TwoScaleFit {
