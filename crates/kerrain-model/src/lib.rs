@@ -273,15 +273,20 @@ impl GlobalFit {
         par: Par,
         keep: &mut KeepThinned<'_>,
     ) -> Result<Self, ModelError> {
-        let mut fit = Self {
+        let mut fit = Self::unlearned(whole, method, cfg);
+        fit.complete(whole, method, cfg, progress, par, Some(keep))?;
+        Ok(fit)
+    }
+
+    /// Nothing learned yet but `whole`'s frame.
+    fn unlearned(whole: &TrainingSet, method: Method, cfg: &ModelConfig) -> Self {
+        Self {
             frame: whole.frame(),
             stationary: None,
             two_scale: None,
             method,
             config: cfg.clone(),
-        };
-        fit.complete(whole, method, cfg, progress, par, Some(keep))?;
-        Ok(fit)
+        }
     }
 
     /// Only the stationary hyperparameters (what every GP method but the default needs);
@@ -303,13 +308,7 @@ impl GlobalFit {
         progress: &dyn Progress,
         par: Par,
     ) -> Result<(Self, Option<FittedGp<'t>>), ModelError> {
-        let mut fit = Self {
-            frame: whole.frame(),
-            stationary: None,
-            two_scale: None,
-            method,
-            config: cfg.clone(),
-        };
+        let mut fit = Self::unlearned(whole, method, cfg);
         let fine = fit.complete(whole, method, cfg, progress, par, None)?;
         Ok((fit, fine))
     }

@@ -2,8 +2,8 @@
 //! default model's coarse trend and gap blend) learned once from the plan's points and
 //! saved as `model/model.bin` (kerrain-model's versioned file: method, config, the hash of
 //! the points it was learned from, the fit) and, for the default model, its thinned points
-//! beside it in `model/thinned-<hash>.bin` ([`crate::thinned`]). Skipped when the saved model was learned from
-//! these points for this method and config.
+//! beside it in `model/thinned-<hash>.bin` ([`crate::thinned`]). Skipped when the saved
+//! model was learned from these points for this method and config.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -2,8 +2,8 @@
 //! and the stages over one output directory, each a function front ends call ([`run`]):
 //! [`plan`] (ingest, grid, tiling, the reduced points in a store bucketed by tile; its
 //! passes over the map band by band on disk, [`banded`]),
-//! [`learn`] (the global model, saved; its thinned points bucketed apart, [`thinned`]), [`tiles`] (one shard's tiles, [`shard`];
-//! [`checkpoint`]s), [`stitch`] (the rasters and report, [`outputs`]). The `kerrain`
+//! [`learn`] (the global model, saved; its thinned points bucketed apart, [`thinned`]),
+//! [`tiles`] (one shard's tiles, [`shard`]; [`checkpoint`]s), [`stitch`] (the rasters and report, [`outputs`]). The `kerrain`
 //! binary parses arguments and draws progress through an [`Observer`].
 
 pub mod banded;

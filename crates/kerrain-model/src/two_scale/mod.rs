@@ -73,7 +73,8 @@ pub(crate) struct TwoScaleFit {
     /// Where the thinned points went when detached: how many and the hash their keeper
     /// gave them (saved, so that the model's hash covers them).
     detached: Option<Detached>,
-    /// The detached thinned points, attached back for predicting ([`TwoScaleFit::attach_thinned`]).
+    /// The detached thinned points, attached back for predicting
+    /// ([`TwoScaleFit::attach_thinned`]).
     #[serde(skip)]
     attached: Option<Arc<dyn ThinnedPoints>>,
     /// The map's points cover less area than a strip one spacing wide along its extent
@@ -83,8 +84,8 @@ pub(crate) struct TwoScaleFit {
 }
 
 /// Learns the coarse trend and the gap blend from `train` (the whole map), its thinned
-/// points handed to `keep` when given ([`crate::GlobalFit::learn_detaching_thinned`]). The blend is
-/// calibrated on all of `train` up to [`CALIBRATION_POINTS`], else on windows around
+/// points handed to `keep` when given ([`crate::GlobalFit::learn_detaching_thinned`]). The
+/// blend is calibrated on all of `train` up to [`CALIBRATION_POINTS`], else on windows around
 /// seeded points; in the first case the fine GP fitted on all of `train` is handed back
 /// for reuse.
 pub(crate) fn learn<'t>(
