@@ -296,6 +296,9 @@ impl RasterOutput {
             geotiff::GeoTiffWriter::create(&dir.join(name), grid, crs, nodata)
                 .map(|w| w.layout(output.format).describe(description, unit))
         };
+        let step = grid.cols.max(grid.rows).div_ceil(PREVIEW_MAX);
+        // Every `step`-th cell of every `step`-th row, reserved at once.
+        let preview_cells = grid.cols.div_ceil(step) * grid.rows.div_ceil(step);
         Ok(Self {
             elevation: writer("elevation.tif", "elevation", "m")?,
             variance: writer("variance.tif", "variance", "m2")?,
@@ -307,9 +310,9 @@ impl RasterOutput {
             cols: grid.cols,
             rows_done: 0,
             valid: 0,
-            step: grid.cols.max(grid.rows).div_ceil(PREVIEW_MAX),
-            preview_z: Vec::new(),
-            preview_sd: Vec::new(),
+            step,
+            preview_z: Vec::with_capacity(preview_cells),
+            preview_sd: Vec::with_capacity(preview_cells),
             test,
         })
     }

@@ -21,6 +21,9 @@ use crate::plan::Planned;
 use crate::tiles::{self, TilesDone};
 use crate::Observer;
 
+/// Stitched rows handed to the writers at a time.
+const STITCH_ROWS: usize = 16;
+
 /// The key of a stitched set: the tiles' checkpoint keys and the job's text (its
 /// output-only settings decide the set too). `kerrain status` compares it with the
 /// current set's `report.json`.
@@ -106,9 +109,10 @@ pub fn stitch(
                 seconds: None,
             });
         }
-        // Rows above the next group's windows are final.
+        // Rows above the next group's windows are final; handed out a few at a time, so
+        // that the stitched rows never all wait at once beside the accumulators.
         let end = rows.get(last).map_or(plan.grid.rows, |r| r[0].window[0]);
-        output.push(&stitcher.take_rows(end))?;
+        stitcher.take_rows_in(end, STITCH_ROWS, |rows| output.push(rows))?;
         stitch_s += start.elapsed().as_secs_f64();
         first = last;
     }

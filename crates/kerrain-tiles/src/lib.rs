@@ -315,20 +315,40 @@ impl Stitcher {
     /// contributing tile had none (interpolation baselines). Tiles added later must not
     /// reach these rows.
     pub fn take_rows(&mut self, end: usize) -> Vec<Option<(f64, f64)>> {
+        let mut out = Vec::new();
+        self.take_rows_in(end, usize::MAX, |rows| {
+            out.extend_from_slice(rows);
+            Ok::<(), ()>(())
+        })
+        .expect("collecting does not fail");
+        out
+    }
+
+    /// [`Stitcher::take_rows`] handed to `each` at most `chunk` rows at a time (in row
+    /// order, the same values): the taken rows are never all held at once.
+    pub fn take_rows_in<E>(
+        &mut self,
+        end: usize,
+        chunk: usize,
+        mut each: impl FnMut(&[Option<(f64, f64)>]) -> Result<(), E>,
+    ) -> Result<(), E> {
         let end = end.clamp(self.base, self.grid.rows);
         let n = (end - self.base) * self.grid.cols;
         let held = n.min(self.weight.len());
-        let mut out: Vec<Option<(f64, f64)>> = (0..held)
-            .map(|g| {
-                let w = self.weight[g];
+        let step = chunk.max(1).saturating_mul(self.grid.cols).max(1);
+        let mut rows = Vec::with_capacity(step.min(n));
+        for first in (0..n).step_by(step) {
+            rows.clear();
+            rows.extend((first..(first + step).min(n)).map(|g| {
+                let w = self.weight.get(g).copied().unwrap_or(0.0);
                 (w > 0.0).then(|| {
                     let m = self.mean[g] / w;
                     let v = self.second[g] / w - m * m;
                     (m, if v.is_nan() { v } else { v.max(0.0) })
                 })
-            })
-            .collect();
-        out.resize(n, None);
+            }));
+            each(&rows)?;
+        }
         for v in [
             &mut self.weight,
             &mut self.mean,
@@ -339,7 +359,7 @@ impl Stitcher {
         }
         self.first_near.drain(..held);
         self.base = end;
-        out
+        Ok(())
     }
 }
 
@@ -475,5 +495,26 @@ mod tests {
             rows.extend(banded.take_rows(next.map_or(grid.rows, |t| t.window[0])));
         }
         assert_eq!(rows, whole);
+        // Handed out a few rows at a time: the same rows, none longer than asked.
+        for chunk in [1, 2, 5] {
+            let mut chunked = Stitcher::new(grid, 1);
+            let mut rows = Vec::new();
+            for row in tiling.tiles.chunks(per_row) {
+                for t in row {
+                    let (m, v) = value(t);
+                    chunked.add(t, &m, &v, &vec![true; m.len()]);
+                }
+                let next = tiling.tiles.get(row[0].id + per_row);
+                let end = next.map_or(grid.rows, |t| t.window[0]);
+                chunked
+                    .take_rows_in(end, chunk, |part| {
+                        assert!(part.len() <= chunk * grid.cols && part.len() % grid.cols == 0);
+                        rows.extend_from_slice(part);
+                        Ok::<(), ()>(())
+                    })
+                    .unwrap();
+            }
+            assert_eq!(rows, whole, "chunks of {chunk} rows");
+        }
     }
 }
