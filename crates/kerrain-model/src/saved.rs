@@ -48,6 +48,19 @@ impl<W: std::io::Write> std::io::Write for Hashed<'_, W> {
     }
 }
 
+/// A fingerprint is a writer that only hashes: what is written is one part, fed piece by
+/// piece.
+impl std::io::Write for Fingerprint {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.update(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
 /// [`fingerprint`] fed a part piece by piece: the same hash as the whole part at once.
 #[derive(Clone, Copy, Debug)]
 pub struct Fingerprint {

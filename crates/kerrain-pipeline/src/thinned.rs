@@ -102,28 +102,13 @@ pub fn write(model_dir: &Path, points: &[[f64; 3]]) -> Result<u64> {
         }
         Ok(())
     };
-    let mut hash = Hashing(Fingerprint::new());
+    let mut hash = Fingerprint::new();
     emit(&mut hash).expect("hashing does not fail");
-    let mut hash = hash.0;
     hash.end_part();
     let hash = hash.value();
     let path = thinned_path(model_dir, hash);
     kerrain_io::write_atomic(&path, |w| emit(w))?;
     Ok(hash)
-}
-
-/// A writer that only hashes.
-struct Hashing(Fingerprint);
-
-impl Write for Hashing {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.0.update(buf);
-        Ok(buf.len())
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
 }
 
 /// Removes the thinned-point files in `model_dir` other than `keep`'s.
