@@ -158,9 +158,17 @@ impl MlsReducer {
     /// The statistic of each cell's lowest level, ordered by cell (row-major from the
     /// origin) so that the output does not depend on the input order of the chunks.
     pub fn finish(self) -> Vec<[f64; 3]> {
+        let mut out = self.finish_keyed();
+        out.sort_unstable_by_key(|e| e.0);
+        out.into_iter().map(|e| e.1).collect()
+    }
+
+    /// The statistic of each cell's lowest level with its cell as (row, column), in no
+    /// particular order: parts of a map reduced apart and ordered together give what
+    /// [`MlsReducer::finish`] gives for the whole.
+    pub fn finish_keyed(self) -> Vec<((i64, i64), [f64; 3])> {
         let statistic = self.statistic;
-        let mut out: Vec<((i64, i64), [f64; 3])> = self
-            .cells
+        self.cells
             .into_iter()
             .map(|(k, levels)| {
                 let lowest = levels
@@ -169,9 +177,7 @@ impl MlsReducer {
                     .expect("a cell has a level");
                 ((k.1, k.0), lowest.reduced(statistic))
             })
-            .collect();
-        out.sort_by_key(|e| e.0);
-        out.into_iter().map(|e| e.1).collect()
+            .collect()
     }
 }
 

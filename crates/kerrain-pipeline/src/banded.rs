@@ -28,7 +28,10 @@ use kerrain_model::Fingerprint;
 
 /// Rows of reduction cells per band.
 pub const BAND_ROWS: i64 = 16;
-/// Raw points held in the spill's buffers, all bands together, before they are written out.
+/// Columns of reduction cells a band is reduced in at a time: what the reduction holds is
+/// one block of a band, not the map's width.
+pub const BLOCK_COLUMNS: i64 = 256;
+/// Points the spill's buffers have room for, all bands together, before they are written out.
 const SPILL_POINTS: usize = 1 << 18;
 /// Distances a median selection sorts in memory; more are narrowed down pass by pass.
 const SELECT_VALUES: usize = 1 << 20;
@@ -99,6 +102,7 @@ pub struct RawSpill {
     w: BufWriter<File>,
     blocks: BTreeMap<i64, Vec<(u64, u64)>>,
     buffers: BTreeMap<i64, Vec<[f64; 3]>>,
+    /// Points the buffers have room for, all together (what they hold in memory).
     buffered: usize,
     written: u64,
 }
@@ -117,8 +121,10 @@ impl RawSpill {
     }
 
     pub fn push(&mut self, band: i64, p: [f64; 3]) -> Result<()> {
-        self.buffers.entry(band).or_default().push(p);
-        self.buffered += 1;
+        let buffer = self.buffers.entry(band).or_default();
+        let before = buffer.capacity();
+        buffer.push(p);
+        self.buffered += buffer.capacity() - before;
         if self.buffered >= SPILL_POINTS {
             self.flush()?;
         }
@@ -141,15 +147,18 @@ impl RawSpill {
         Ok(())
     }
 
-    /// Calls `each` with every band's points, south to north, each band's in the order
-    /// pushed.
-    pub fn for_each_band(mut self, mut each: impl FnMut(&[[f64; 3]]) -> Result<()>) -> Result<()> {
+    /// Calls `each` with every band that has points and its points, in increasing order of
+    /// band, each band's in the order pushed (`each` may reorder them).
+    pub fn for_each_band(
+        mut self,
+        mut each: impl FnMut(i64, &mut [[f64; 3]]) -> Result<()>,
+    ) -> Result<()> {
         self.flush()?;
         self.w.flush().with_context(io_context(&self.path))?;
         drop(self.w);
         let mut f = File::open(&self.path).with_context(io_context(&self.path))?;
         let mut bytes = Vec::new();
-        for blocks in self.blocks.values() {
+        for (&band, blocks) in &self.blocks {
             let total: u64 = blocks.iter().map(|b| b.1).sum();
             let mut points = Vec::with_capacity(total as usize);
             for &(first, n) in blocks {
@@ -160,7 +169,7 @@ impl RawSpill {
                     .with_context(io_context(&self.path))?;
                 points.extend(decode(&bytes));
             }
-            each(&points)?;
+            each(band, &mut points)?;
         }
         drop(f);
         let _ = std::fs::remove_file(&self.path);

@@ -109,11 +109,10 @@ pub fn ingest_banded(
         Ok(())
     })?;
     let mut reduced = BandedWriter::create(scratch.file("reduced.bin"))?;
-    spill.for_each_band(|points| {
-        let mut mls = reducer(o, origin);
-        mls.push(points);
-        counts.cells += mls.cells();
-        reduced.band(&mls.finish())
+    spill.for_each_band(|_, points| {
+        let (band, cells) = reduce_in_blocks(o, origin, points);
+        counts.cells += cells;
+        reduced.band(&band)
     })?;
     let reduced = reduced.finish()?;
     let Some(gap) = o.level_gap else {
@@ -132,6 +131,29 @@ pub fn ingest_banded(
     let (kept, dropped) = banded::drop_over_other_surfaces(&reduced, gap, radius, kept)?;
     counts.overhangs = dropped;
     Ok((kept, counts))
+}
+
+/// One band's points reduced [`banded::BLOCK_COLUMNS`] cell columns at a time, and its
+/// cells' count: the same points in the same order as one reduction of the whole band (a
+/// cell lies in one block, and a stable sort keeps the order of its points).
+fn reduce_in_blocks(
+    o: &IngestOptions,
+    origin: [f64; 2],
+    points: &mut [[f64; 3]],
+) -> (Vec<[f64; 3]>, usize) {
+    let cells = reducer(o, origin);
+    let block = |p: &[f64; 3]| cells.cell_of(*p).0.div_euclid(banded::BLOCK_COLUMNS);
+    points.sort_by_key(block);
+    let mut keyed = Vec::new();
+    let mut count = 0;
+    for run in points.chunk_by(|a, b| block(a) == block(b)) {
+        let mut mls = reducer(o, origin);
+        mls.push(run);
+        count += mls.cells();
+        keyed.extend(mls.finish_keyed());
+    }
+    keyed.sort_unstable_by_key(|e| e.0);
+    (keyed.into_iter().map(|e| e.1).collect(), count)
 }
 
 fn reducer(o: &IngestOptions, origin: [f64; 2]) -> MlsReducer {

@@ -24,7 +24,7 @@ use kerrain_model::{fingerprint, Fingerprint};
 use kerrain_tiles::{Tile, Tiling};
 use serde::{Deserialize, Serialize};
 
-use crate::banded::{self, Banded, Scratch, POINT_BYTES};
+use crate::banded::{self, Banded, RawSpill, Scratch, POINT_BYTES};
 use crate::checks::PointSummary;
 use crate::ingest::{ingest_banded, IngestCounts, IngestOptions};
 use crate::job::{key_error, Loaded};
@@ -37,6 +37,8 @@ const POINTS_MAGIC: &[u8; 8] = b"KRNPNTS\0";
 const HEADER_BYTES: usize = 8 + 4 + 8;
 /// Where a point file's header holds its number of points.
 const COUNT_OFFSET: u64 = 8 + 4;
+/// Tiles of a row whose buckets are gathered at a time ([`write_buckets`]).
+const BUCKET_GROUP_TILES: usize = 16;
 /// The reader's chunk when ingesting (points).
 const INGEST_CHUNK: usize = 1 << 16;
 
@@ -328,51 +330,77 @@ fn write_header(w: &mut impl Write, points: u64) -> std::io::Result<()> {
     w.write_all(&points.to_le_bytes())
 }
 
-/// Writes each tile's bucket (its points in point order), tile after tile, into `path`,
-/// one row of tiles at a time from the bands the row reaches; appends the buckets to
-/// `buckets` and returns the hash of the points' bytes.
+/// Writes each tile's bucket (its points in point order), tile after tile, into `path`
+/// and appends the buckets to `buckets`; returns the hash of the points' bytes. The points
+/// are first sorted on disk (in `scratch`) into groups of [`BUCKET_GROUP_TILES`] tiles of a
+/// row, so that what is held is one group's points, not a row's across the map's width.
 fn write_buckets(
     path: &Path,
     points: &Banded,
     tiling: &Tiling,
+    scratch: &Scratch,
     buckets: &mut Vec<Bucket>,
 ) -> Result<u64> {
+    let columns = tiling.rows().next().map_or(0, |r| r.len());
+    let groups = columns.div_ceil(BUCKET_GROUP_TILES) as i64;
+    let group_of =
+        |t: usize| (t / columns) as i64 * groups + ((t % columns) / BUCKET_GROUP_TILES) as i64;
+    let mut spill = RawSpill::create(scratch.file("groups.bin"))?;
+    let mut ids = Vec::new();
+    points.for_each_band(|band| {
+        for &p in band {
+            tiling.tiles_holding(p, &mut ids);
+            // `ids` increase, so a point's groups come in order and each is pushed once.
+            let mut last = None;
+            for g in ids.iter().map(|&t| group_of(t)) {
+                if last != Some(g) {
+                    spill.push(g, p)?;
+                    last = Some(g);
+                }
+            }
+        }
+        Ok(())
+    })?;
     let file = File::create(path).with_context(|| path.display().to_string())?;
     let mut w = std::io::BufWriter::new(file);
     write_header(&mut w, 0)?;
     let mut hash = Fingerprint::new();
-    let (mut first, mut ids, mut bytes) = (0u64, Vec::new(), Vec::new());
-    for row in tiling.rows() {
-        let lo = row
-            .iter()
-            .map(|t| t.buffered[1])
-            .fold(f64::INFINITY, f64::min);
-        let hi = row
-            .iter()
-            .map(|t| t.buffered[3])
-            .fold(f64::NEG_INFINITY, f64::max);
-        let mut members: Vec<Vec<[f64; 3]>> = vec![Vec::new(); row.len()];
-        let row_first = row[0].id;
-        for p in points.read(points.overlapping(lo, hi))? {
+    let (mut first, mut bytes) = (0u64, Vec::new());
+    let mut write = |members: &[[f64; 3]]| -> Result<()> {
+        bytes.clear();
+        banded::encode(members, &mut bytes);
+        hash.update(&bytes);
+        w.write_all(&bytes)?;
+        buckets.push(Bucket {
+            first,
+            count: members.len() as u64,
+        });
+        first += members.len() as u64;
+        Ok(())
+    };
+    // Tiles of one group are consecutive ids; groups come in increasing order, so the
+    // buckets go out in tile order, with empty ones for tiles no point reaches.
+    let mut next = 0;
+    spill.for_each_band(|g, group| {
+        let tiles: Vec<usize> = (next..tiling.tiles.len())
+            .take_while(|&t| group_of(t) <= g)
+            .collect();
+        let mut members: Vec<Vec<[f64; 3]>> = vec![Vec::new(); tiles.len()];
+        for &p in group.iter() {
             tiling.tiles_holding(p, &mut ids);
             for &t in &ids {
-                if let Some(m) = t.checked_sub(row_first).and_then(|k| members.get_mut(k)) {
-                    m.push(p);
+                if group_of(t) == g {
+                    members[t - next].push(p);
                 }
             }
         }
-        for m in &members {
-            bytes.clear();
-            banded::encode(m, &mut bytes);
-            hash.update(&bytes);
-            w.write_all(&bytes)?;
-            buckets.push(Bucket {
-                first,
-                count: m.len() as u64,
-            });
-            first += m.len() as u64;
-        }
+        next += tiles.len();
+        members.iter().try_for_each(|m| write(m))
+    })?;
+    for _ in next..tiling.tiles.len() {
+        write(&[])?;
     }
+    drop(write);
     hash.end_part();
     // The header's point count, known now.
     let mut file = w.into_inner().map_err(|e| e.into_error())?;
@@ -545,13 +573,14 @@ impl Prepared {
         })?;
         // The buckets file's hash names it, so it is written under a temporary name first.
         let tmp = plan_dir.join(format!(".buckets.tmp-{}", std::process::id()));
-        let buckets_hash = match write_buckets(&tmp, &points, &tiling, &mut manifest.buckets) {
-            Ok(hash) => hash,
-            Err(e) => {
-                let _ = std::fs::remove_file(&tmp);
-                return Err(e.context(format!("{}: cannot write the buckets", tmp.display())));
-            }
-        };
+        let buckets_hash =
+            match write_buckets(&tmp, &points, &tiling, &scratch, &mut manifest.buckets) {
+                Ok(hash) => hash,
+                Err(e) => {
+                    let _ = std::fs::remove_file(&tmp);
+                    return Err(e.context(format!("{}: cannot write the buckets", tmp.display())));
+                }
+            };
         drop(scratch);
         manifest.buckets_hash = buckets_hash;
         let buckets_path = plan_dir.join(format!("buckets-{buckets_hash:016x}.bin"));
