@@ -86,6 +86,21 @@ pub struct GlobalFit {
     config: ModelConfig,
 }
 
+/// [`learn_stationary`], telling `progress` on how many points.
+fn learn_stationary_reporting(
+    train: &TrainingSet,
+    cfg: &ModelConfig,
+    progress: &dyn Progress,
+    par: Par,
+) -> Result<StationaryFit, ModelError> {
+    progress.message(&format!(
+        "learning hyperparameters on {} of {} points",
+        train.len().min(cfg.stationary.max_points),
+        train.len()
+    ));
+    learn_stationary(train, cfg, par)
+}
+
 impl GlobalFit {
     /// Learns what `method` needs from `whole` (nothing but the frame for the baselines).
     /// With `par` = `Par::Rayon`, independent parts (stationary starts, coarse-trend
@@ -106,17 +121,28 @@ impl GlobalFit {
     /// hash, so that learning never holds them beside its own peak and the saved fit does
     /// not carry them. A fit read back predicts parts of the map only once
     /// [`GlobalFit::attach_thinned`] gives it a source of them. A map job keeps them in a
-    /// file of their own that a tile reads by box.
+    /// file of their own that a tile reads by box. `whole` is dropped as soon as what is
+    /// learned from the points themselves is, before the coarse trend is conditioned on
+    /// its knots.
     pub fn learn_detaching_thinned(
-        whole: &TrainingSet,
+        whole: TrainingSet,
         method: Method,
         cfg: &ModelConfig,
         progress: &dyn Progress,
         par: Par,
         keep: &mut KeepThinned<'_>,
     ) -> Result<Self, ModelError> {
-        let mut fit = Self::unlearned(whole, method, cfg);
-        fit.complete(whole, method, cfg, progress, par, Some(keep))?;
+        let mut fit = Self::unlearned(&whole, method, cfg);
+        if method != Method::TwoScale {
+            fit.complete(&whole, method, cfg, progress, par, Some(keep))?;
+            return Ok(fit);
+        }
+        let stationary = learn_stationary_reporting(&whole, cfg, progress, par)?;
+        let (unconditioned, _) =
+            two_scale::learn_from_points(&whole, &stationary, cfg, progress, par, Some(keep))?;
+        drop(whole);
+        fit.two_scale = Some(unconditioned.condition(&stationary, progress, par)?);
+        fit.stationary = Some(stationary);
         Ok(fit)
     }
 
@@ -167,12 +193,7 @@ impl GlobalFit {
         keep: Option<&mut KeepThinned<'_>>,
     ) -> Result<Option<FittedGp<'t>>, ModelError> {
         if method.is_gp() && self.stationary.is_none() {
-            progress.message(&format!(
-                "learning hyperparameters on {} of {} points",
-                train.len().min(cfg.stationary.max_points),
-                train.len()
-            ));
-            self.stationary = Some(learn_stationary(train, cfg, par)?);
+            self.stationary = Some(learn_stationary_reporting(train, cfg, progress, par)?);
         }
         if method != Method::TwoScale || self.two_scale.is_some() {
             return Ok(None);

@@ -152,7 +152,7 @@ pub fn learn(
     let mut fit = pool
         .install(|| {
             GlobalFit::learn_detaching_thinned(
-                &whole,
+                whole,
                 loaded.method,
                 &loaded.model,
                 obs,
@@ -161,7 +161,6 @@ pub fn learn(
             )
         })
         .with_context(|| format!("{}: learning the model", loaded.input.display()))?;
-    drop(whole);
     // Every query a tile makes lies within its buffer of the raster or of the data.
     let m = &plan.manifest;
     let (lo, hi) = kerrain_geom::bounds(&m.footprint);

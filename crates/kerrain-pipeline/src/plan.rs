@@ -400,7 +400,6 @@ fn write_buckets(
     for _ in next..tiling.tiles.len() {
         write(&[])?;
     }
-    drop(write);
     hash.end_part();
     // The header's point count, known now.
     let mut file = w.into_inner().map_err(|e| e.into_error())?;

@@ -31,8 +31,7 @@ pub fn thinned_path(model_dir: &Path, hash: u64) -> PathBuf {
 /// The bucket grid over `points`: origin, cell side, columns and rows (at most one bucket
 /// per point).
 fn grid_of(points: &[[f64; 3]]) -> (Xy, f64, u64, u64) {
-    let xy: Vec<Xy> = points.iter().map(|p| [p[0], p[1]]).collect();
-    let (lo, hi) = kerrain_geom::bounds(&xy);
+    let (lo, hi) = kerrain_geom::bounds(points);
     let (w, h) = (hi[0] - lo[0], hi[1] - lo[1]);
     let n = points.len().max(1) as f64;
     let mut cell = (w * h * BUCKET_POINTS / n).sqrt();

@@ -15,7 +15,8 @@ pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64
 }
 
 /// [`block_knots`], each knot made by `knot(position, height)`: one vector of the knots'
-/// own size, however the caller keeps them.
+/// own size, however the caller keeps them. Points sorted by x are sorted by block one
+/// strip of block columns at a time ([`strip_knots`]).
 pub(super) fn block_knots_as<T>(
     xy: &[Xy],
     z: &[f64],
@@ -24,6 +25,9 @@ pub(super) fn block_knots_as<T>(
 ) -> Vec<T> {
     assert!(xy.len() < u32::MAX as usize, "too many points to thin");
     let cell = |p: &Xy| ((p[0] / block).floor() as i64, (p[1] / block).floor() as i64);
+    if xy.windows(2).all(|w| w[0][0] <= w[1][0]) {
+        return strip_knots(xy, z, block, knot);
+    }
     let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
     for c in xy.iter().map(cell) {
         lo = (lo.0.min(c.0), lo.1.min(c.1));
@@ -45,6 +49,43 @@ pub(super) fn block_knots_as<T>(
     }
 }
 
+/// [`block_knots_as`] of points sorted by x (a training set's canonical order): they lie in
+/// strips of one block column each, and each strip sorted by block on its own gives the
+/// order one sort of all gives, holding one strip's keys instead of every point's.
+fn strip_knots<T>(xy: &[Xy], z: &[f64], block: f64, knot: impl Fn(Xy, f64) -> T) -> Vec<T> {
+    let column = |i: usize| (xy[i][0] / block).floor() as i64;
+    let mut strips = Vec::new();
+    let mut start = 0;
+    for i in 1..=xy.len() {
+        if i == xy.len() || column(i) != column(start) {
+            strips.push(start..i);
+            start = i;
+        }
+    }
+    let keyed = |strip: &std::ops::Range<usize>| {
+        let mut keyed: Vec<(i64, u32)> = strip
+            .clone()
+            .map(|i| ((xy[i][1] / block).floor() as i64, i as u32))
+            .collect();
+        keyed.sort_unstable();
+        keyed
+    };
+    // Counted first, so that the knots are reserved at their size.
+    let blocks: usize = strips
+        .iter()
+        .map(|s| keyed(s).chunk_by(|a, b| a.0 == b.0).count())
+        .sum();
+    let mut knots = Vec::with_capacity(blocks);
+    let mut zs = Vec::new();
+    for s in &strips {
+        let keyed = keyed(s);
+        for members in keyed.chunk_by(|a, b| a.0 == b.0) {
+            knots.push(knot_of(members, xy, z, &mut zs, &knot));
+        }
+    }
+    knots
+}
+
 /// [`block_knots_as`] from each point's block key and index, sorted here: the knots in key
 /// order, each block's members in index order (the index makes every key unique).
 fn knots_of_sorted<K: Ord + Copy, T>(
@@ -58,21 +99,33 @@ fn knots_of_sorted<K: Ord + Copy, T>(
     let mut knots = Vec::with_capacity(blocks);
     let mut zs = Vec::new();
     for members in keyed.chunk_by(|a, b| a.0 == b.0) {
-        let n = members.len() as f64;
-        let cx = members.iter().map(|&(_, i)| xy[i as usize][0]).sum::<f64>() / n;
-        let cy = members.iter().map(|&(_, i)| xy[i as usize][1]).sum::<f64>() / n;
-        zs.clear();
-        zs.extend(members.iter().map(|&(_, i)| z[i as usize]));
-        zs.sort_by(f64::total_cmp);
-        let m = zs.len();
-        let median = if m % 2 == 1 {
-            zs[m / 2]
-        } else {
-            0.5 * (zs[m / 2 - 1] + zs[m / 2])
-        };
-        knots.push(knot([cx, cy], median));
+        knots.push(knot_of(members, xy, z, &mut zs, &knot));
     }
     knots
+}
+
+/// The knot of one block's `members` (key and point index, in index order): their mean
+/// position and median height; `zs` is scratch.
+fn knot_of<K, T>(
+    members: &[(K, u32)],
+    xy: &[Xy],
+    z: &[f64],
+    zs: &mut Vec<f64>,
+    knot: impl Fn(Xy, f64) -> T,
+) -> T {
+    let n = members.len() as f64;
+    let cx = members.iter().map(|&(_, i)| xy[i as usize][0]).sum::<f64>() / n;
+    let cy = members.iter().map(|&(_, i)| xy[i as usize][1]).sum::<f64>() / n;
+    zs.clear();
+    zs.extend(members.iter().map(|&(_, i)| z[i as usize]));
+    zs.sort_by(f64::total_cmp);
+    let m = zs.len();
+    let median = if m % 2 == 1 {
+        zs[m / 2]
+    } else {
+        0.5 * (zs[m / 2 - 1] + zs[m / 2])
+    };
+    knot([cx, cy], median)
 }
 
 /// Least-squares plane `z = c0 + c1 x + c2 y`; a constant when the points are collinear.
@@ -121,5 +174,45 @@ mod tests {
                 && (plane[1] - 2.0).abs() < 1e-12
                 && (plane[2] + 1.0).abs() < 1e-12
         );
+    }
+
+    #[test]
+    fn strips_of_points_sorted_by_x_give_what_one_sort_gives() {
+        // Seeded points on a coarse lattice (ties in x and y, blocks of one and of many)
+        // and fine offsets, sorted by x alone (ties in x keep their order).
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut points: Vec<(Xy, f64)> = (0..5000)
+            .map(|i| {
+                let coarse = [
+                    (next() * 40.0).floor() * 0.25,
+                    (next() * 40.0).floor() * 0.25,
+                ];
+                let fine = if i % 3 == 0 { 0.0 } else { next() * 0.1 };
+                ([coarse[0] + fine, coarse[1] - fine], next() * 10.0 - 5.0)
+            })
+            .collect();
+        points.sort_by(|a, b| a.0[0].total_cmp(&b.0[0]));
+        let xy: Vec<Xy> = points.iter().map(|p| p.0).collect();
+        let z: Vec<f64> = points.iter().map(|p| p.1).collect();
+        for block in [0.1, 0.7, 3.0] {
+            let strips = strip_knots(&xy, &z, block, |p, h| (p, h));
+            let keyed = xy.iter().enumerate().map(|(i, p)| {
+                let cell = ((p[0] / block).floor() as i64, (p[1] / block).floor() as i64);
+                (cell, i as u32)
+            });
+            let sorted = knots_of_sorted(keyed.collect(), &xy, &z, |p, h| (p, h));
+            assert!(strips.len() > 10 && strips.len() < xy.len());
+            assert_eq!(strips.len(), sorted.len());
+            for (a, b) in strips.iter().zip(&sorted) {
+                assert_eq!(a.0.map(f64::to_bits), b.0.map(f64::to_bits));
+                assert_eq!(a.1.to_bits(), b.1.to_bits());
+            }
+        }
     }
 }

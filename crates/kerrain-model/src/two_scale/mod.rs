@@ -98,6 +98,34 @@ pub(crate) fn learn<'t>(
     par: Par,
     keep: Option<&mut crate::KeepThinned<'_>>,
 ) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
+    let (unconditioned, whole) = learn_from_points(train, stationary, cfg, progress, par, keep)?;
+    Ok((unconditioned.condition(stationary, progress, par)?, whole))
+}
+
+/// What [`learn`] learns from the points themselves, before the coarse trend is
+/// conditioned on its knots: a caller that owns the points can drop them first.
+pub(crate) struct Unconditioned {
+    origin: Xy,
+    spacing: f64,
+    block: f64,
+    knots: Vec<Xy>,
+    knot_z: Vec<f64>,
+    hyper: kerrain_gp::SeHyper,
+    blend: GapBlend,
+    gap_points: Vec<[f64; 3]>,
+    detached: Option<Detached>,
+    thin: bool,
+}
+
+/// [`learn`] up to the conditioning of the coarse trend.
+pub(crate) fn learn_from_points<'t>(
+    train: &'t TrainingSet,
+    stationary: &StationaryFit,
+    cfg: &'t ModelConfig,
+    progress: &dyn Progress,
+    par: Par,
+    keep: Option<&mut crate::KeepThinned<'_>>,
+) -> Result<(Unconditioned, Option<FittedGp<'t>>), ModelError> {
     let block = cfg.two_scale.block * train.spacing;
     let seed = GAP_SEED.wrapping_add(cfg.two_scale.gap_seed);
     // The map's points thinned to one per block of `GAP_POINT_BLOCK` spacings (mean
@@ -162,10 +190,49 @@ pub(crate) fn learn<'t>(
         }
     }
     let blend = GapBlend::fit(&bins, cfg.two_scale.max_weight, cfg.two_scale.covered);
-    progress.message("adaptive: conditioning the coarse trend");
-    let coarse = CoarseField::condition(train.origin, &knots, &knot_z, hyper, block, par)?;
-    drop((knots, knot_z));
-    progress.message(&format!(
+    let footprint = kerrain_geom::ConvexHull::of_slice(train.index.points());
+    let thin = footprint.area() < train.spacing * train.extent;
+    Ok((
+        Unconditioned {
+            origin: train.origin,
+            spacing: train.spacing,
+            block,
+            knots,
+            knot_z,
+            hyper,
+            blend,
+            gap_points,
+            detached,
+            thin,
+        },
+        whole,
+    ))
+}
+
+impl Unconditioned {
+    /// The coarse trend conditioned on the knots: the fit.
+    pub(crate) fn condition(
+        self,
+        stationary: &StationaryFit,
+        progress: &dyn Progress,
+        par: Par,
+    ) -> Result<TwoScaleFit, ModelError> {
+        let Self {
+            origin,
+            spacing,
+            block,
+            knots,
+            knot_z,
+            hyper,
+            blend,
+            gap_points,
+            detached,
+            thin,
+        } = self;
+        progress.message("adaptive: conditioning the coarse trend");
+        let coarse = CoarseField::condition(origin, &knots, &knot_z, hyper, block, par)?;
+        drop((knots, knot_z));
+        progress.message(&format!(
         "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
         stationary.hyper.signal_var.sqrt(),
         stationary.hyper.noise_var.sqrt(),
@@ -174,12 +241,9 @@ pub(crate) fn learn<'t>(
         hyper.length_scales[1],
         hyper.noise_var.sqrt(),
         coarse.windows.len(),
-        blend.describe(train.spacing)
+        blend.describe(spacing)
     ));
-    let footprint = kerrain_geom::ConvexHull::of_slice(train.index.points());
-    let thin = footprint.area() < train.spacing * train.extent;
-    Ok((
-        TwoScaleFit {
+        Ok(TwoScaleFit {
             coarse,
             blend,
             gap_points,
@@ -187,9 +251,8 @@ pub(crate) fn learn<'t>(
             detached,
             attached: None,
             thin,
-        },
-        whole,
-    ))
+        })
+    }
 }
 
 /// The default model at `queries` (absolute): the fine GP `fine` (fitted on `train`)
@@ -589,7 +652,7 @@ mod tests {
             Ok(7)
         };
         let mut detached = crate::GlobalFit::learn_detaching_thinned(
-            &set,
+            TrainingSet::new(&train).unwrap(),
             Method::TwoScale,
             &cfg,
             &Silent,
