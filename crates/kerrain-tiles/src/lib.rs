@@ -150,8 +150,9 @@ pub struct Stitcher {
     weight: Vec<f64>,
     mean: Vec<f64>,
     second: Vec<f64>,
-    /// The first tile's mean at each held cell (NaN: none yet), for the disagreements.
-    first: Vec<f64>,
+    /// The first tile's mean at each held cell (NaN: none yet), for the disagreements
+    /// (tiles give f32 means).
+    first: Vec<f32>,
     /// Whether the first tile had data within the support radius of the held cell.
     first_near: Vec<bool>,
     /// |mean difference| between two tiles at one cell, before blending: at every overlap
@@ -269,7 +270,7 @@ impl Stitcher {
             self.weight.resize(held, 0.0);
             self.mean.resize(held, 0.0);
             self.second.resize(held, 0.0);
-            self.first.resize(held, f64::NAN);
+            self.first.resize(held, f32::NAN);
             self.first_near.resize(held, false);
         }
         let cols = c1 - c0;
@@ -277,20 +278,20 @@ impl Stitcher {
             for c in 0..cols {
                 let k = r * cols + c;
                 let (m, v) = (mean[k] as f64, var[k] as f64);
-                if !m.is_finite() {
+                if !mean[k].is_finite() {
                     continue;
                 }
                 let w = self.weight(tile, r, c);
                 let g = (r0 + r - self.base) * self.grid.cols + c0 + c;
                 let near = near.get(k).copied().unwrap_or(false);
                 if self.first[g].is_finite() {
-                    let d = (self.first[g] - m).abs();
+                    let d = (self.first[g] as f64 - m).abs();
                     self.all.record(d);
                     if near && self.first_near[g] {
                         self.near_data.record(d);
                     }
                 } else {
-                    self.first[g] = m;
+                    self.first[g] = mean[k];
                     self.first_near[g] = near;
                 }
                 self.weight[g] += w;
@@ -349,16 +350,21 @@ impl Stitcher {
             }));
             each(&rows)?;
         }
-        for v in [
-            &mut self.weight,
-            &mut self.mean,
-            &mut self.second,
-            &mut self.first,
-        ] {
+        for v in [&mut self.weight, &mut self.mean, &mut self.second] {
             v.drain(..held);
         }
+        self.first.drain(..held);
         self.first_near.drain(..held);
         self.base = end;
+        if end == self.grid.rows {
+            // Every row is taken: what the accumulators reserved is not needed again.
+            *self = Self {
+                all: std::mem::take(&mut self.all),
+                near_data: std::mem::take(&mut self.near_data),
+                base: end,
+                ..Self::new(self.grid, self.overlap)
+            };
+        }
         Ok(())
     }
 }

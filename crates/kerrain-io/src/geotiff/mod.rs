@@ -130,7 +130,8 @@ fn levels(grid: &RasterGrid, layout: Layout) -> Vec<Level> {
         .map(|k| Level {
             cols: dims[k].0,
             rows: dims[k].1,
-            band: Vec::new(),
+            // Reserved at its size: a band grown by doubling would hold up to twice it.
+            band: Vec::with_capacity(TILE.min(dims[k].1) * dims[k].0),
             rows_done: 0,
             tiles: Vec::new(),
             next: dims.get(k + 1).map_or(Vec::new(), |d| vec![(0.0, 0); d.0]),
