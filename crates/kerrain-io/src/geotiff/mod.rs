@@ -108,14 +108,15 @@ pub struct BandInfo {
 struct Level {
     cols: usize,
     rows: usize,
-    /// Rows received but not yet cut into tiles (fewer than `TILE`).
-    band: Vec<f32>,
-    rows_done: usize,
-    /// Each compressed tile's (offset, length) in the spill file, row-major.
-    tiles: Vec<(u64, u64)>,
-    /// The next level's row being built: per cell, the sum and count of the valid raster
-    /// cells under it (empty for the last level).
-    next: Vec<(f64, u64)>,
+    /// Each compressed tile's (offset, length) in the spill file, row-major; `None` until
+    /// the tile is written.
+    tiles: Vec<Option<(u64, u64)>>,
+}
+
+impl Level {
+    fn tile_cols(&self) -> usize {
+        self.cols.div_ceil(TILE)
+    }
 }
 
 fn levels(grid: &RasterGrid, layout: Layout) -> Vec<Level> {
@@ -126,28 +127,28 @@ fn levels(grid: &RasterGrid, layout: Layout) -> Vec<Level> {
         }
         dims.push((c.div_ceil(2), r.div_ceil(2)));
     }
-    (0..dims.len())
-        .map(|k| Level {
-            cols: dims[k].0,
-            rows: dims[k].1,
-            // Reserved at its size: a band grown by doubling would hold up to twice it.
-            band: Vec::with_capacity(TILE.min(dims[k].1) * dims[k].0),
-            rows_done: 0,
-            tiles: Vec::new(),
-            next: dims.get(k + 1).map_or(Vec::new(), |d| vec![(0.0, 0); d.0]),
+    dims.into_iter()
+        .map(|(cols, rows)| Level {
+            cols,
+            rows,
+            tiles: vec![None; cols.div_ceil(TILE) * rows.div_ceil(TILE)],
         })
         .collect()
 }
 
-/// Writes a tiled Float32 GeoTIFF row band by row band, so a raster never has to be held
-/// whole: rows arrive in order ([`GeoTiffWriter::push_rows`]); each completed band of
-/// `TILE` rows is cut into `TILE x TILE` tiles (cells past the raster edge hold `nodata`),
-/// DEFLATE-compressed with the floating-point predictor and spilled to a temporary file;
-/// overview rows are averaged from the rows as they arrive and spilled the same way, so
-/// memory is two bands of the raster's width at most. [`GeoTiffWriter::finish`] writes the
-/// file ([`Layout`]) — the `tiff` crate's directory encoder writes the header and the IFDs,
-/// whose values and tiles follow them — under a temporary name and renames it into place.
-/// Dropped unfinished, it leaves nothing behind.
+/// Per cell of a tile, the sum and count of the valid raster cells under it.
+type Sums = Vec<(f64, u64)>;
+
+/// Writes a tiled Float32 GeoTIFF without ever holding the raster whole: the raster's
+/// `TILE x TILE` tiles arrive in any order ([`GeoTiffWriter::push_tile`]), or its rows in
+/// order ([`GeoTiffWriter::push_rows`], one band of `TILE` rows held); each tile (cells
+/// past the raster edge hold `nodata`) is DEFLATE-compressed with the floating-point
+/// predictor and spilled to a temporary file. [`GeoTiffWriter::finish`] builds the
+/// overviews from the spilled tiles, one tile of each level at a time (each overview cell
+/// the mean of the valid raster cells under it), and writes the file ([`Layout`]) — the
+/// `tiff` crate's directory encoder writes the header and the IFDs, whose values and tiles
+/// follow them — under a temporary name and renames it into place. Dropped unfinished, it
+/// leaves nothing behind.
 pub struct GeoTiffWriter {
     path: PathBuf,
     grid: RasterGrid,
@@ -158,6 +159,9 @@ pub struct GeoTiffWriter {
     spill: BufWriter<File>,
     spilled: u64,
     levels: Vec<Level>,
+    /// Rows given to [`GeoTiffWriter::push_rows`] and not yet cut into tiles.
+    band: Vec<f32>,
+    rows_pushed: usize,
 }
 
 impl GeoTiffWriter {
@@ -180,14 +184,16 @@ impl GeoTiffWriter {
             spill: BufWriter::new(spill),
             spilled: 0,
             levels: levels(grid, Layout::Cog),
+            band: Vec::new(),
+            rows_pushed: 0,
         })
     }
 
-    /// The file's layout; set before the first rows.
+    /// The file's layout; set before the first rows or tiles.
     pub fn layout(mut self, layout: Layout) -> Self {
-        assert_eq!(
-            self.levels[0].rows_done, 0,
-            "layout set before the first rows"
+        assert!(
+            self.rows_pushed == 0 && self.spilled == 0,
+            "layout set before the first rows or tiles"
         );
         self.levels = levels(&self.grid, layout);
         self
@@ -202,96 +208,153 @@ impl GeoTiffWriter {
         self
     }
 
-    /// Appends whole rows (row-major, `grid.cols` values each) below those already given.
+    /// Appends whole rows (row-major, `grid.cols` values each) below those already given;
+    /// each band of `TILE` rows goes out as tiles once complete.
     pub fn push_rows(&mut self, rows: &[f32]) -> Result<(), IoError> {
         let cols = self.grid.cols;
         assert_eq!(rows.len() % cols, 0, "whole rows");
         let n = rows.len() / cols;
-        let done = self.levels[0].rows_done;
-        if done + n > self.grid.rows {
+        if self.rows_pushed + n > self.grid.rows {
             return Err(IoError::new(
                 &self.path,
                 None,
-                format!("{} rows given for a raster of {}", done + n, self.grid.rows),
+                format!(
+                    "{} rows given for a raster of {}",
+                    self.rows_pushed + n,
+                    self.grid.rows
+                ),
             ));
         }
         for row in rows.chunks(cols) {
-            self.push_row(0, row, None)?;
+            if self.band.is_empty() {
+                // Reserved at its size: a band grown by doubling would hold up to twice it.
+                self.band
+                    .reserve_exact(TILE.min(self.grid.rows - self.rows_pushed) * cols);
+            }
+            self.band.extend_from_slice(row);
+            self.rows_pushed += 1;
+            if self.band.len() == TILE * cols || self.rows_pushed == self.grid.rows {
+                let band = std::mem::take(&mut self.band);
+                let tile_row = (self.rows_pushed - 1) / TILE;
+                let band_rows = band.len() / cols;
+                let mut cells = Vec::with_capacity(TILE * TILE);
+                for tc in 0..cols.div_ceil(TILE) {
+                    let (c0, c1) = (tc * TILE, ((tc + 1) * TILE).min(cols));
+                    cells.clear();
+                    for r in 0..band_rows {
+                        cells.extend_from_slice(&band[r * cols + c0..r * cols + c1]);
+                    }
+                    self.push_tile(tile_row, tc, &cells)?;
+                }
+            }
         }
         Ok(())
     }
 
-    /// Adds a row to level `k`: `values` as stored, `sums` the (sum, count) of valid raster
-    /// cells under each (`None` on the raster itself, where a cell is its own sum).
-    fn push_row(
+    /// The raster's tile `(tile_row, tile_col)`: its cells inside the raster, row-major
+    /// (`TILE` columns wide but at the raster's last column, `TILE` rows tall but at its
+    /// last row). Each tile once, in any order.
+    pub fn push_tile(
         &mut self,
-        k: usize,
-        values: &[f32],
-        sums: Option<&[(f64, u64)]>,
+        tile_row: usize,
+        tile_col: usize,
+        cells: &[f32],
     ) -> Result<(), IoError> {
+        let level = &self.levels[0];
+        let (rows, cols) = tile_size(level, tile_row, tile_col);
+        let at = tile_row * level.tile_cols() + tile_col;
+        if rows == 0 || cols == 0 || cells.len() != rows * cols || level.tiles[at].is_some() {
+            return Err(IoError::new(
+                &self.path,
+                None,
+                format!(
+                    "tile ({tile_row}, {tile_col}) of {} values given: not a tile of a {} x {} raster, or given twice",
+                    cells.len(),
+                    self.grid.rows,
+                    self.grid.cols
+                ),
+            ));
+        }
+        let mut tile = vec![self.nodata; TILE * TILE];
+        for (r, row) in cells.chunks(cols).enumerate() {
+            tile[r * TILE..r * TILE + cols].copy_from_slice(row);
+        }
+        self.spill_tile(0, at, &tile)
+    }
+
+    fn spill_tile(&mut self, k: usize, at: usize, tile: &[f32]) -> Result<(), IoError> {
+        let packed = compress(tile).map_err(|e| IoError::os(&self.spill_path, e))?;
+        self.spill
+            .write_all(&packed)
+            .map_err(|e| IoError::os(&self.spill_path, e))?;
+        self.levels[k].tiles[at] = Some((self.spilled, packed.len() as u64));
+        self.spilled += packed.len() as u64;
+        Ok(())
+    }
+
+    /// Tile `(tr, tc)` of level `k` as the sums and counts of the valid raster cells under
+    /// each of its cells, every overview tile below it written on the way. A cell's sum
+    /// adds its four cells of the level below row by row, west to east, from (0, 0).
+    fn sums(&mut self, spill: &mut File, k: usize, tr: usize, tc: usize) -> Result<Sums, IoError> {
+        let spill_err = |e| IoError::os(&self.spill_path, e);
         let nodata = self.nodata;
-        let level = &mut self.levels[k];
-        level.band.extend_from_slice(values);
-        level.rows_done += 1;
-        let band_done = level.band.len() == TILE * level.cols || level.rows_done == level.rows;
-        let has_next = !level.next.is_empty();
-        if has_next {
-            for (c, &v) in values.iter().enumerate() {
-                let (s, n) = match sums {
-                    Some(s) => s[c],
-                    None if !v.is_nan() && v != nodata => (f64::from(v), 1),
-                    None => (0.0, 0),
-                };
-                let acc = &mut level.next[c / 2];
-                acc.0 += s;
-                acc.1 += n;
-            }
-        }
-        let next_done =
-            has_next && (level.rows_done.is_multiple_of(2) || level.rows_done == level.rows);
-        if band_done {
-            self.flush_band(k)?;
-        }
-        if next_done {
-            let width = self.levels[k].next.len();
-            let sums = std::mem::replace(&mut self.levels[k].next, vec![(0.0, 0); width]);
-            let values: Vec<f32> = sums
-                .iter()
-                .map(|&(s, n)| {
-                    if n == 0 {
-                        nodata
+        if k == 0 {
+            let at = tr * self.levels[0].tile_cols() + tc;
+            let (offset, len) = self.levels[0].tiles[at].expect("every raster tile is given");
+            let mut blob = vec![0u8; len as usize];
+            spill.seek(SeekFrom::Start(offset)).map_err(spill_err)?;
+            spill.read_exact(&mut blob).map_err(spill_err)?;
+            let values = decompress(&blob).map_err(spill_err)?;
+            return Ok(values
+                .into_iter()
+                .map(|v| {
+                    if !v.is_nan() && v != nodata {
+                        (f64::from(v), 1)
                     } else {
-                        (s / n as f64) as f32
+                        (0.0, 0)
                     }
                 })
-                .collect();
-            self.push_row(k + 1, &values, Some(&sums))?;
+                .collect());
         }
-        Ok(())
-    }
-
-    /// Cuts level `k`'s band into tiles, compresses and spills them.
-    fn flush_band(&mut self, k: usize) -> Result<(), IoError> {
-        let level = &mut self.levels[k];
-        let cols = level.cols;
-        let rows = level.band.len() / cols;
-        let mut tile = vec![self.nodata; TILE * TILE];
-        for tx in 0..cols.div_ceil(TILE) {
-            tile.fill(self.nodata);
-            let (c0, c1) = (tx * TILE, ((tx + 1) * TILE).min(cols));
-            for r in 0..rows {
-                tile[r * TILE..r * TILE + c1 - c0]
-                    .copy_from_slice(&level.band[r * cols + c0..r * cols + c1]);
+        let mut sums = vec![(0.0, 0); TILE * TILE];
+        let below = &self.levels[k - 1];
+        let (below_rows, below_cols) = (below.rows, below.cols);
+        let (below_tr, below_tc) = (below.rows.div_ceil(TILE), below.tile_cols());
+        for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            let (ctr, ctc) = (2 * tr + a, 2 * tc + b);
+            if ctr >= below_tr || ctc >= below_tc {
+                continue;
             }
-            let packed = compress(&tile).map_err(|e| IoError::os(&self.spill_path, e))?;
-            self.spill
-                .write_all(&packed)
-                .map_err(|e| IoError::os(&self.spill_path, e))?;
-            level.tiles.push((self.spilled, packed.len() as u64));
-            self.spilled += packed.len() as u64;
+            let child = self.sums(spill, k - 1, ctr, ctc)?;
+            // The child's cells inside its level (those past the edge are not added).
+            let rows = (below_rows - ctr * TILE).min(TILE);
+            let cols = (below_cols - ctc * TILE).min(TILE);
+            for r in 0..rows.div_ceil(2) {
+                for c in 0..cols.div_ceil(2) {
+                    let acc = &mut sums[(a * TILE / 2 + r) * TILE + b * TILE / 2 + c];
+                    for rr in 2 * r..(2 * r + 2).min(rows) {
+                        for cc in 2 * c..(2 * c + 2).min(cols) {
+                            let (s, n) = child[rr * TILE + cc];
+                            acc.0 += s;
+                            acc.1 += n;
+                        }
+                    }
+                }
+            }
         }
-        level.band.clear();
-        Ok(())
+        let tile: Vec<f32> = sums
+            .iter()
+            .map(|&(s, n)| {
+                if n == 0 {
+                    nodata
+                } else {
+                    (s / n as f64) as f32
+                }
+            })
+            .collect();
+        let at = tr * self.levels[k].tile_cols() + tc;
+        self.spill_tile(k, at, &tile)?;
+        Ok(sums)
     }
 
     /// Writes the GeoTIFF (atomically) once every row has been given: classic TIFF, or
@@ -301,17 +364,28 @@ impl GeoTiffWriter {
     }
 
     fn write_out(mut self, force_big: bool) -> Result<(), IoError> {
-        let done = self.levels[0].rows_done;
-        if done != self.grid.rows {
+        let given = self.levels[0].tiles.iter().filter(|t| t.is_some()).count();
+        let all = self.levels[0].tiles.len();
+        if given != all {
             return Err(IoError::new(
                 &self.path,
                 None,
-                format!("only {done} of {} rows given", self.grid.rows),
+                format!(
+                    "only {given} of {all} tiles given ({} of {} rows)",
+                    self.rows_pushed, self.grid.rows
+                ),
             ));
         }
-        let spill_err = |e| IoError::os(&self.spill_path, e);
+        let spill_path = self.spill_path.clone();
+        let spill_err = |e| IoError::os(&spill_path, e);
         self.spill.flush().map_err(spill_err)?;
         let mut spill = File::open(&self.spill_path).map_err(spill_err)?;
+        // The overviews from the raster's tiles, down from the smallest (one tile).
+        let top = self.levels.len() - 1;
+        if top > 0 {
+            self.sums(&mut spill, top, 0, 0)?;
+            self.spill.flush().map_err(spill_err)?;
+        }
         let head = Head {
             grid: self.grid,
             crs: self.crs,
@@ -324,10 +398,23 @@ impl GeoTiffWriter {
             .map(|l| LevelSize {
                 cols: l.cols,
                 rows: l.rows,
-                tiles: l.tiles.iter().map(|t| t.1).collect(),
+                tiles: l
+                    .tiles
+                    .iter()
+                    .map(|t| t.expect("every tile written").1)
+                    .collect(),
             })
             .collect();
-        let spans: Vec<Vec<(u64, u64)>> = self.levels.iter().map(|l| l.tiles.clone()).collect();
+        let spans: Vec<Vec<(u64, u64)>> = self
+            .levels
+            .iter()
+            .map(|l| {
+                l.tiles
+                    .iter()
+                    .map(|t| t.expect("every tile written"))
+                    .collect()
+            })
+            .collect();
         let plan = FilePlan::choose(&head, &sizes, force_big);
         write_atomic(&self.path, |w| {
             write_file(w, &plan, |k, t| {
@@ -368,6 +455,35 @@ fn compress(tile: &[f32]) -> std::io::Result<Vec<u8>> {
     let mut z = ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
     z.write_all(&raw)?;
     z.finish()
+}
+
+/// [`compress`] undone: a tile's values.
+fn decompress(packed: &[u8]) -> std::io::Result<Vec<f32>> {
+    let mut raw = Vec::with_capacity(4 * TILE * TILE);
+    flate2::read::ZlibDecoder::new(packed).read_to_end(&mut raw)?;
+    if raw.len() != 4 * TILE * TILE {
+        return Err(std::io::Error::other("a spilled tile of the wrong size"));
+    }
+    let mut tile = Vec::with_capacity(TILE * TILE);
+    for row in raw.chunks_mut(4 * TILE) {
+        for i in 1..row.len() {
+            row[i] = row[i].wrapping_add(row[i - 1]);
+        }
+        let n = row.len() / 4;
+        tile.extend(
+            (0..n)
+                .map(|i| f32::from_be_bytes([row[i], row[n + i], row[2 * n + i], row[3 * n + i]])),
+        );
+    }
+    Ok(tile)
+}
+
+/// Rows and columns of tile `(tr, tc)` of `level` inside it (0 past its edge).
+fn tile_size(level: &Level, tr: usize, tc: usize) -> (usize, usize) {
+    (
+        level.rows.saturating_sub(tr * TILE).min(TILE),
+        level.cols.saturating_sub(tc * TILE).min(TILE),
+    )
 }
 
 /// Writes `data` (row-major, `grid.rows x grid.cols`) to `path` (see [`GeoTiffWriter`]).
