@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use kerrain_geom::RasterGrid;
-use kerrain_io::geotiff::{self, Epsg};
+use kerrain_io::geotiff::{self, Epsg, TILE};
 
 use crate::job::OutputSection;
 use crate::stitch::TestScore;
@@ -251,17 +251,17 @@ fn remove_dead(dir: &Path, keep: Option<&Path>) -> Result<()> {
 /// Largest side of the preview PNGs (pixels): larger rasters are previewed every k-th cell.
 const PREVIEW_MAX: usize = 2048;
 
-/// Where finished rows go: both GeoTIFFs (streamed), the previews (every `step`-th cell),
-/// the count of valued cells and the held-out score.
+/// Where stitched blocks go: both GeoTIFFs (tile by tile), the previews (every `step`-th
+/// cell), the count of valued cells and the held-out score.
 pub struct RasterOutput {
     elevation: geotiff::GeoTiffWriter,
     variance: geotiff::GeoTiffWriter,
     std: Option<geotiff::GeoTiffWriter>,
     nodata: f32,
-    cols: usize,
-    rows_done: usize,
     valid: usize,
     step: usize,
+    /// Columns of the previews.
+    preview_cols: usize,
     preview_z: Vec<f64>,
     preview_sd: Vec<f64>,
     test: Option<TestScore>,
@@ -297,8 +297,9 @@ impl RasterOutput {
                 .map(|w| w.layout(output.format).describe(description, unit))
         };
         let step = grid.cols.max(grid.rows).div_ceil(PREVIEW_MAX);
-        // Every `step`-th cell of every `step`-th row, reserved at once.
-        let preview_cells = grid.cols.div_ceil(step) * grid.rows.div_ceil(step);
+        // Every `step`-th cell of every `step`-th row.
+        let preview_cols = grid.cols.div_ceil(step);
+        let preview_cells = preview_cols * grid.rows.div_ceil(step);
         Ok(Self {
             elevation: writer("elevation.tif", "elevation", "m")?,
             variance: writer("variance.tif", "variance", "m2")?,
@@ -307,56 +308,53 @@ impl RasterOutput {
                 .then(|| writer("std.tif", "standard deviation", "m"))
                 .transpose()?,
             nodata,
-            cols: grid.cols,
-            rows_done: 0,
             valid: 0,
             step,
-            preview_z: Vec::with_capacity(preview_cells),
-            preview_sd: Vec::with_capacity(preview_cells),
+            preview_cols,
+            preview_z: vec![f64::NAN; preview_cells],
+            preview_sd: vec![f64::NAN; preview_cells],
             test,
         })
     }
 
-    /// The next rows of the stitched raster.
-    pub fn push(&mut self, cells: &[Option<(f64, f64)>]) -> Result<()> {
-        let nodata = self.nodata;
-        let (mut elevation, mut variance) = (
-            Vec::with_capacity(cells.len()),
-            Vec::with_capacity(cells.len()),
+    /// The stitched block `[r0, r1, c0, c1]` of the raster (row-major cells): its rows and
+    /// columns start and end on GeoTIFF tiles (or at the raster's edge), each tile once.
+    pub fn push_block(&mut self, block: [usize; 4], cells: &[Option<(f64, f64)>]) -> Result<()> {
+        let [r0, r1, c0, c1] = block;
+        let width = c1 - c0;
+        assert_eq!(
+            cells.len(),
+            (r1 - r0) * width,
+            "one value per cell of the block"
         );
-        for c in cells {
-            let (m, v) = c.map_or((nodata, nodata), |(m, v)| {
-                (m as f32, if v.is_nan() { nodata } else { v as f32 })
-            });
-            elevation.push(m);
-            variance.push(v);
-        }
-        self.elevation.push_rows(&elevation)?;
-        self.variance.push_rows(&variance)?;
+        assert!(r0 % TILE == 0 && c0 % TILE == 0, "blocks start on tiles");
+        let nodata = self.nodata;
+        push_tiles(&mut self.elevation, block, cells, |c| {
+            c.map_or(nodata, |(m, _)| m as f32)
+        })?;
+        push_tiles(&mut self.variance, block, cells, |c| match c {
+            Some((_, v)) if !v.is_nan() => *v as f32,
+            _ => nodata,
+        })?;
         if let Some(w) = &mut self.std {
-            let sd: Vec<f32> = cells
-                .iter()
-                .map(|c| match c {
-                    Some((_, v)) if !v.is_nan() => v.sqrt() as f32,
-                    _ => nodata,
-                })
-                .collect();
-            w.push_rows(&sd)?;
+            push_tiles(w, block, cells, |c| match c {
+                Some((_, v)) if !v.is_nan() => v.sqrt() as f32,
+                _ => nodata,
+            })?;
         }
         self.valid += cells.iter().filter(|c| c.is_some()).count();
-        for (k, row) in cells.chunks(self.cols).enumerate() {
-            let r = self.rows_done + k;
-            if let Some(t) = &mut self.test {
-                t.score_row(r, row);
-            }
-            if r % self.step == 0 {
-                for c in row.iter().step_by(self.step) {
-                    self.preview_z.push(c.map_or(f64::NAN, |v| v.0));
-                    self.preview_sd.push(c.map_or(f64::NAN, |v| v.1.sqrt()));
-                }
+        if let Some(t) = &mut self.test {
+            t.score_block(block, cells);
+        }
+        let step = self.step;
+        for r in (r0.next_multiple_of(step)..r1).step_by(step) {
+            for c in (c0.next_multiple_of(step)..c1).step_by(step) {
+                let cell = cells[(r - r0) * width + c - c0];
+                let at = (r / step) * self.preview_cols + c / step;
+                self.preview_z[at] = cell.map_or(f64::NAN, |v| v.0);
+                self.preview_sd[at] = cell.map_or(f64::NAN, |v| v.1.sqrt());
             }
         }
-        self.rows_done += cells.len() / self.cols;
         Ok(())
     }
 
@@ -374,8 +372,8 @@ impl RasterOutput {
             cols,
             rows,
             grid.resolution * self.step as f64,
-            &self.preview_z,
-            &self.preview_sd,
+            self.preview_z,
+            self.preview_sd,
         )?;
         Ok(Written {
             valid: self.valid,
@@ -384,6 +382,30 @@ impl RasterOutput {
             previews,
         })
     }
+}
+
+/// The GeoTIFF tiles of the stitched `block` (row-major `cells`), each cell's value by
+/// `value`.
+fn push_tiles(
+    writer: &mut geotiff::GeoTiffWriter,
+    block: [usize; 4],
+    cells: &[Option<(f64, f64)>],
+    value: impl Fn(&Option<(f64, f64)>) -> f32,
+) -> Result<()> {
+    let [r0, r1, c0, c1] = block;
+    let width = c1 - c0;
+    let mut values = Vec::with_capacity(TILE * TILE);
+    for tr in (r0..r1).step_by(TILE) {
+        for tc in (c0..c1).step_by(TILE) {
+            values.clear();
+            for r in tr..(tr + TILE).min(r1) {
+                let row = &cells[(r - r0) * width..(r - r0 + 1) * width];
+                values.extend(row[tc - c0..(tc + TILE).min(c1) - c0].iter().map(&value));
+            }
+            writer.push_tile(tr / TILE, tc / TILE, &values)?;
+        }
+    }
+    Ok(())
 }
 
 /// The process's peak resident memory (MB) from `/proc/self/status` (`VmHWM`); `null`
@@ -403,17 +425,27 @@ fn write_previews(
     cols: usize,
     rows: usize,
     resolution: f64,
-    z: &[f64],
-    sd: &[f64],
+    z: Vec<f64>,
+    mut sd: Vec<f64>,
 ) -> Result<Previews> {
-    let shade = kerrain_plot::hillshade(z, cols, rows, resolution).to_png();
+    let shade = kerrain_plot::hillshade(&z, cols, rows, resolution).to_png();
+    drop(z);
     kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade))?;
-    // grid_panel draws row 0 at the bottom; the raster's row 0 is north.
-    let flipped: Vec<f64> = sd.chunks(cols).rev().flatten().copied().collect();
-    let mut sorted: Vec<f64> = sd.iter().copied().filter(|v| v.is_finite()).collect();
-    sorted.sort_by(f64::total_cmp);
-    let hi = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(1.0);
-    let panel = kerrain_plot::grid_panel(&flipped, cols, rows, 1, 0.0, hi).to_png();
+    let mut finite: Vec<f64> = Vec::with_capacity(sd.iter().filter(|v| v.is_finite()).count());
+    finite.extend(sd.iter().copied().filter(|v| v.is_finite()));
+    let k = finite.len() * 99 / 100;
+    let hi = if k < finite.len() {
+        *finite.select_nth_unstable_by(k, f64::total_cmp).1
+    } else {
+        1.0
+    };
+    drop(finite);
+    // grid_panel draws row 0 at the bottom; the raster's row 0 is north: rows swapped in place.
+    for r in 0..rows / 2 {
+        let (top, bottom) = sd.split_at_mut((rows - 1 - r) * cols);
+        top[r * cols..(r + 1) * cols].swap_with_slice(&mut bottom[..cols]);
+    }
+    let panel = kerrain_plot::grid_panel(&sd, cols, rows, 1, 0.0, hi).to_png();
     kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel))?;
     Ok(Previews {
         hillshade: shade,

@@ -21,8 +21,8 @@ use crate::plan::Planned;
 use crate::tiles::{self, TilesDone};
 use crate::Observer;
 
-/// Stitched rows handed to the writers at a time.
-const STITCH_ROWS: usize = 16;
+/// Side of the blocks the raster is stitched in (cells): two GeoTIFF tiles.
+const STITCH_BLOCK: usize = 2 * kerrain_io::geotiff::TILE;
 
 /// The key of a stitched set: the tiles' checkpoint keys and the job's text (its
 /// output-only settings decide the set too). `kerrain status` compares it with the
@@ -49,7 +49,6 @@ pub fn stitch(
     tiles::missing_error(plan, &states.iter().map(|s| s.0).collect::<Vec<_>>())?;
     let keys: Vec<u64> = states.iter().map(|s| s.1).collect();
     let out = OutputDir::open(&loaded.out_dir, lock)?;
-    let threads = pool.current_num_threads();
     // The model's measurement noise (m2), as a new measurement's variance uses it.
     let noise_variance = model.head.noise_var;
     let test = match &loaded.job.check.test {
@@ -72,51 +71,73 @@ pub fn stitch(
     let grid = &plan.grid;
     let mut output =
         RasterOutput::create(out.staging(), grid, loaded.crs, &loaded.job.output, test)?;
-    let mut tile_summaries = Vec::with_capacity(plan.tiling.tiles.len());
+    let mut summaries = vec![None; plan.tiling.tiles.len()];
     let mut stitch_s = 0.0;
     let mut stitcher = Stitcher::new(plan.grid, plan.tiling.overlap);
-    let rows: Vec<&[Tile]> = plan.tiling.rows().collect();
-    // Groups of whole tile rows with enough tiles to keep every thread busy loading.
-    let mut first = 0;
-    while first < rows.len() {
-        let mut last = first + 1;
-        while last < rows.len()
-            && rows[first..last].iter().map(|r| r.len()).sum::<usize>() < 8 * threads
-        {
-            last += 1;
-        }
-        let group: Vec<&Tile> = rows[first..last].iter().flat_map(|r| r.iter()).collect();
-        let start = Instant::now();
-        let results: Vec<TileResult> = pool.install(|| {
-            group
-                .par_iter()
-                .map(|&tile| {
-                    tiles::load_tile(loaded, plan, model, tile)?.with_context(|| {
-                        format!(
-                            "tile {}: its checkpoint was valid when the stitch started and is not now",
-                            tile.id
-                        )
+    // Blocks of the raster, band by band (north first), each west to east; the tiles that
+    // reach past a block's east edge are kept for the next block of the band.
+    let mut kept: Vec<(&Tile, TileResult)> = Vec::new();
+    for r0 in (0..grid.rows).step_by(STITCH_BLOCK) {
+        kept.clear();
+        for c0 in (0..grid.cols).step_by(STITCH_BLOCK) {
+            let start = Instant::now();
+            let block = [
+                r0,
+                (r0 + STITCH_BLOCK).min(grid.rows),
+                c0,
+                (c0 + STITCH_BLOCK).min(grid.cols),
+            ];
+            kept.retain(|(t, _)| t.window[3] > c0);
+            let meeting: Vec<&Tile> = plan.tiling.tiles_meeting(block).collect();
+            let new: Vec<&Tile> = meeting
+                .iter()
+                .filter(|t| !kept.iter().any(|(k, _)| k.id == t.id))
+                .copied()
+                .collect();
+            let loaded_now: Vec<TileResult> = pool.install(|| {
+                new.par_iter()
+                    .map(|&tile| {
+                        tiles::load_tile(loaded, plan, model, tile)?.with_context(|| {
+                            format!(
+                                "tile {}: its checkpoint was valid when the stitch started and is not now",
+                                tile.id
+                            )
+                        })
                     })
-                })
-                .collect::<Result<Vec<_>>>()
-        })?;
-        for (tile, r) in group.iter().zip(&results) {
-            stitcher.add(tile, &r.mean, &r.var, &r.near());
-            // Checkpoints keep no timings: a tile's seconds are unknown to the stitch.
-            tile_summaries.push(kerrain_report::TileSummary {
-                core: tile.core,
-                points: r.points as usize,
-                seconds: None,
-            });
+                    .collect::<Result<Vec<_>>>()
+            })?;
+            for (tile, r) in new.into_iter().zip(loaded_now) {
+                // Checkpoints keep no timings: a tile's seconds are unknown to the stitch.
+                summaries[tile.id] = Some(kerrain_report::TileSummary {
+                    core: tile.core,
+                    points: r.points as usize,
+                    seconds: None,
+                });
+                kept.push((tile, r));
+            }
+            kept.sort_by_key(|(t, _)| t.id);
+            stitcher.start_block(block);
+            for (tile, r) in &kept {
+                stitcher.add(tile, &r.mean, &r.var, &r.near());
+            }
+            let cells: Vec<Option<(f64, f64)>> = stitcher.cells().collect();
+            output.push_block(block, &cells)?;
+            stitch_s += start.elapsed().as_secs_f64();
         }
-        // Rows above the next group's windows are final; handed out a few at a time, so
-        // that the stitched rows never all wait at once beside the accumulators.
-        let end = rows.get(last).map_or(plan.grid.rows, |r| r[0].window[0]);
-        stitcher.take_rows_in(end, STITCH_ROWS, |rows| output.push(rows))?;
-        stitch_s += start.elapsed().as_secs_f64();
-        first = last;
     }
+    let tile_summaries: Vec<kerrain_report::TileSummary> = summaries
+        .into_iter()
+        .map(|s| s.expect("every tile's window meets a block"))
+        .collect();
+    drop(kept);
     let disagreement = stitcher.disagreements().max();
+    let disagreements = [
+        disagreement,
+        stitcher.disagreements().quantile(0.99),
+        stitcher.near_data_disagreements().max(),
+        stitcher.near_data_disagreements().quantile(0.99),
+    ];
+    drop(stitcher);
     let write_start = Instant::now();
     let written = output.finish(out.staging(), &plan.grid)?;
     let write_s = write_start.elapsed().as_secs_f64();
@@ -138,10 +159,10 @@ pub fn stitch(
         "support_radius_m": m.support,
         "buffer_m": plan.tiling.buffer,
         "overlap_cells": plan.tiling.overlap,
-        "max_overlap_disagreement_m": disagreement,
-        "p99_overlap_disagreement_m": stitcher.disagreements().quantile(0.99),
-        "max_overlap_disagreement_near_data_m": stitcher.near_data_disagreements().max(),
-        "p99_overlap_disagreement_near_data_m": stitcher.near_data_disagreements().quantile(0.99),
+        "max_overlap_disagreement_m": disagreements[0],
+        "p99_overlap_disagreement_m": disagreements[1],
+        "max_overlap_disagreement_near_data_m": disagreements[2],
+        "p99_overlap_disagreement_near_data_m": disagreements[3],
         "method": loaded.method.name(),
         "model": {"hash": format!("{:016x}", model.hash), "noise_variance": noise_variance},
         "model_revision": kerrain_model::MODEL_REVISION,
@@ -185,24 +206,21 @@ pub fn stitch(
     Ok(())
 }
 
-/// The held-out points of `check.test`, scored against the raster row by row as written
-/// (report.json `check`: `kerrain_eval::check`).
+/// The held-out points of `check.test`, scored against the raster block by block as
+/// written (report.json `check`: `kerrain_eval::check`), in the order of their cells' rows
+/// whatever the blocks.
 pub struct TestScore {
     path: PathBuf,
     points: usize,
     /// `(row, col, z, inside the footprint, distance to the nearest training point in
     /// spacings)` of the points inside the grid, by row.
     cells: Vec<(usize, usize, f64, bool, f64)>,
-    next: usize,
+    /// Per point of `cells`, once its block is written: `Some(map minus point, variance of a
+    /// new measurement)`, or `None` where the raster has no value.
+    scores: Vec<Option<Option<(f64, f64)>>>,
     /// Noise variance of the model (NaN when unknown): a held-out point is a new
     /// measurement, its variance the raster's plus the noise.
     noise_var: f64,
-    /// Per scored point: map minus point, variance of a new measurement, distance.
-    errors: Vec<f64>,
-    variances: Vec<f64>,
-    distances: Vec<f64>,
-    in_footprint: usize,
-    nodata_in_footprint: usize,
 }
 
 impl TestScore {
@@ -233,45 +251,62 @@ impl TestScore {
         Self {
             path,
             points: pts.len(),
+            scores: vec![None; cells.len()],
             cells,
-            next: 0,
             noise_var,
-            errors: Vec::new(),
-            variances: Vec::new(),
-            distances: Vec::new(),
-            in_footprint: 0,
-            nodata_in_footprint: 0,
         }
     }
 
-    pub fn score_row(&mut self, r: usize, row: &[Option<(f64, f64)>]) {
-        while let Some(&(_, pc, z, hull, d)) = self.cells.get(self.next).filter(|c| c.0 == r) {
-            self.in_footprint += hull as usize;
-            match row[pc] {
-                Some((m, v)) => {
-                    // The raster stores f32: score what a reader of the file gets.
-                    self.errors.push(m as f32 as f64 - z);
-                    self.variances.push(v as f32 as f64 + self.noise_var);
-                    self.distances.push(d);
-                }
-                None => self.nodata_in_footprint += hull as usize,
+    /// Scores the points in the stitched block `[r0, r1, c0, c1]` (row-major cells).
+    pub fn score_block(&mut self, block: [usize; 4], cells: &[Option<(f64, f64)>]) {
+        let [r0, r1, c0, c1] = block;
+        let first = self.cells.partition_point(|c| c.0 < r0);
+        let end = self.cells.partition_point(|c| c.0 < r1);
+        for i in first..end {
+            let (r, c, z, _, _) = self.cells[i];
+            if (c0..c1).contains(&c) {
+                // The raster stores f32: score what a reader of the file gets.
+                self.scores[i] = Some(
+                    cells[(r - r0) * (c1 - c0) + c - c0]
+                        .map(|(m, v)| (m as f32 as f64 - z, v as f32 as f64 + self.noise_var)),
+                );
             }
-            self.next += 1;
         }
+    }
+
+    /// Each scored point's error, variance of a new measurement and distance to the data
+    /// (spacings), in the points' order.
+    fn scored_points(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
+        self.cells
+            .iter()
+            .zip(&self.scores)
+            .filter_map(|(c, s)| s.flatten().map(|(e, v)| (e, v, c.4)))
     }
 
     /// Each scored point's error and distance to the data (spacings).
     pub fn scored(&self) -> (Vec<f64>, Vec<f64>) {
-        (self.errors.clone(), self.distances.clone())
+        self.scored_points().map(|(e, _, d)| (e, d)).unzip()
     }
 
     pub fn report(self) -> serde_json::Value {
         use kerrain_eval::check;
+        let in_footprint = self.cells.iter().filter(|c| c.3).count();
+        let nodata_in_footprint = (self.cells.iter().zip(&self.scores))
+            .filter(|(c, s)| c.3 && matches!(s, Some(None)))
+            .count();
         let mut out = serde_json::json!({"file": self.path.display().to_string(), "points": self.points,
-                                         "in_footprint": self.in_footprint,
-                                         "nodata_in_footprint": self.nodata_in_footprint});
-        let accuracy = check::accuracy(&self.errors, &self.variances);
-        let bands = check::by_distance(&self.errors, &self.variances, &self.distances);
+                                         "in_footprint": in_footprint,
+                                         "nodata_in_footprint": nodata_in_footprint});
+        let mut errors = Vec::new();
+        let mut variances = Vec::new();
+        let mut distances = Vec::new();
+        for (e, v, d) in self.scored_points() {
+            errors.push(e);
+            variances.push(v);
+            distances.push(d);
+        }
+        let accuracy = check::accuracy(&errors, &variances);
+        let bands = check::by_distance(&errors, &variances, &distances);
         let fields = serde_json::to_value(accuracy).expect("plain numbers");
         out.as_object_mut()
             .expect("an object")

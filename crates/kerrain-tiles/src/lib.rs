@@ -91,6 +91,27 @@ impl Tiling {
         self.tiles.chunks(self.grid.cols.div_ceil(self.core).max(1))
     }
 
+    /// The tiles whose windows meet the block `[r0, r1, c0, c1]` of the grid, by id.
+    pub fn tiles_meeting(&self, block: [usize; 4]) -> impl Iterator<Item = &Tile> + '_ {
+        let [b0, b1, d0, d1] = block;
+        let (nr, nc) = (
+            self.grid.rows.div_ceil(self.core),
+            self.grid.cols.div_ceil(self.core),
+        );
+        // Windows reach `overlap` cells past their cores.
+        let range = |lo: usize, hi: usize, n: usize| {
+            let first = lo.saturating_sub(self.overlap) / self.core;
+            let last = ((hi + self.overlap) / self.core).min(n.saturating_sub(1));
+            first..last + 1
+        };
+        let (rows, cols) = (range(b0, b1, nr), range(d0, d1, nc));
+        rows.flat_map(move |tr| cols.clone().map(move |tc| &self.tiles[tr * nc + tc]))
+            .filter(move |t| {
+                let [r0, r1, c0, c1] = t.window;
+                r0 < b1 && b0 < r1 && c0 < d1 && d0 < c1
+            })
+    }
+
     /// Indices of `points` inside each tile's buffered extent (a point can be in several).
     pub fn assign(&self, points: &[[f64; 3]]) -> Vec<Vec<usize>> {
         let mut out = vec![Vec::new(); self.tiles.len()];
@@ -138,15 +159,16 @@ impl Tiling {
     }
 }
 
-/// Accumulates tile windows; [`Stitcher::take_rows`] hands back finished rows (mean and
-/// variance per cell, or `None` where no tile gave a value) and forgets them, so a caller
-/// adding tiles row of tiles by row of tiles holds only the rows still open — a band as
-/// tall as a tile window, not the raster.
+/// Blends tile windows one block of the raster at a time: [`Stitcher::start_block`]
+/// names the block, [`Stitcher::add`] adds the part of each tile's window inside it (every
+/// tile that reaches the block, in increasing id), and [`Stitcher::cells`] hands back the
+/// block's cells. What is held is one block, not the raster's width; each cell gets the
+/// same tiles in the same order whatever the blocks.
 pub struct Stitcher {
     grid: RasterGrid,
     overlap: usize,
-    /// First grid row still held; the accumulators below cover rows `base..`.
-    base: usize,
+    /// The block: rows `r0..r1`, columns `c0..c1`; the accumulators cover it row-major.
+    block: [usize; 4],
     weight: Vec<f64>,
     mean: Vec<f64>,
     second: Vec<f64>,
@@ -217,11 +239,12 @@ fn disagreement_bin(d: f64) -> usize {
 }
 
 impl Stitcher {
+    /// A stitcher of `grid` with no block yet.
     pub fn new(grid: RasterGrid, overlap: usize) -> Self {
         Self {
             grid,
             overlap,
-            base: 0,
+            block: [0; 4],
             weight: Vec::new(),
             mean: Vec::new(),
             second: Vec::new(),
@@ -230,6 +253,26 @@ impl Stitcher {
             all: Disagreements::default(),
             near_data: Disagreements::default(),
         }
+    }
+
+    /// Starts the block `[r0, r1, c0, c1]` of the grid, nothing added yet (the
+    /// disagreements carry on across blocks).
+    pub fn start_block(&mut self, block: [usize; 4]) {
+        let [r0, r1, c0, c1] = block;
+        assert!(
+            r0 <= r1 && r1 <= self.grid.rows && c0 <= c1 && c1 <= self.grid.cols,
+            "a block of the grid"
+        );
+        self.block = block;
+        let n = (r1 - r0) * (c1 - c0);
+        for v in [&mut self.weight, &mut self.mean, &mut self.second] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        self.first.clear();
+        self.first.resize(n, f32::NAN);
+        self.first_near.clear();
+        self.first_near.resize(n, false);
     }
 
     /// The blend weight of window cell `(r, c)` (window coordinates) of `tile`'s window:
@@ -255,34 +298,22 @@ impl Stitcher {
             * ramp(c, c1 - c0, c0 == 0, c1 == self.grid.cols)
     }
 
-    /// Adds a tile's window values (row-major over the window; `NaN` = no value) and
-    /// whether the tile had data within the support radius of each cell. Its rows must not
-    /// have been taken yet.
+    /// Adds the part inside the block of a tile's window values (row-major over the
+    /// window; `NaN` = no value) and whether the tile had data within the support radius of
+    /// each cell.
     pub fn add(&mut self, tile: &Tile, mean: &[f32], var: &[f32], near: &[bool]) {
         let [r0, r1, c0, c1] = tile.window;
-        assert!(
-            r0 >= self.base,
-            "rows above {} were already taken",
-            self.base
-        );
-        let held = (r1 - self.base) * self.grid.cols;
-        if self.weight.len() < held {
-            self.weight.resize(held, 0.0);
-            self.mean.resize(held, 0.0);
-            self.second.resize(held, 0.0);
-            self.first.resize(held, f32::NAN);
-            self.first_near.resize(held, false);
-        }
-        let cols = c1 - c0;
-        for r in 0..(r1 - r0) {
-            for c in 0..cols {
-                let k = r * cols + c;
-                let (m, v) = (mean[k] as f64, var[k] as f64);
+        let [b0, b1, d0, d1] = self.block;
+        let (cols, block_cols) = (c1 - c0, d1 - d0);
+        for r in r0.max(b0)..r1.min(b1) {
+            for c in c0.max(d0)..c1.min(d1) {
+                let k = (r - r0) * cols + c - c0;
                 if !mean[k].is_finite() {
                     continue;
                 }
-                let w = self.weight(tile, r, c);
-                let g = (r0 + r - self.base) * self.grid.cols + c0 + c;
+                let (m, v) = (mean[k] as f64, var[k] as f64);
+                let w = self.weight(tile, r - r0, c - c0);
+                let g = (r - b0) * block_cols + c - d0;
                 let near = near.get(k).copied().unwrap_or(false);
                 if self.first[g].is_finite() {
                     let d = (self.first[g] as f64 - m).abs();
@@ -311,61 +342,18 @@ impl Stitcher {
         &self.near_data
     }
 
-    /// `(mean, variance)` per cell of the rows from the first not yet taken up to `end`,
-    /// row-major; `None` where no tile gave a value. The variance is NaN where a
-    /// contributing tile had none (interpolation baselines). Tiles added later must not
-    /// reach these rows.
-    pub fn take_rows(&mut self, end: usize) -> Vec<Option<(f64, f64)>> {
-        let mut out = Vec::new();
-        self.take_rows_in(end, usize::MAX, |rows| {
-            out.extend_from_slice(rows);
-            Ok::<(), ()>(())
+    /// `(mean, variance)` per cell of the block, row-major; `None` where no tile gave a
+    /// value. The variance is NaN where a contributing tile had none (interpolation
+    /// baselines).
+    pub fn cells(&self) -> impl Iterator<Item = Option<(f64, f64)>> + '_ {
+        (0..self.weight.len()).map(|g| {
+            let w = self.weight[g];
+            (w > 0.0).then(|| {
+                let m = self.mean[g] / w;
+                let v = self.second[g] / w - m * m;
+                (m, if v.is_nan() { v } else { v.max(0.0) })
+            })
         })
-        .expect("collecting does not fail");
-        out
-    }
-
-    /// [`Stitcher::take_rows`] handed to `each` at most `chunk` rows at a time (in row
-    /// order, the same values): the taken rows are never all held at once.
-    pub fn take_rows_in<E>(
-        &mut self,
-        end: usize,
-        chunk: usize,
-        mut each: impl FnMut(&[Option<(f64, f64)>]) -> Result<(), E>,
-    ) -> Result<(), E> {
-        let end = end.clamp(self.base, self.grid.rows);
-        let n = (end - self.base) * self.grid.cols;
-        let held = n.min(self.weight.len());
-        let step = chunk.max(1).saturating_mul(self.grid.cols).max(1);
-        let mut rows = Vec::with_capacity(step.min(n));
-        for first in (0..n).step_by(step) {
-            rows.clear();
-            rows.extend((first..(first + step).min(n)).map(|g| {
-                let w = self.weight.get(g).copied().unwrap_or(0.0);
-                (w > 0.0).then(|| {
-                    let m = self.mean[g] / w;
-                    let v = self.second[g] / w - m * m;
-                    (m, if v.is_nan() { v } else { v.max(0.0) })
-                })
-            }));
-            each(&rows)?;
-        }
-        for v in [&mut self.weight, &mut self.mean, &mut self.second] {
-            v.drain(..held);
-        }
-        self.first.drain(..held);
-        self.first_near.drain(..held);
-        self.base = end;
-        if end == self.grid.rows {
-            // Every row is taken: what the accumulators reserved is not needed again.
-            *self = Self {
-                all: std::mem::take(&mut self.all),
-                near_data: std::mem::take(&mut self.near_data),
-                base: end,
-                ..Self::new(self.grid, self.overlap)
-            };
-        }
-        Ok(())
     }
 }
 
@@ -373,12 +361,19 @@ impl Stitcher {
 mod tests {
     use super::*;
 
+    /// A stitcher of `grid` with the whole grid as its block.
+    fn whole(grid: RasterGrid, overlap: usize) -> Stitcher {
+        let mut s = Stitcher::new(grid, overlap);
+        s.start_block([0, grid.rows, 0, grid.cols]);
+        s
+    }
+
     /// Two 5-cell tiles side by side (overlap 2), and a stitcher holding the first at 0 m
     /// with data near every cell; both tiles and the second's cell count are returned.
     fn second_of_two_tiles() -> (Stitcher, Tile, Tile, usize) {
         let grid = RasterGrid::covering([0.0, 0.0, 10.0, 1.0], 1.0);
         let tiling = Tiling::new(grid, 5, 2, 0.0);
-        let mut stitcher = Stitcher::new(grid, 2);
+        let mut stitcher = whole(grid, 2);
         let (a, b) = (tiling.tiles[0], tiling.tiles[1]);
         let n = a.window_grid(&grid).len();
         stitcher.add(&a, &vec![0.0; n], &vec![0.0; n], &vec![true; n]);
@@ -451,76 +446,82 @@ mod tests {
     fn stitching_a_constant_field_is_exact_and_weights_are_a_partition_of_unity() {
         let grid = RasterGrid::covering([0.0, 0.0, 9.0, 9.0], 1.0);
         let tiling = Tiling::new(grid, 3, 2, 0.0);
-        let mut s = Stitcher::new(grid, 2);
+        let mut s = whole(grid, 2);
         for t in &tiling.tiles {
             let n = t.window_grid(&grid).len();
             s.add(t, &vec![2.5; n], &vec![0.25; n], &vec![true; n]);
         }
         assert_eq!(s.disagreements().max(), 0.0);
-        for v in s.take_rows(grid.rows) {
+        for v in s.cells() {
             let (m, var) = v.unwrap();
             assert!((m - 2.5).abs() < 1e-12 && (var - 0.25).abs() < 1e-12);
         }
         // Two tiles disagreeing: the mixture variance grows.
         let tiling = Tiling::new(RasterGrid::covering([0.0, 0.0, 4.0, 2.0], 1.0), 2, 1, 0.0);
-        let mut s = Stitcher::new(tiling.grid, 1);
+        let mut s = whole(tiling.grid, 1);
         for (k, t) in tiling.tiles.iter().enumerate() {
             let n = t.window_grid(&tiling.grid).len();
             s.add(t, &vec![k as f32; n], &vec![0.0; n], &vec![true; n]);
         }
         assert_eq!(s.disagreements().max(), 1.0);
-        let out = s.take_rows(tiling.grid.rows);
-        assert!(out.iter().any(|v| v.unwrap().1 > 0.0));
+        assert!(s.cells().any(|v| v.unwrap().1 > 0.0));
     }
 
-    /// Rows taken as soon as no later tile reaches them equal the rows taken all at once.
+    /// Blocks stitched one after the other, each from the tiles that meet it, give the
+    /// cells and the disagreements of one block over the whole grid, bit for bit.
     #[test]
-    fn rows_taken_band_by_band_equal_the_whole() {
+    fn blocks_stitched_apart_equal_the_whole() {
         let grid = RasterGrid::covering([0.0, 0.0, 11.0, 10.0], 1.0);
         let tiling = Tiling::new(grid, 3, 1, 0.0);
         let value = |t: &Tile| {
             let n = t.window_grid(&grid).len();
-            let m: Vec<f32> = (0..n).map(|k| (t.id * 7 + k) as f32 * 0.1).collect();
-            (m, vec![0.5; n])
+            let m: Vec<f32> = (0..n)
+                .map(|k| ((t.id * 7 + k) as f32 * 0.37).sin())
+                .collect();
+            let near: Vec<bool> = (0..n).map(|k| (k + t.id) % 3 != 0).collect();
+            (m, vec![0.5; n], near)
         };
-        let mut whole = Stitcher::new(grid, 1);
+        let mut all = whole(grid, 1);
         for t in &tiling.tiles {
-            let (m, v) = value(t);
-            whole.add(t, &m, &v, &vec![true; m.len()]);
+            let (m, v, near) = value(t);
+            all.add(t, &m, &v, &near);
         }
-        let whole = whole.take_rows(grid.rows);
-        let mut banded = Stitcher::new(grid, 1);
-        let mut rows = Vec::new();
-        let per_row = grid.cols.div_ceil(3);
-        for row in tiling.tiles.chunks(per_row) {
-            for t in row {
-                let (m, v) = value(t);
-                banded.add(t, &m, &v, &vec![true; m.len()]);
-            }
-            let next = tiling.tiles.get(row[0].id + per_row);
-            rows.extend(banded.take_rows(next.map_or(grid.rows, |t| t.window[0])));
-        }
-        assert_eq!(rows, whole);
-        // Handed out a few rows at a time: the same rows, none longer than asked.
-        for chunk in [1, 2, 5] {
-            let mut chunked = Stitcher::new(grid, 1);
-            let mut rows = Vec::new();
-            for row in tiling.tiles.chunks(per_row) {
-                for t in row {
-                    let (m, v) = value(t);
-                    chunked.add(t, &m, &v, &vec![true; m.len()]);
+        let want: Vec<Option<(f64, f64)>> = all.cells().collect();
+        for (height, width) in [(1, 1), (2, 5), (4, 3), (10, 11), (7, 20)] {
+            let mut blocks = Stitcher::new(grid, 1);
+            let mut got = vec![None; grid.len()];
+            for r0 in (0..grid.rows).step_by(height) {
+                for c0 in (0..grid.cols).step_by(width) {
+                    let block = [
+                        r0,
+                        (r0 + height).min(grid.rows),
+                        c0,
+                        (c0 + width).min(grid.cols),
+                    ];
+                    blocks.start_block(block);
+                    for t in tiling.tiles_meeting(block) {
+                        let (m, v, near) = value(t);
+                        blocks.add(t, &m, &v, &near);
+                    }
+                    let w = block[3] - c0;
+                    for (k, cell) in blocks.cells().enumerate() {
+                        got[(r0 + k / w) * grid.cols + c0 + k % w] = cell;
+                    }
                 }
-                let next = tiling.tiles.get(row[0].id + per_row);
-                let end = next.map_or(grid.rows, |t| t.window[0]);
-                chunked
-                    .take_rows_in(end, chunk, |part| {
-                        assert!(part.len() <= chunk * grid.cols && part.len() % grid.cols == 0);
-                        rows.extend_from_slice(part);
-                        Ok::<(), ()>(())
-                    })
-                    .unwrap();
             }
-            assert_eq!(rows, whole, "chunks of {chunk} rows");
+            assert_eq!(got, want, "blocks of {height} x {width}");
+            for (d, w) in [
+                (blocks.disagreements(), all.disagreements()),
+                (
+                    blocks.near_data_disagreements(),
+                    all.near_data_disagreements(),
+                ),
+            ] {
+                assert_eq!(d.max(), w.max());
+                assert_eq!(d.quantile(0.5), w.quantile(0.5));
+                assert_eq!(d.quantile(0.99), w.quantile(0.99));
+            }
         }
+        assert!(all.disagreements().max() > 0.0 && all.near_data_disagreements().max() > 0.0);
     }
 }
