@@ -15,8 +15,6 @@ pub const RASTER_SIDE_MAX: f64 = (1u64 << 20) as f64;
 pub const RASTER_CELLS_MAX: f64 = (1u64 << 32) as f64;
 /// Largest tile core side (cells): a tile holds its window's mean and variance.
 pub const TILE_SIDE_MAX: f64 = 4096.0;
-/// Most cells the stitcher holds at once: one row of tiles' windows across the raster.
-pub const STITCH_CELLS_MAX: f64 = (1u64 << 28) as f64;
 /// Most worker threads.
 pub const THREADS_MAX: usize = 1024;
 /// Largest `mls.overhang_radius` (m): the test visits every reduced point within it.
@@ -181,7 +179,6 @@ pub fn grid(
     resolution: f64,
     job: &Job,
 ) -> Result<(), KeyError> {
-    let core = job.tiling.core;
     let cols = ((extent[2] - extent[0]) / resolution).ceil();
     let rows = ((extent[3] - extent[1]) / resolution).ceil();
     if !(cols <= RASTER_SIDE_MAX && rows <= RASTER_SIDE_MAX) {
@@ -214,18 +211,7 @@ pub fn grid(
             ),
         );
     }
-    tile_side(job)?;
-    let held = (core / resolution).round().max(1.0) * 2.0 * cols;
-    if held > STITCH_CELLS_MAX {
-        return fail(
-            "tiling",
-            "core",
-            format!(
-                "a row of tiles of {core} m over {cols} columns holds {held:.3e} cells, above the limit of {STITCH_CELLS_MAX:.3e}"
-            ),
-        );
-    }
-    Ok(())
+    tile_side(job)
 }
 
 /// What [`against_points`] needs of the reduced points, gathered as they stream by.
