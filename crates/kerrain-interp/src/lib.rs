@@ -139,24 +139,33 @@ impl<'a> Tin<'a> {
     pub fn new(index: &'a GridIndex, z: &'a [f64]) -> Self {
         let mut triangulation = DelaunayTriangulation::<Vertex>::new();
         let mut vertex_of = Vec::with_capacity(z.len());
+        // Per vertex, the sum and count of the heights merged into it: inserting a point at
+        // a vertex's position replaces that vertex's data and returns its handle.
+        let mut sums: Vec<(f64, f64)> = Vec::new();
         for (p, &zi) in index.points().iter().zip(z) {
-            let pos = Point2::new(p[0], p[1]);
             // One point at a time, in the index's order: the order decides how co-circular
             // points are triangulated (a bulk load ties them differently).
-            if let Some(v) = triangulation.locate_vertex(pos).map(|v| v.fix()) {
-                let d = triangulation.vertex_data_mut(v);
-                d.z += zi;
-                d.count += 1.0;
-                vertex_of.push(v.index());
+            let inserted = triangulation.insert(Vertex {
+                pos: Point2::new(p[0], p[1]),
+                z: zi,
+                count: 1.0,
+            });
+            // Finite coordinates are checked by the readers; spade rejects others.
+            let Ok(v) = inserted.map(|h| h.index()) else {
+                vertex_of.push(usize::MAX);
+                continue;
+            };
+            if v == sums.len() {
+                sums.push((zi, 1.0));
             } else {
-                // Finite coordinates are checked by the readers; spade rejects others.
-                let inserted = triangulation.insert(Vertex {
-                    pos,
-                    z: zi,
-                    count: 1.0,
-                });
-                vertex_of.push(inserted.map_or(usize::MAX, |h| h.index()));
+                sums[v].0 += zi;
+                sums[v].1 += 1.0;
             }
+            vertex_of.push(v);
+        }
+        for (v, &(z, count)) in sums.iter().enumerate() {
+            let d = triangulation.vertex_data_mut(FixedVertexHandle::from_index(v));
+            (d.z, d.count) = (z, count);
         }
         Self {
             triangulation,
