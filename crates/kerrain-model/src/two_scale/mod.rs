@@ -212,45 +212,39 @@ pub(crate) fn learn_from_points<'t>(
 impl Unconditioned {
     /// The coarse trend conditioned on the knots: the fit.
     pub(crate) fn condition(
-        self,
+        mut self,
         stationary: &StationaryFit,
         progress: &dyn Progress,
         par: Par,
     ) -> Result<TwoScaleFit, ModelError> {
-        let Self {
-            origin,
-            spacing,
-            block,
-            knots,
-            knot_z,
-            hyper,
-            blend,
-            gap_points,
-            detached,
-            thin,
-        } = self;
         progress.message("adaptive: conditioning the coarse trend");
-        let coarse = CoarseField::condition(origin, &knots, &knot_z, hyper, block, par)?;
+        let (knots, knot_z) = (
+            std::mem::take(&mut self.knots),
+            std::mem::take(&mut self.knot_z),
+        );
+        let coarse =
+            CoarseField::condition(self.origin, &knots, &knot_z, self.hyper, self.block, par)?;
         drop((knots, knot_z));
+        let hyper = &self.hyper;
         progress.message(&format!(
-        "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
-        stationary.hyper.signal_var.sqrt(),
-        stationary.hyper.noise_var.sqrt(),
-        hyper.signal_var.sqrt(),
-        hyper.length_scales[0],
-        hyper.length_scales[1],
-        hyper.noise_var.sqrt(),
-        coarse.windows.len(),
-        blend.describe(spacing)
-    ));
+            "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
+            stationary.hyper.signal_var.sqrt(),
+            stationary.hyper.noise_var.sqrt(),
+            hyper.signal_var.sqrt(),
+            hyper.length_scales[0],
+            hyper.length_scales[1],
+            hyper.noise_var.sqrt(),
+            coarse.windows.len(),
+            self.blend.describe(self.spacing)
+        ));
         Ok(TwoScaleFit {
             coarse,
-            blend,
-            gap_points,
+            blend: self.blend,
+            gap_points: self.gap_points,
             gap_index: OnceLock::new(),
-            detached,
+            detached: self.detached,
             attached: None,
-            thin,
+            thin: self.thin,
         })
     }
 }
