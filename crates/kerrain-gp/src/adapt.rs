@@ -415,6 +415,8 @@ pub fn adapt_kernels(
         trace.iterations.push(stats);
         trace.etas.push(etas);
         field.sigmas = next;
+        // The old factor goes first: a tile never holds two.
+        drop(posterior);
         posterior = factorize(&field)?;
         if max_change < params.tolerance {
             trace.converged = true;
