@@ -130,9 +130,8 @@ pub fn stitch(
         .map(|s| s.expect("every tile's window meets a block"))
         .collect();
     drop(kept);
-    let disagreement = stitcher.disagreements().max();
     let disagreements = [
-        disagreement,
+        stitcher.disagreements().max(),
         stitcher.disagreements().quantile(0.99),
         stitcher.near_data_disagreements().max(),
         stitcher.near_data_disagreements().quantile(0.99),
@@ -201,7 +200,7 @@ pub fn stitch(
         written.valid,
         plan.grid.len(),
         n,
-        disagreement
+        disagreements[0]
     ));
     Ok(())
 }
