@@ -2,7 +2,8 @@
 //! one-line error naming the file (or the job key) and what is wrong, exit 1, no output
 //! written or changed; a run killed after k of n tiles resumes with `tiles_reused` = k
 //! and the same bytes; a run killed or failing while it writes its set leaves the
-//! previous set intact; the output directory's lock keeps a second run out.
+//! previous set intact, a learn killed while it learns the previous model; the output
+//! directory's lock keeps a second run out.
 
 use std::os::fd::AsRawFd;
 use std::os::unix::process::ExitStatusExt;
@@ -445,6 +446,72 @@ fn a_run_killed_or_failing_while_writing_its_set_leaves_the_old_set_intact() {
     );
     assert_eq!(leftovers(&out), Vec::<String>::new());
     assert_eq!(report(&out)["job"], s(&new_job));
+}
+
+/// The files of a model directory, by name.
+fn model_files(out: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(out.join("model"))
+        .unwrap()
+        .flatten()
+        .map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            (name, std::fs::read(e.path()).unwrap())
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn a_learn_killed_while_learning_leaves_the_previous_model_intact() {
+    let d = Dir::new("hostile-kill-learn");
+    let old_job = job(&d, "old.toml", DATA, "", "");
+    d.write("seed.toml", "[two_scale]\ngap_seed = 1\n");
+    let new_job = job(
+        &d,
+        "new.toml",
+        DATA,
+        "",
+        "\n[model]\npreset = \"seed.toml\"\n",
+    );
+    let out = d.path("out");
+    let stage = |stage: &str, job: &Path, env: &[(&str, &str)]| {
+        Command::new(env!("CARGO_BIN_EXE_kerrain"))
+            .args([stage, s(job), "--out", s(&out)])
+            .env("TMPDIR", d.path(""))
+            .envs(env.iter().copied())
+            .output()
+            .unwrap()
+    };
+    for st in ["plan", "learn"] {
+        assert!(stage(st, &old_job, &[]).status.success(), "{st}");
+    }
+    let old = model_files(&out);
+    assert_eq!(old.len(), 2, "model.bin and its thinned points");
+    assert!(stage("plan", &new_job, &[]).status.success());
+    for point in ["learn-sorted", "learn-thinned-written"] {
+        let killed = stage("learn", &new_job, &[("KERRAIN_FAULT_KILL_AT", point)]);
+        assert_eq!(killed.status.signal(), Some(9), "killed at {point}");
+        assert!(
+            model_files(&out) == old,
+            "the model changed after a kill at {point}"
+        );
+    }
+    // The next learn writes its own model and leaves nothing of the killed ones in the
+    // model's directory.
+    assert!(stage("learn", &new_job, &[]).status.success());
+    let new = model_files(&out);
+    assert_eq!(
+        new.len(),
+        2,
+        "{:?}",
+        new.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
+    assert!(
+        new[0].0 == "model.bin" && new[0].1 != old[0].1,
+        "another model"
+    );
+    assert!(new[1] == old[1], "the same thinned points");
 }
 
 #[test]

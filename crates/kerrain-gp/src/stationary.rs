@@ -261,10 +261,11 @@ pub fn length_bounds(xy: &[Xy], spacing: f64, opts: &StationaryFitOptions) -> [f
 }
 
 /// A seeded subset of `0..n` of size `k` (partial Fisher–Yates with splitmix64), sorted.
+/// Only the entries the shuffle moves are held, so the memory is `O(k)` whatever `n` (a
+/// few centres drawn from a map's millions of points).
 pub fn seeded_subset(n: usize, k: usize, seed: u64) -> Vec<usize> {
-    let mut idx: Vec<usize> = (0..n).collect();
     if k >= n {
-        return idx;
+        return (0..n).collect();
     }
     let mut state = seed;
     let mut next = || {
@@ -274,11 +275,18 @@ pub fn seeded_subset(n: usize, k: usize, seed: u64) -> Vec<usize> {
         z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
         z ^ (z >> 31)
     };
+    // `moved[j]`: what position `j` of the shuffled `0..n` holds, where not `j` itself.
+    let mut moved: std::collections::HashMap<usize, usize> =
+        std::collections::HashMap::with_capacity(2 * k);
+    let mut idx = Vec::with_capacity(k);
     for i in 0..k {
         let j = i + (next() % (n - i) as u64) as usize;
-        idx.swap(i, j);
+        let at_i = moved.get(&i).copied().unwrap_or(i);
+        let at_j = moved.get(&j).copied().unwrap_or(j);
+        // Swap positions i and j; position i is final (later swaps start beyond it).
+        moved.insert(j, at_i);
+        idx.push(at_j);
     }
-    idx.truncate(k);
     idx.sort_unstable();
     idx
 }
@@ -491,5 +499,38 @@ mod tests {
         assert_eq!(a, seeded_subset(100, 10, 7));
         assert_ne!(a, seeded_subset(100, 10, 8));
         assert!(a.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    /// The sparse shuffle draws what a shuffle of the whole `0..n` draws.
+    #[test]
+    fn subset_equals_the_shuffle_of_every_index() {
+        let dense = |n: usize, k: usize, seed: u64| {
+            let mut idx: Vec<usize> = (0..n).collect();
+            let mut state = seed;
+            for i in 0..k {
+                state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+                let mut z = state;
+                z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+                z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+                let j = i + ((z ^ (z >> 31)) % (n - i) as u64) as usize;
+                idx.swap(i, j);
+            }
+            idx.truncate(k);
+            idx.sort_unstable();
+            idx
+        };
+        for (n, k, seed) in [
+            (10, 9, 0),
+            (100, 10, 7),
+            (1000, 500, 3),
+            (100_000, 4, 11),
+            (5, 5, 1),
+        ] {
+            assert_eq!(
+                seeded_subset(n, k, seed),
+                dense(n, k.min(n), seed),
+                "{n} {k} {seed}"
+            );
+        }
     }
 }

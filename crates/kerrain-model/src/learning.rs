@@ -1,12 +1,13 @@
 //! Learning the stationary hyperparameters: on all points, or on seeded patches of the
 //! data's own density, leaving out a patch whose own noise is an outlier.
 
-use kerrain_geom::{GridIndex, Xy};
+use kerrain_geom::Xy;
 use kerrain_gp::stationary::{
     fit_stationary, lml_from_factor, seeded_subset, StationaryFitOptions,
 };
 use kerrain_gp::{SeCov, SolverKind, StationaryFit};
 
+use crate::survey::{Canonical, Neighbourhood};
 use crate::{LearningSample, ModelConfig, ModelError, Par, TrainingSet};
 
 /// Learns the stationary hyperparameters (or takes the configured fixed ones).
@@ -15,10 +16,34 @@ pub fn learn_stationary(
     cfg: &ModelConfig,
     par: Par,
 ) -> Result<StationaryFit, ModelError> {
-    let xy = train.index.points();
-    let y = train.centred();
+    learn_stationary_on(train, train.spacing, train.mean, cfg, par)
+}
+
+/// [`learn_stationary`] from a map's canonical `points` of the given spacing and mean
+/// height: what it reads of them is the learning sample.
+pub(crate) fn learn_stationary_on(
+    points: &dyn Canonical,
+    spacing: f64,
+    mean: f64,
+    cfg: &ModelConfig,
+    par: Par,
+) -> Result<StationaryFit, ModelError> {
+    let max_points = cfg.stationary.max_points;
+    let defaults = StationaryFitOptions::default();
+    let opts = StationaryFitOptions {
+        max_points,
+        seed: defaults.seed.wrapping_add(cfg.stationary.seed),
+        ..defaults
+    };
+    let centred = |sample: &[(Xy, f64)]| -> (Vec<Xy>, Vec<f64>) {
+        sample.iter().map(|&(p, z)| (p, z - mean)).unzip()
+    };
+    // The seeded subset `fit_stationary` learns on when handed every point.
+    let subset = || points.at(&seeded_subset(points.len(), max_points, opts.seed));
     if let Some(hyper) = cfg.stationary.fixed {
-        let cov = SeCov { xy, hyper };
+        // The likelihood of the fixed hyperparameters on that subset.
+        let (xy, y) = centred(&subset()?);
+        let cov = SeCov { xy: &xy, hyper };
         let factor = SolverKind::Dense.factorize(&cov, Par::Seq)?;
         return Ok(StationaryFit {
             hyper,
@@ -27,56 +52,50 @@ pub fn learn_stationary(
             evaluations: 1,
         });
     }
-    let max_points = cfg.stationary.max_points;
-    let defaults = StationaryFitOptions::default();
-    let opts = StationaryFitOptions {
-        max_points,
-        seed: defaults.seed.wrapping_add(cfg.stationary.seed),
-        ..defaults
-    };
-    if cfg.stationary.sample == LearningSample::Patches && xy.len() > max_points {
+    if cfg.stationary.sample == LearningSample::Patches && points.len() > max_points {
         // Patches are learned as independent GPs (a composite likelihood): they lie far
         // apart next to the length-scales, and 4 blocks of 250 cost a sixteenth of one
         // GP on 1000 points per evaluation, for the same ratios on the real splits to the
         // third decimal (docs/MODEL.md, "Stationary GP").
-        let patches = patches(
-            &train.index,
+        let patches: Vec<(Vec<Xy>, Vec<f64>)> = patches(
+            points,
             LEARNING_PATCHES,
             max_points / LEARNING_PATCHES,
             PATCH_SEED.wrapping_add(cfg.stationary.seed),
-        );
+        )?
+        .iter()
+        .map(|patch| {
+            let sample: Vec<(Xy, f64)> = patch.iter().map(|&(_, p, z)| (p, z)).collect();
+            centred(&sample)
+        })
+        .collect();
         // A patch whose own noise is far above the others' (a canopy's returns, a wall)
         // would set the noise of the whole map: such patches are left out.
         let noise_sd: Vec<f64> = patches
             .iter()
-            .map(|patch| {
-                let (pxy, py): (Vec<Xy>, Vec<f64>) = patch.iter().map(|&i| (xy[i], y[i])).unzip();
-                fit_stationary(&pxy, &py, train.spacing, &opts, par)
-                    .map(|f| f.hyper.noise_var.sqrt())
+            .map(|(pxy, py)| {
+                fit_stationary(pxy, py, spacing, &opts, par).map(|f| f.hyper.noise_var.sqrt())
             })
             .collect::<Result<_, _>>()?;
         let mut sorted = noise_sd.clone();
         sorted.sort_by(f64::total_cmp);
         let typical = sorted[(sorted.len() - 1) / 2];
-        let kept: Vec<&Vec<usize>> = patches
+        let kept: Vec<&(Vec<Xy>, Vec<f64>)> = patches
             .iter()
             .zip(&noise_sd)
             .filter(|(_, &sd)| sd <= PATCH_NOISE_RATIO * typical)
             .map(|(p, _)| p)
             .collect();
-        let (sxy, sy): (Vec<Xy>, Vec<f64>) = kept
-            .iter()
-            .copied()
-            .flatten()
-            .map(|&i| (xy[i], y[i]))
-            .unzip();
+        let sxy: Vec<Xy> = kept.iter().flat_map(|p| p.0.iter().copied()).collect();
+        let sy: Vec<f64> = kept.iter().flat_map(|p| p.1.iter().copied()).collect();
         let opts = StationaryFitOptions {
-            blocks: kept.iter().map(|p| p.len()).collect(),
+            blocks: kept.iter().map(|p| p.1.len()).collect(),
             ..opts
         };
-        return Ok(fit_stationary(&sxy, &sy, train.spacing, &opts, par)?);
+        return Ok(fit_stationary(&sxy, &sy, spacing, &opts, par)?);
     }
-    Ok(fit_stationary(xy, &y, train.spacing, &opts, par)?)
+    let (xy, y) = centred(&subset()?);
+    Ok(fit_stationary(&xy, &y, spacing, &opts, par)?)
 }
 
 /// Patches of the `patches` learning sample (also of the coarse trend's knots).
@@ -88,19 +107,18 @@ pub(crate) const LEARNING_PATCHES: usize = 4;
 /// and 2.5 m against 0.02 m (docs/results/whole-map.md).
 pub(crate) const PATCH_NOISE_RATIO: f64 = 4.0;
 
-/// The `k` points nearest to each of `count` points of `index` chosen with `seed`, each
-/// patch sorted.
-pub(crate) fn patches(index: &GridIndex, count: usize, k: usize, seed: u64) -> Vec<Vec<usize>> {
-    let xy = index.points();
-    let mut nearest = Vec::new();
-    seeded_subset(xy.len(), count, seed)
+/// The `k` points nearest to each of `count` points of `points` chosen with `seed`, each
+/// patch in canonical order: rank, local `x, y` and height of each member.
+pub(crate) fn patches(
+    points: &dyn Canonical,
+    count: usize,
+    k: usize,
+    seed: u64,
+) -> Result<Vec<Neighbourhood>, ModelError> {
+    points
+        .at(&seeded_subset(points.len(), count, seed))?
         .into_iter()
-        .map(|c| {
-            index.k_nearest(xy[c], k, &mut nearest);
-            let mut members: Vec<usize> = nearest.iter().map(|&(i, _)| i).collect();
-            members.sort_unstable();
-            members
-        })
+        .map(|(centre, _)| points.nearest(centre, k))
         .collect()
 }
 

@@ -12,6 +12,7 @@ mod config;
 mod learning;
 mod method;
 mod saved;
+mod survey;
 mod training;
 mod two_scale;
 
@@ -26,7 +27,8 @@ pub use learning::learn_stationary;
 pub(crate) use learning::patches;
 pub use method::Method;
 pub use saved::{fingerprint, Fingerprint, FitHead, SavedFit, SavedHead, MODEL_REVISION};
-pub use training::TrainingSet;
+pub use survey::{EachRun, MapPoints};
+pub use training::{canonical_order, TrainingSet};
 pub use two_scale::{Detached, ThinnedPoints};
 
 use std::sync::Arc;
@@ -38,6 +40,7 @@ use kerrain_gp::posterior::{CompactPredictor, TrainCovariance};
 use kerrain_gp::stationary::lml_from_factor;
 use kerrain_gp::{Covariance, GpError, NonStationaryCov, Prediction, SolverKind, Tapered};
 use kerrain_interp::{Idw, Interpolator, Nearest, Tin};
+use survey::Canonical;
 use thiserror::Error;
 use training::Frame;
 
@@ -62,11 +65,20 @@ pub enum ModelError {
     /// Detached thinned points that cannot be read or do not belong to the fit.
     #[error("thinned points: {0}")]
     Thinned(String),
+    /// A map's points ([`MapPoints`]) that cannot be read.
+    #[error("map points: {0}")]
+    Points(String),
 }
 
-/// Takes the default model's thinned points (absolute `x, y, z`, in the model's order),
-/// stores them and returns their hash ([`GlobalFit::learn_detaching_thinned`]).
-pub type KeepThinned<'a> = dyn FnMut(&[[f64; 3]]) -> Result<u64, ModelError> + 'a;
+/// Takes the default model's thinned points (absolute `x, y, z`, in the model's order) a
+/// run at a time, stores them and, at the end, gives their hash
+/// ([`GlobalFit::learn_detaching_thinned`]).
+pub trait KeepThinned {
+    /// The next run of points.
+    fn push(&mut self, points: &[[f64; 3]]) -> Result<(), ModelError>;
+    /// After the last run: the hash of all of them.
+    fn finish(&mut self) -> Result<u64, ModelError>;
+}
 
 /// What a method learns once from the whole map, before the map is cut into tiles, so
 /// that every tile predicts with the same model and tiles agree where they overlap: the
@@ -86,19 +98,20 @@ pub struct GlobalFit {
     config: ModelConfig,
 }
 
-/// [`learn_stationary`], telling `progress` on how many points.
+/// [`learn_stationary`] on canonical `points`, telling `progress` on how many.
 fn learn_stationary_reporting(
-    train: &TrainingSet,
+    points: &dyn Canonical,
+    frame: &Frame,
     cfg: &ModelConfig,
     progress: &dyn Progress,
     par: Par,
 ) -> Result<StationaryFit, ModelError> {
     progress.message(&format!(
         "learning hyperparameters on {} of {} points",
-        train.len().min(cfg.stationary.max_points),
-        train.len()
+        points.len().min(cfg.stationary.max_points),
+        points.len()
     ));
-    learn_stationary(train, cfg, par)
+    learning::learn_stationary_on(points, frame.spacing, frame.mean, cfg, par)
 }
 
 impl GlobalFit {
@@ -121,27 +134,175 @@ impl GlobalFit {
     /// hash, so that learning never holds them beside its own peak and the saved fit does
     /// not carry them. A fit read back predicts parts of the map only once
     /// [`GlobalFit::attach_thinned`] gives it a source of them. A map job keeps them in a
-    /// file of their own that a tile reads by box. `whole` is dropped as soon as what is
-    /// learned from the points themselves is, before the coarse trend is conditioned on
-    /// its knots.
+    /// file of their own that a tile reads by box.
     pub fn learn_detaching_thinned(
         whole: TrainingSet,
         method: Method,
         cfg: &ModelConfig,
         progress: &dyn Progress,
         par: Par,
-        keep: &mut KeepThinned<'_>,
+        keep: &mut dyn KeepThinned,
+    ) -> Result<Self, ModelError> {
+        Self::learn_detaching_thinned_calibrating(
+            whole,
+            method,
+            cfg,
+            progress,
+            par,
+            keep,
+            two_scale::CALIBRATION_POINTS,
+        )
+    }
+
+    /// [`GlobalFit::learn_detaching_thinned`], the gap blend calibrated on all points up to
+    /// `calibrate_up_to` of them.
+    fn learn_detaching_thinned_calibrating(
+        whole: TrainingSet,
+        method: Method,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+        par: Par,
+        keep: &mut dyn KeepThinned,
+        calibrate_up_to: usize,
     ) -> Result<Self, ModelError> {
         let mut fit = Self::unlearned(&whole, method, cfg);
         if method != Method::TwoScale {
             fit.complete(&whole, method, cfg, progress, par, Some(keep))?;
             return Ok(fit);
         }
-        let stationary = learn_stationary_reporting(&whole, cfg, progress, par)?;
-        let (unconditioned, _) =
-            two_scale::learn_from_points(&whole, &stationary, cfg, progress, par, Some(keep))?;
-        drop(whole);
-        fit.two_scale = Some(unconditioned.condition(&stationary, progress, par)?);
+        let stationary = learn_stationary_reporting(&whole, &fit.frame, cfg, progress, par)?;
+        let (two_scale, _) = two_scale::learn_from_points(
+            &whole,
+            &stationary,
+            cfg,
+            progress,
+            par,
+            Some(keep),
+            calibrate_up_to,
+        )?;
+        fit.two_scale = Some(two_scale);
+        fit.stationary = Some(stationary);
+        Ok(fit)
+    }
+
+    /// [`GlobalFit::learn_detaching_thinned`] from a map's points read off `map` (in
+    /// canonical order, of median spacing `spacing`) rather than held: the same fit, bit
+    /// for bit, as from a training set of the same points. A map of up to
+    /// [`two_scale::CALIBRATION_POINTS`] points is read into one (its gap blend is
+    /// calibrated on all of them); a larger one is swept once for the mean height, the
+    /// knots, the thinned points and the footprint, and read again only where the
+    /// learning samples lie (the stationary patches, the calibration windows), so that
+    /// learning holds the knots and those samples, never the points. With `table` (an
+    /// absolute box), the default model's trend is tabulated over it, as
+    /// [`GlobalFit::tabulate_trend`] would, while its windows are conditioned, a few rows
+    /// of them at a time.
+    #[allow(clippy::too_many_arguments)]
+    pub fn learn_from_map(
+        map: &dyn MapPoints,
+        spacing: f64,
+        method: Method,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+        par: Par,
+        keep: &mut dyn KeepThinned,
+        table: Option<(Xy, Xy)>,
+    ) -> Result<Self, ModelError> {
+        Self::learn_from_map_holding(
+            map,
+            spacing,
+            method,
+            cfg,
+            progress,
+            par,
+            keep,
+            table,
+            two_scale::CALIBRATION_POINTS,
+        )
+    }
+
+    /// [`GlobalFit::learn_from_map`], reading maps of up to `hold` points into a training set.
+    #[allow(clippy::too_many_arguments)]
+    fn learn_from_map_holding(
+        map: &dyn MapPoints,
+        spacing: f64,
+        method: Method,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+        par: Par,
+        keep: &mut dyn KeepThinned,
+        table: Option<(Xy, Xy)>,
+        hold: usize,
+    ) -> Result<Self, ModelError> {
+        let n = map.len();
+        if n <= hold || n < 3 {
+            let mut points = Vec::with_capacity(n);
+            map.sweep(&mut |run| {
+                points.extend_from_slice(run);
+                Ok(())
+            })?;
+            let whole = TrainingSet::from_points(points)?;
+            let mut fit = Self::learn_detaching_thinned_calibrating(
+                whole, method, cfg, progress, par, keep, hold,
+            )?;
+            if let Some((lo, hi)) = table {
+                fit.tabulate_trend(lo, hi, par);
+            }
+            return Ok(fit);
+        }
+        let (lo, hi) = map.bounds();
+        if lo == hi {
+            return Err(ModelError::Degenerate);
+        }
+        // The frame a training set of these points would have.
+        let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+        let points = survey::Framed {
+            map,
+            origin,
+            spacing,
+        };
+        let surveyed = match method {
+            Method::TwoScale => Some(two_scale::survey(
+                &points,
+                origin,
+                spacing,
+                cfg,
+                Some(keep),
+            )?),
+            _ => None,
+        };
+        let height_sum = match &surveyed {
+            Some(s) => s.survey.height_sum,
+            None => survey::height_sum(&points)?,
+        };
+        let frame = Frame {
+            spacing,
+            mean: height_sum / n as f64,
+            extent: (hi[0] - lo[0]).hypot(hi[1] - lo[1]),
+        };
+        let mut fit = Self {
+            frame,
+            stationary: None,
+            two_scale: None,
+            method,
+            config: cfg.clone(),
+        };
+        if !method.is_gp() {
+            return Ok(fit);
+        }
+        let stationary = learn_stationary_reporting(&points, &frame, cfg, progress, par)?;
+        if let Some(surveyed) = surveyed {
+            fit.two_scale = Some(two_scale::learn_from_map(
+                &points,
+                origin,
+                &frame,
+                surveyed,
+                &stationary,
+                cfg,
+                progress,
+                par,
+                table,
+            )?);
+        }
         fit.stationary = Some(stationary);
         Ok(fit)
     }
@@ -190,10 +351,16 @@ impl GlobalFit {
         cfg: &'t ModelConfig,
         progress: &dyn Progress,
         par: Par,
-        keep: Option<&mut KeepThinned<'_>>,
+        keep: Option<&mut dyn KeepThinned>,
     ) -> Result<Option<FittedGp<'t>>, ModelError> {
         if method.is_gp() && self.stationary.is_none() {
-            self.stationary = Some(learn_stationary_reporting(train, cfg, progress, par)?);
+            self.stationary = Some(learn_stationary_reporting(
+                train,
+                &train.frame(),
+                cfg,
+                progress,
+                par,
+            )?);
         }
         if method != Method::TwoScale || self.two_scale.is_some() {
             return Ok(None);

@@ -5,6 +5,13 @@ use kerrain_geom::{median_spacing, GridIndex, Xy};
 
 use crate::ModelError;
 
+/// The canonical order of training points: by x, then y, then z.
+pub fn canonical_order(p: &[f64; 3], q: &[f64; 3]) -> std::cmp::Ordering {
+    p[0].total_cmp(&q[0])
+        .then(p[1].total_cmp(&q[1]))
+        .then(p[2].total_cmp(&q[2]))
+}
+
 /// Training points in their canonical order (by x, then y, then z) in a local frame: what
 /// a [`TrainingSet`] is made of.
 struct Sorted {
@@ -27,12 +34,7 @@ impl Sorted {
         // drawn from them by index (seeded samples, sums) depends on the set, not on the
         // order a reader or a tiling delivered it in.
         let mut order: Vec<usize> = (0..points.len()).collect();
-        order.sort_unstable_by(|&a, &b| {
-            let (p, q) = (points[a], points[b]);
-            p[0].total_cmp(&q[0])
-                .then(p[1].total_cmp(&q[1]))
-                .then(p[2].total_cmp(&q[2]))
-        });
+        order.sort_unstable_by(|&a, &b| canonical_order(&points[a], &points[b]));
         let (lo, hi) = kerrain_geom::bounds(points);
         let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
         let xy: Vec<Xy> = order

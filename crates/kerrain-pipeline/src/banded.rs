@@ -40,22 +40,24 @@ pub const POINT_BYTES: usize = 24;
 /// Points read or written per block when a file is streamed.
 const STREAM_POINTS: usize = 1 << 16;
 
-/// A directory in `TMPDIR` for the passes' files, removed with what it holds when dropped:
-/// a plan that fails leaves nothing behind, one that is killed its `kerrain-plan-PID-*`
-/// directory (the output directory is untouched either way).
+/// A directory in `TMPDIR` for a stage's passes' files (the plan's, the learn's), removed
+/// with what it holds when dropped: a stage that fails leaves nothing behind, one that is
+/// killed its `kerrain-STAGE-PID-*` directory (the output directory is untouched either way).
 pub struct Scratch {
     dir: PathBuf,
 }
 
 impl Scratch {
-    pub fn new() -> Result<Self> {
+    /// `stage` names the directory.
+    pub fn new(stage: &str) -> Result<Self> {
         let nanos = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
-        let dir = std::env::temp_dir().join(format!("kerrain-plan-{}-{nanos}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("kerrain-{stage}-{}-{nanos}", std::process::id()));
         std::fs::create_dir_all(&dir).with_context(|| {
             format!(
-                "{}: cannot create the plan's scratch directory (TMPDIR)",
+                "{}: cannot create the {stage}'s scratch directory (TMPDIR)",
                 dir.display()
             )
         })?;
@@ -351,15 +353,21 @@ pub fn median_spacing(set: &Banded, origin: Xy, reach: f64, scratch: &Path) -> R
     if n == 0 {
         return Ok(None);
     }
-    let median = select(scratch, n / 2, SELECT_VALUES)?;
+    let median = select(scratch, n / 2)?;
     let _ = std::fs::remove_file(scratch);
     Ok(Some(median))
+}
+
+/// The `k`-th smallest (0-based) of the non-negative f64 values in `path`, selected on
+/// disk ([`select_within`] with [`SELECT_VALUES`] in memory).
+pub fn select(path: &Path, k: u64) -> Result<f64> {
+    select_within(path, k, SELECT_VALUES)
 }
 
 /// The `k`-th smallest (0-based) of the positive f64 values in `path`: the values are
 /// narrowed 16 bits of their (order-preserving) bit pattern per pass until at most
 /// `in_memory` are left, which are sorted.
-fn select(path: &Path, mut k: u64, in_memory: usize) -> Result<f64> {
+fn select_within(path: &Path, mut k: u64, in_memory: usize) -> Result<f64> {
     let each = |f: &mut dyn FnMut(u64)| -> Result<()> {
         let mut r = BufReader::new(File::open(path).with_context(io_context(path))?);
         let mut buf = vec![0u8; 8 * STREAM_POINTS];
@@ -474,7 +482,7 @@ mod tests {
 
     #[test]
     fn banded_passes_give_what_the_whole_set_gives() {
-        let scratch = Scratch::new().unwrap();
+        let scratch = Scratch::new("test").unwrap();
         let mut points = scattered(3000, 7);
         // A far point alone: its neighbour lies bands away.
         points.push([5.0, 40.0, 0.0]);
@@ -510,7 +518,7 @@ mod tests {
 
     #[test]
     fn the_median_is_selected_exactly_from_disk() {
-        let scratch = Scratch::new().unwrap();
+        let scratch = Scratch::new("test").unwrap();
         let path = scratch.file("values");
         // Many equal values and a spread: selection must narrow through every level.
         let mut values: Vec<f64> = (0..3000).map(|i| 0.25 + (i % 7) as f64 * 1e-12).collect();
@@ -523,8 +531,11 @@ mod tests {
         let mut sorted = values.clone();
         sorted.sort_by(f64::total_cmp);
         for k in [0, 1, 1749, 2999, 3000, 3499] {
-            assert_eq!(select(&path, k as u64, 10).unwrap(), sorted[k]);
-            assert_eq!(select(&path, k as u64, SELECT_VALUES).unwrap(), sorted[k]);
+            assert_eq!(select_within(&path, k as u64, 10).unwrap(), sorted[k]);
+            assert_eq!(
+                select_within(&path, k as u64, SELECT_VALUES).unwrap(),
+                sorted[k]
+            );
         }
     }
 }

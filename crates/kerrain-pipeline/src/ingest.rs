@@ -207,7 +207,7 @@ mod tests {
     fn the_banded_reduction_gives_the_points_of_the_whole_map_reduction() {
         // Ground over 12 x 9 m (57 bands of 16 rows at 1 cm), points in a scrambled order,
         // with a canopy 3 m up over one corner and a few second returns in the same cells.
-        let scratch = Scratch::new().unwrap();
+        let scratch = Scratch::new("test").unwrap();
         let mut points = Vec::new();
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);

@@ -10,11 +10,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use kerrain_model::{FitHead, GlobalFit, ModelError, Par, TrainingSet};
+use kerrain_model::{FitHead, GlobalFit, KeepThinned, ModelError, Par};
 
+use crate::banded::Scratch;
+use crate::canonical::CanonicalFile;
 use crate::job::Loaded;
 use crate::plan::Planned;
-use crate::thinned::{self, ThinnedFile};
+use crate::thinned::{self, ThinnedFile, ThinnedWriter};
 use crate::Observer;
 
 /// A saved model read back, whole or its head alone ([`Reading`]).
@@ -137,37 +139,50 @@ pub fn learn(
         }
     }
     let start = Instant::now();
-    let whole = TrainingSet::from_points(plan.points()?)
-        .with_context(|| loaded.input.display().to_string())?;
+    let scratch = Scratch::new("learn")?;
+    // The plan's points sorted once into a file in canonical order, which learning reads
+    // as often as it needs: it holds the knots and its samples, not the points.
+    let points = CanonicalFile::build(
+        &scratch.file("canonical.bin"),
+        &scratch.file("strips.bin"),
+        plan.manifest.points as usize,
+        |each| plan.for_each_points(each),
+    )?;
+    crate::outputs::kill_at("learn-sorted");
     let par = Par::rayon(pool.current_num_threads());
     let path = model_path(&loaded.out_dir);
     let dir = path.parent().expect("a parent");
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    // The thinned points go to a file named by their hash as soon as they are made: a
-    // learn killed before the model is renamed into place leaves the previous model and
-    // its file intact.
-    let mut keep = |points: &[[f64; 3]]| {
-        thinned::write(dir, points).map_err(|e| ModelError::Thinned(format!("{e:#}")))
-    };
-    let mut fit = pool
-        .install(|| {
-            GlobalFit::learn_detaching_thinned(
-                whole,
-                loaded.method,
-                &loaded.model,
-                obs,
-                par,
-                &mut keep,
-            )
-        })
-        .with_context(|| format!("{}: learning the model", loaded.input.display()))?;
-    // Every query a tile makes lies within its buffer of the raster or of the data.
+    // The thinned points go to a file named by their hash as they are made: a learn
+    // killed before the model is renamed into place leaves the previous model and its
+    // file intact.
+    let mut keep = KeepInFile(Some(ThinnedWriter::create(
+        dir,
+        &scratch.file("thinned.bin"),
+    )?));
+    // The coarse trend is tabulated over the box every query of a tile lies in: within
+    // its buffer of the raster or of the data.
     let m = &plan.manifest;
     let (lo, hi) = kerrain_geom::bounds(&m.footprint);
     let grow = m.buffer + m.resolution;
     let lo = [lo[0].min(m.extent[0]) - grow, lo[1].min(m.extent[1]) - grow];
     let hi = [hi[0].max(m.extent[2]) + grow, hi[1].max(m.extent[3]) + grow];
-    pool.install(|| fit.tabulate_trend(lo, hi, par));
+    let fit = pool
+        .install(|| {
+            GlobalFit::learn_from_map(
+                &points,
+                plan.manifest.spacing,
+                loaded.method,
+                &loaded.model,
+                obs,
+                par,
+                &mut keep,
+                Some((lo, hi)),
+            )
+        })
+        .with_context(|| format!("{}: learning the model", loaded.input.display()))?;
+    drop(points);
+    crate::outputs::kill_at("learn-thinned-written");
     kerrain_io::write_atomic(&path, |w| fit.write_to(plan.manifest.points_hash, w))?;
     thinned::remove_others(dir, fit.detached_thinned().map(|d| d.hash));
     drop(fit);
@@ -183,4 +198,28 @@ pub fn learn(
     let mut m = Model::read(&loaded.out_dir, Reading::Whole)?.context("the model just written")?;
     m.seconds = seconds;
     Ok(m)
+}
+
+/// The learn stage's keeper of the thinned points: a [`ThinnedWriter`] into the model's
+/// directory.
+struct KeepInFile(Option<ThinnedWriter>);
+
+impl KeepThinned for KeepInFile {
+    fn push(&mut self, points: &[[f64; 3]]) -> Result<(), ModelError> {
+        let w = self
+            .0
+            .as_mut()
+            .ok_or_else(|| ModelError::Thinned("already finished".into()))?;
+        w.push(points)
+            .map_err(|e| ModelError::Thinned(format!("{e:#}")))
+    }
+
+    fn finish(&mut self) -> Result<u64, ModelError> {
+        let w = self
+            .0
+            .take()
+            .ok_or_else(|| ModelError::Thinned("already finished".into()))?;
+        w.finish()
+            .map_err(|e| ModelError::Thinned(format!("{e:#}")))
+    }
 }

@@ -7,6 +7,7 @@
 //! binary parses arguments and draws progress through an [`Observer`].
 
 pub mod banded;
+pub mod canonical;
 pub mod checkpoint;
 pub mod checks;
 pub mod config;

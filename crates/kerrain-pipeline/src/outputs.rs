@@ -11,11 +11,13 @@
 //!
 //! Fault injection for the tests: `KERRAIN_FAULT_KILL_AT=<point>` makes the process
 //! SIGKILL itself at that point (`elevation-written`: the staged elevation.tif is
-//! complete, variance.tif not; `before-switch`: the staged set is complete, not switched);
+//! complete, variance.tif not; `before-switch`: the staged set is complete, not switched;
+//! `learn-sorted`: the learn stage's points are sorted on disk; `learn-thinned-written`:
+//! its thinned points are in their file, the model not yet written);
 //! `KERRAIN_FAULT_KILL_AFTER_TILES=k` after the k-th tile checkpoint this run writes.
 
 use std::fs::File;
-use std::io::Write;
+use std::io::{BufReader, BufWriter, Read, Write};
 use std::os::fd::AsRawFd;
 use std::os::unix::fs::symlink;
 use std::path::{Path, PathBuf};
@@ -24,6 +26,7 @@ use anyhow::{bail, Context, Result};
 use kerrain_geom::RasterGrid;
 use kerrain_io::geotiff::{self, Epsg, TILE};
 
+use crate::banded::{self, Scratch};
 use crate::job::OutputSection;
 use crate::stitch::TestScore;
 
@@ -260,11 +263,99 @@ pub struct RasterOutput {
     nodata: f32,
     valid: usize,
     step: usize,
-    /// Columns of the previews.
-    preview_cols: usize,
-    preview_z: Vec<f64>,
-    preview_sd: Vec<f64>,
+    previews: PreviewRows,
     test: Option<TestScore>,
+}
+
+/// The previews' cells (every `step`-th cell of every `step`-th row of the raster): the
+/// rows of the band of blocks being stitched, held until the band is done, then appended
+/// to scratch files (heights; standard deviations; the finite ones among those, for the
+/// colour scale's percentile), so that what is held is one band's rows, not the previews.
+struct PreviewRows {
+    scratch: Scratch,
+    cols: usize,
+    /// The first preview row of the band held, and its rows' heights and deviations.
+    first: usize,
+    z: Vec<f64>,
+    sd: Vec<f64>,
+    z_file: BufWriter<File>,
+    sd_file: BufWriter<File>,
+    finite_file: BufWriter<File>,
+    finite: u64,
+    written: usize,
+}
+
+impl PreviewRows {
+    fn create(cols: usize) -> Result<Self> {
+        let scratch = Scratch::new("stitch")?;
+        let file = |name: &str| -> Result<BufWriter<File>> {
+            let path = scratch.file(name);
+            Ok(BufWriter::new(File::create(&path).with_context(|| {
+                format!("{}: cannot create", path.display())
+            })?))
+        };
+        Ok(Self {
+            cols,
+            first: 0,
+            z: Vec::new(),
+            sd: Vec::new(),
+            z_file: file("z.bin")?,
+            sd_file: file("sd.bin")?,
+            finite_file: file("finite.bin")?,
+            finite: 0,
+            written: 0,
+            scratch,
+        })
+    }
+
+    /// The cell of preview row `row` (of the band that starts at `first`), column `col`.
+    fn set(
+        &mut self,
+        first: usize,
+        row: usize,
+        col: usize,
+        cell: Option<(f64, f64)>,
+    ) -> Result<()> {
+        if first != self.first {
+            self.flush()?;
+            self.first = first;
+        }
+        let at = (row - first) * self.cols + col;
+        if at >= self.z.len() {
+            let len = (row - first + 1) * self.cols;
+            self.z.resize(len, f64::NAN);
+            self.sd.resize(len, f64::NAN);
+        }
+        self.z[at] = cell.map_or(f64::NAN, |v| v.0);
+        self.sd[at] = cell.map_or(f64::NAN, |v| v.1.sqrt());
+        Ok(())
+    }
+
+    /// The band's rows to the files.
+    fn flush(&mut self) -> Result<()> {
+        let context = || {
+            format!(
+                "{}: the previews' scratch files",
+                self.scratch.file("").display()
+            )
+        };
+        let bytes = |values: &mut dyn Iterator<Item = &f64>| -> Vec<u8> {
+            values.flat_map(|v| v.to_le_bytes()).collect()
+        };
+        self.z_file
+            .write_all(&bytes(&mut self.z.iter()))
+            .with_context(context)?;
+        self.sd_file
+            .write_all(&bytes(&mut self.sd.iter()))
+            .with_context(context)?;
+        let finite = bytes(&mut self.sd.iter().filter(|v| v.is_finite()));
+        self.finite_file.write_all(&finite).with_context(context)?;
+        self.finite += finite.len() as u64 / 8;
+        self.written += self.z.len() / self.cols.max(1);
+        self.z.clear();
+        self.sd.clear();
+        Ok(())
+    }
 }
 
 pub struct Written {
@@ -299,7 +390,6 @@ impl RasterOutput {
         let step = grid.cols.max(grid.rows).div_ceil(PREVIEW_MAX);
         // Every `step`-th cell of every `step`-th row.
         let preview_cols = grid.cols.div_ceil(step);
-        let preview_cells = preview_cols * grid.rows.div_ceil(step);
         Ok(Self {
             elevation: writer("elevation.tif", "elevation", "m")?,
             variance: writer("variance.tif", "variance", "m2")?,
@@ -310,9 +400,7 @@ impl RasterOutput {
             nodata,
             valid: 0,
             step,
-            preview_cols,
-            preview_z: vec![f64::NAN; preview_cells],
-            preview_sd: vec![f64::NAN; preview_cells],
+            previews: PreviewRows::create(preview_cols)?,
             test,
         })
     }
@@ -346,13 +434,14 @@ impl RasterOutput {
         if let Some(t) = &mut self.test {
             t.score_block(block, cells);
         }
+        // Blocks come band after band (the same rows), so a band's preview rows are done
+        // when the next band's first block comes.
         let step = self.step;
+        let first = r0.div_ceil(step);
         for r in (r0.next_multiple_of(step)..r1).step_by(step) {
             for c in (c0.next_multiple_of(step)..c1).step_by(step) {
                 let cell = cells[(r - r0) * width + c - c0];
-                let at = (r / step) * self.preview_cols + c / step;
-                self.preview_z[at] = cell.map_or(f64::NAN, |v| v.0);
-                self.preview_sd[at] = cell.map_or(f64::NAN, |v| v.1.sqrt());
+                self.previews.set(first, r / step, c / step, cell)?;
             }
         }
         Ok(())
@@ -365,16 +454,9 @@ impl RasterOutput {
         if let Some(w) = self.std {
             w.finish()?;
         }
-        let cols = grid.cols.div_ceil(self.step);
         let rows = grid.rows.div_ceil(self.step);
-        let previews = write_previews(
-            dir,
-            cols,
-            rows,
-            grid.resolution * self.step as f64,
-            self.preview_z,
-            self.preview_sd,
-        )?;
+        let previews =
+            write_previews(dir, self.previews, rows, grid.resolution * self.step as f64)?;
         Ok(Written {
             valid: self.valid,
             check_points: self.test.as_ref().map(TestScore::scored),
@@ -418,34 +500,86 @@ pub fn peak_rss_mb() -> Option<f64> {
 }
 
 /// `elevation.png` (hillshade) and `variance.png` (standard deviation, colour-mapped from 0
-/// to its 99th percentile) of a `cols x rows` preview grid (row 0 north) with cells of
-/// `resolution` m; NoData light grey.
+/// to its 99th percentile) of the preview grid of `rows` rows `previews` wrote (row 0
+/// north) with cells of `resolution` m; NoData light grey. Both are made row by row from
+/// the scratch files (three rows of heights at a time), the percentile selected from the
+/// finite deviations on disk.
 fn write_previews(
     dir: &Path,
-    cols: usize,
+    mut previews: PreviewRows,
     rows: usize,
     resolution: f64,
-    z: Vec<f64>,
-    mut sd: Vec<f64>,
 ) -> Result<Previews> {
-    let shade = kerrain_plot::hillshade(&z, cols, rows, resolution).to_png();
-    drop(z);
+    previews.flush()?;
+    let PreviewRows {
+        scratch,
+        cols,
+        z_file,
+        sd_file,
+        finite_file,
+        finite,
+        written,
+        ..
+    } = previews;
+    let done = |w: BufWriter<File>| w.into_inner().map_err(|e| e.into_error());
+    let (z_file, sd_file, finite_file) = (done(z_file)?, done(sd_file)?, done(finite_file)?);
+    drop((z_file, sd_file, finite_file));
+    anyhow::ensure!(written == rows, "{written} preview rows stitched of {rows}");
+    let reader = |name: &str| -> Result<(BufReader<File>, PathBuf)> {
+        let path = scratch.file(name);
+        let f = File::open(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+        Ok((BufReader::new(f), path))
+    };
+    let read_row = |(r, path): &mut (BufReader<File>, PathBuf), row: &mut Vec<f64>| -> Result<()> {
+        let mut bytes = vec![0u8; 8 * cols];
+        r.read_exact(&mut bytes)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        row.clear();
+        row.extend(
+            bytes
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))),
+        );
+        Ok(())
+    };
+    let mut z = reader("z.bin")?;
+    let (mut above, mut row, mut below) = (Vec::new(), Vec::new(), Vec::new());
+    if rows > 0 {
+        read_row(&mut z, &mut row)?;
+        if rows > 1 {
+            read_row(&mut z, &mut below)?;
+        } else {
+            below.clone_from(&row);
+        }
+    }
+    let shade = kerrain_plot::png_by_rows(cols, rows, |r, out| -> Result<()> {
+        if r > 0 {
+            std::mem::swap(&mut above, &mut row);
+            std::mem::swap(&mut row, &mut below);
+            if r + 1 < rows {
+                read_row(&mut z, &mut below)?;
+            } else {
+                below.clone_from(&row);
+            }
+        }
+        let north = if r == 0 { &row } else { &above };
+        kerrain_plot::hillshade_row(north, &row, &below, resolution, out);
+        Ok(())
+    })?;
     kerrain_io::write_atomic(&dir.join("elevation.png"), |w| w.write_all(&shade))?;
-    let mut finite: Vec<f64> = Vec::with_capacity(sd.iter().filter(|v| v.is_finite()).count());
-    finite.extend(sd.iter().copied().filter(|v| v.is_finite()));
-    let k = finite.len() * 99 / 100;
-    let hi = if k < finite.len() {
-        *finite.select_nth_unstable_by(k, f64::total_cmp).1
+    let k = finite * 99 / 100;
+    let hi = if k < finite {
+        banded::select(&scratch.file("finite.bin"), k)?
     } else {
         1.0
     };
-    drop(finite);
-    // grid_panel draws row 0 at the bottom; the raster's row 0 is north: rows swapped in place.
-    for r in 0..rows / 2 {
-        let (top, bottom) = sd.split_at_mut((rows - 1 - r) * cols);
-        top[r * cols..(r + 1) * cols].swap_with_slice(&mut bottom[..cols]);
-    }
-    let panel = kerrain_plot::grid_panel(&sd, cols, rows, 1, 0.0, hi).to_png();
+    let mut sd = reader("sd.bin")?;
+    let mut values = Vec::new();
+    let panel = kerrain_plot::png_by_rows(cols, rows, |_, out| -> Result<()> {
+        read_row(&mut sd, &mut values)?;
+        kerrain_plot::panel_row(&values, 0.0, hi, out);
+        Ok(())
+    })?;
     kerrain_io::write_atomic(&dir.join("variance.png"), |w| w.write_all(&panel))?;
     Ok(Previews {
         hillshade: shade,

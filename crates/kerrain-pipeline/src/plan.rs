@@ -32,7 +32,7 @@ use crate::learn::{Model, Reading};
 use crate::Observer;
 
 /// Version of the manifest and of the point files' layout.
-const PLAN_FORMAT: u32 = 1;
+const PLAN_FORMAT: u32 = 2;
 const POINTS_MAGIC: &[u8; 8] = b"KRNPNTS\0";
 const HEADER_BYTES: usize = 8 + 4 + 8;
 /// Where a point file's header holds its number of points.
@@ -96,6 +96,9 @@ pub struct Manifest {
     pub overlap: usize,
     pub buffer: f64,
     pub support: f64,
+    /// The reduced points' median nearest-neighbour spacing (m): the training set's
+    /// length unit, which `learn` takes from here.
+    pub spacing: f64,
     /// The map's footprint (convex hull of the points), counter-clockwise.
     pub footprint: Vec<Xy>,
     /// The hash of the saved model the plan was made for when the job keeps its model
@@ -224,19 +227,28 @@ impl Planned {
     /// Every reduced point, in reduction order, checked against the manifest's hash.
     pub fn points(&self) -> Result<Vec<[f64; 3]>> {
         let mut points = Vec::new();
-        self.stream_points(|block| points.extend(banded::decode(block)))?;
+        self.for_each_points(&mut |run| {
+            points.extend_from_slice(run);
+            Ok(())
+        })?;
         Ok(points)
+    }
+
+    /// Every reduced point, in reduction order, handed to `each` a run at a time, then
+    /// checked against the manifest's hash (an error after the last run if it fails).
+    pub fn for_each_points(&self, each: &mut dyn FnMut(&[[f64; 3]]) -> Result<()>) -> Result<()> {
+        self.stream_points(|block| each(&banded::decode(block)))
     }
 
     /// Whether the points file is whole and matches the manifest's hash (read block by
     /// block: the map's points are never held).
     pub fn points_intact(&self) -> bool {
-        self.stream_points(|_| {}).is_ok()
+        self.stream_points(|_| Ok(())).is_ok()
     }
 
     /// The points file's body block by block (whole points), then checked: its header,
     /// its length and its hash against the manifest's.
-    fn stream_points(&self, mut each: impl FnMut(&[u8])) -> Result<()> {
+    fn stream_points(&self, mut each: impl FnMut(&[u8]) -> Result<()>) -> Result<()> {
         let path = self.file("points", self.manifest.points_hash);
         let ctx = || format!("{}: cannot read the plan's points", path.display());
         let mut f = File::open(&path).with_context(ctx)?;
@@ -255,7 +267,7 @@ impl Planned {
                 }
                 hash.update(&block[..got]);
                 total += got as u64;
-                each(&block[..got - got % POINT_BYTES]);
+                each(&block[..got - got % POINT_BYTES])?;
                 if got < block.len() {
                     break;
                 }
@@ -473,7 +485,7 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
             None => crate::checks::tile_side(j).map_err(err)?,
         }
     }
-    let scratch = Scratch::new()?;
+    let scratch = Scratch::new("plan")?;
     let (points, counts) = ingest_banded(&loaded.input, &options, &scratch)?;
     if points.count < 3 {
         bail!(
@@ -508,19 +520,18 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
         .map_err(err)?;
     let grid = RasterGrid::covering(extent, res);
     let kept = kept_model(loaded);
-    let spacing = match &kept {
-        Some(m) => m.head.spacing,
-        // The training set's spacing: in coordinates about the centre of the points' bounds.
-        None => {
-            let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
-            let reach = banded::BAND_ROWS as f64 * j.mls.cell;
-            banded::median_spacing(&points, origin, reach, &scratch.file("spacing.bin"))?
-                .filter(|_| lo != hi)
-                .ok_or(kerrain_model::ModelError::Degenerate)
-                .with_context(|| loaded.input.display().to_string())?
-        }
-    };
-    let support = loaded.model.support_radius(loaded.method, spacing);
+    // The training set's spacing: in coordinates about the centre of the points' bounds.
+    let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+    let reach = banded::BAND_ROWS as f64 * j.mls.cell;
+    let spacing = banded::median_spacing(&points, origin, reach, &scratch.file("spacing.bin"))?
+        .filter(|_| lo != hi)
+        .ok_or(kerrain_model::ModelError::Degenerate)
+        .with_context(|| loaded.input.display().to_string())?;
+    // A kept model keeps its own support radius.
+    let support = loaded.model.support_radius(
+        loaded.method,
+        kept.as_ref().map_or(spacing, |m| m.head.spacing),
+    );
     let (core, overlap, buffer) = crate::tiles::tiling_of(loaded, support)?;
     let tiling = Tiling::new(grid, core, overlap, buffer);
     let manifest = Manifest {
@@ -537,6 +548,7 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
         overlap,
         buffer,
         support,
+        spacing,
         footprint: footprint.vertices().to_vec(),
         kept_model: kept.map(|m| m.hash),
         buckets: Vec::new(),

@@ -28,19 +28,18 @@ pub fn thinned_path(model_dir: &Path, hash: u64) -> PathBuf {
     model_dir.join(format!("thinned-{hash:016x}.bin"))
 }
 
-/// The bucket grid over `points`: origin, cell side, columns and rows (at most one bucket
-/// per point).
-fn grid_of(points: &[[f64; 3]]) -> (Xy, f64, u64, u64) {
-    let (lo, hi) = kerrain_geom::bounds(points);
+/// The bucket grid over `count` points of bounds `lo..hi`: origin, cell side, columns and
+/// rows (at most one bucket per point).
+fn grid_of(lo: Xy, hi: Xy, count: u64) -> (Xy, f64, u64, u64) {
     let (w, h) = (hi[0] - lo[0], hi[1] - lo[1]);
-    let n = points.len().max(1) as f64;
+    let n = count.max(1) as f64;
     let mut cell = (w * h * BUCKET_POINTS / n).sqrt();
     if !(cell.is_finite() && cell > 0.0) {
         cell = w.max(h).max(1.0);
     }
     loop {
         let (nx, ny) = ((w / cell) as u64 + 1, (h / cell) as u64 + 1);
-        if nx.saturating_mul(ny) <= points.len() as u64 + 1 {
+        if nx.saturating_mul(ny) <= count + 1 {
             return (lo, cell, nx, ny);
         }
         cell *= 2.0;
@@ -54,60 +53,176 @@ fn bucket_of(p: Xy, origin: Xy, cell: f64, nx: u64, ny: u64) -> u64 {
 }
 
 /// Writes `points` (the model's thinned points, in its order) bucketed into `model_dir`
-/// and returns their hash. The file is written under a temporary name and renamed: a
-/// killed learn leaves no half-written file under the name a model points to.
-pub fn write(model_dir: &Path, points: &[[f64; 3]]) -> Result<u64> {
-    if points.len() >= u32::MAX as usize {
-        bail!(
-            "{}: {} thinned points, more than one file holds",
-            model_dir.display(),
-            points.len()
-        );
+/// and returns their hash ([`ThinnedWriter`] with every point in one run).
+pub fn write(model_dir: &Path, scratch: &Path, points: &[[f64; 3]]) -> Result<u64> {
+    let mut w = ThinnedWriter::create(model_dir, scratch)?;
+    w.push(points)?;
+    w.finish()
+}
+
+/// Records [`ThinnedWriter::finish`] gathers in memory at a time (32 bytes each).
+const GATHER_RECORDS: u64 = 1 << 19;
+
+/// The model's thinned points written as they are made, a run at a time in the model's
+/// order: the runs go to a scratch file, and [`ThinnedWriter::finish`] writes the
+/// bucketed file from it, gathering the records of consecutive buckets up to
+/// [`GATHER_RECORDS`] at a time, so that what is held is one such group, never the points.
+/// The file is written under a temporary name and renamed to its hash: a killed learn
+/// leaves no half-written file under the name a model points to.
+pub struct ThinnedWriter {
+    model_dir: PathBuf,
+    raw_path: PathBuf,
+    raw: std::io::BufWriter<File>,
+    count: u64,
+    lo: Xy,
+    hi: Xy,
+}
+
+impl ThinnedWriter {
+    /// A writer into `model_dir`, its runs kept in the file `scratch` until the end.
+    pub fn create(model_dir: &Path, scratch: &Path) -> Result<Self> {
+        let raw = File::create(scratch)
+            .with_context(|| format!("{}: cannot create", scratch.display()))?;
+        Ok(Self {
+            model_dir: model_dir.to_path_buf(),
+            raw_path: scratch.to_path_buf(),
+            raw: std::io::BufWriter::new(raw),
+            count: 0,
+            lo: [f64::INFINITY; 2],
+            hi: [f64::NEG_INFINITY; 2],
+        })
     }
-    let (origin, cell, nx, ny) = grid_of(points);
-    // Buckets are recomputed where needed rather than held: one per point would be a
-    // third of the points' own size.
-    let bucket = |i: u32| {
-        let p = points[i as usize];
-        bucket_of([p[0], p[1]], origin, cell, nx, ny)
-    };
-    let mut order: Vec<u32> = (0..points.len() as u32).collect();
-    order.sort_unstable_by_key(|&i| (bucket(i), i));
-    let mut offsets = vec![0u64; (nx * ny + 1) as usize];
-    for i in 0..points.len() as u32 {
-        offsets[bucket(i) as usize + 1] += 1;
-    }
-    for b in 1..offsets.len() {
-        offsets[b] += offsets[b - 1];
-    }
-    let emit = |w: &mut dyn Write| -> std::io::Result<()> {
-        w.write_all(MAGIC)?;
-        w.write_all(&FORMAT.to_le_bytes())?;
-        w.write_all(&(points.len() as u64).to_le_bytes())?;
-        for v in [origin[0], origin[1], cell] {
-            w.write_all(&v.to_le_bytes())?;
+
+    pub fn push(&mut self, points: &[[f64; 3]]) -> Result<()> {
+        if self.count + points.len() as u64 >= u32::MAX as u64 {
+            bail!(
+                "{}: more thinned points than one file holds",
+                self.model_dir.display()
+            );
         }
-        w.write_all(&nx.to_le_bytes())?;
-        w.write_all(&ny.to_le_bytes())?;
-        for o in &offsets {
-            w.write_all(&o.to_le_bytes())?;
+        let (lo, hi) = kerrain_geom::bounds(points);
+        for k in 0..2 {
+            self.lo[k] = self.lo[k].min(lo[k]);
+            self.hi[k] = self.hi[k].max(hi[k]);
         }
-        for &i in &order {
-            let p = points[i as usize];
-            w.write_all(&(i as u64).to_le_bytes())?;
+        for p in points {
             for v in p {
-                w.write_all(&v.to_le_bytes())?;
+                self.raw.write_all(&v.to_le_bytes())?;
             }
         }
+        self.count += points.len() as u64;
         Ok(())
-    };
-    let mut hash = Fingerprint::new();
-    emit(&mut hash).expect("hashing does not fail");
-    hash.end_part();
-    let hash = hash.value();
-    let path = thinned_path(model_dir, hash);
-    kerrain_io::write_atomic(&path, |w| emit(w))?;
-    Ok(hash)
+    }
+
+    /// Writes the bucketed file and returns the points' hash.
+    pub fn finish(self) -> Result<u64> {
+        self.finish_gathering(GATHER_RECORDS)
+    }
+
+    fn finish_gathering(mut self, gather: u64) -> Result<u64> {
+        let ctx = |path: &Path| format!("{}: scratch file of the thinned points", path.display());
+        self.raw.flush().with_context(|| ctx(&self.raw_path))?;
+        drop(self.raw);
+        let (count, raw_path) = (self.count, self.raw_path);
+        let (origin, cell, nx, ny) = grid_of(self.lo, self.hi, count);
+        let bucket = |p: &[f64; 3]| bucket_of([p[0], p[1]], origin, cell, nx, ny);
+        // Every record (id, point) of the scratch file, in id order.
+        let each = |f: &mut dyn FnMut(u64, [f64; 3])| -> Result<()> {
+            let mut r = BufReader::new(File::open(&raw_path).with_context(|| ctx(&raw_path))?);
+            let mut bytes = [0u8; 24];
+            for id in 0..count {
+                r.read_exact(&mut bytes).with_context(|| ctx(&raw_path))?;
+                let v = |k: usize| {
+                    f64::from_le_bytes(bytes[8 * k..8 * k + 8].try_into().expect("8 bytes"))
+                };
+                f(id, [v(0), v(1), v(2)]);
+            }
+            Ok(())
+        };
+        let mut offsets = vec![0u64; (nx * ny + 1) as usize];
+        each(&mut |_, p| offsets[bucket(&p) as usize + 1] += 1)?;
+        for b in 1..offsets.len() {
+            offsets[b] += offsets[b - 1];
+        }
+        let emit = |w: &mut dyn Write| -> Result<()> {
+            w.write_all(MAGIC)?;
+            w.write_all(&FORMAT.to_le_bytes())?;
+            w.write_all(&count.to_le_bytes())?;
+            for v in [origin[0], origin[1], cell] {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            w.write_all(&nx.to_le_bytes())?;
+            w.write_all(&ny.to_le_bytes())?;
+            for o in &offsets {
+                w.write_all(&o.to_le_bytes())?;
+            }
+            // Consecutive buckets `first..end` holding at most `gather` records (or one
+            // bucket), gathered in one pass over the scratch file.
+            let buckets = offsets.len() - 1;
+            let mut first = 0;
+            let mut group = Vec::new();
+            while first < buckets {
+                let mut end = first + 1;
+                while end < buckets && offsets[end + 1] - offsets[first] <= gather {
+                    end += 1;
+                }
+                let base = offsets[first];
+                let mut next: Vec<u64> = offsets[first..end].iter().map(|o| o - base).collect();
+                group.clear();
+                group.resize((offsets[end] - base) as usize * RECORD_BYTES, 0u8);
+                each(&mut |id, p| {
+                    let b = bucket(&p) as usize;
+                    if (first..end).contains(&b) {
+                        let at = next[b - first] as usize * RECORD_BYTES;
+                        next[b - first] += 1;
+                        group[at..at + 8].copy_from_slice(&id.to_le_bytes());
+                        for (k, v) in p.iter().enumerate() {
+                            group[at + 8 + 8 * k..at + 16 + 8 * k]
+                                .copy_from_slice(&v.to_le_bytes());
+                        }
+                    }
+                })?;
+                w.write_all(&group)?;
+                first = end;
+            }
+            Ok(())
+        };
+        // Written once under a fixed name while hashed, then renamed to the hash.
+        let unnamed = self.model_dir.join("thinned-unnamed.bin");
+        let mut hash = Fingerprint::new();
+        let mut failed = None;
+        kerrain_io::write_atomic(&unnamed, |w| {
+            let mut both = Tee(w, &mut hash);
+            emit(&mut both).map_err(|e| {
+                let message = format!("{e:#}");
+                failed = Some(e);
+                std::io::Error::other(message)
+            })
+        })
+        .map_err(|e| failed.take().unwrap_or_else(|| e.into()))?;
+        let _ = std::fs::remove_file(&raw_path);
+        hash.end_part();
+        let hash = hash.value();
+        let path = thinned_path(&self.model_dir, hash);
+        std::fs::rename(&unnamed, &path)
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+        Ok(hash)
+    }
+}
+
+/// Writes to a file and a fingerprint at once.
+struct Tee<'a, W: Write>(&'a mut W, &'a mut Fingerprint);
+
+impl<W: Write> Write for Tee<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.0.write(buf)?;
+        self.1.update(&buf[..n]);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()
+    }
 }
 
 /// Removes the thinned-point files in `model_dir` other than `keep`'s.
@@ -323,7 +438,7 @@ mod tests {
     fn a_box_finds_what_a_scan_of_every_point_finds_in_the_same_order() {
         let dir = dir("box");
         let pts = points();
-        let hash = write(&dir, &pts).unwrap();
+        let hash = write(&dir, &dir.join("raw"), &pts).unwrap();
         let file = ThinnedFile::open(&dir, pts.len() as u64, hash).unwrap();
         assert_eq!(file.len(), pts.len());
         for (lo, hi) in [
@@ -343,11 +458,33 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
+    /// Pushed in runs and gathered a few buckets at a time, the file is the one written
+    /// from all points at once.
+    #[test]
+    fn runs_gathered_in_groups_write_the_same_file() {
+        let dir = dir("runs");
+        let pts = points();
+        let whole = write(&dir, &dir.join("raw"), &pts).unwrap();
+        let bytes = std::fs::read(thinned_path(&dir, whole)).unwrap();
+        std::fs::remove_file(thinned_path(&dir, whole)).unwrap();
+        for gather in [1, 100, 1 << 20] {
+            let mut w = ThinnedWriter::create(&dir, &dir.join("raw")).unwrap();
+            for run in pts.chunks(301) {
+                w.push(run).unwrap();
+            }
+            let hash = w.finish_gathering(gather).unwrap();
+            assert_eq!(hash, whole, "gathering {gather}");
+            assert!(std::fs::read(thinned_path(&dir, hash)).unwrap() == bytes);
+            assert!(!dir.join("raw").exists() && !dir.join("thinned-unnamed.bin").exists());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn a_damaged_or_foreign_file_is_refused_by_name() {
         let dir = dir("damaged");
         let pts = points();
-        let hash = write(&dir, &pts).unwrap();
+        let hash = write(&dir, &dir.join("raw"), &pts).unwrap();
         let path = thinned_path(&dir, hash);
         let wrong_count = ThinnedFile::open(&dir, pts.len() as u64 + 1, hash);
         assert!(wrong_count.err().unwrap().to_string().contains("thinned-"));

@@ -109,15 +109,9 @@ pub fn colormap(t: f64) -> [u8; 3] {
 /// each cell `px` pixels, colour-mapped over `[lo, hi]`. NaN cells are light grey.
 pub fn grid_panel(values: &[f64], nx: usize, ny: usize, px: usize, lo: f64, hi: f64) -> Canvas {
     let mut c = Canvas::new(nx * px, ny * px, [230, 230, 230]);
-    let span = if hi > lo { hi - lo } else { 1.0 };
     for gy in 0..ny {
         for gx in 0..nx {
-            let v = values[gy * nx + gx];
-            let col = if v.is_nan() {
-                [230, 230, 230]
-            } else {
-                colormap((v - lo) / span)
-            };
+            let col = panel_colour(values[gy * nx + gx], lo, hi);
             for dy in 0..px {
                 for dx in 0..px {
                     c.set((gx * px + dx) as i64, ((ny - 1 - gy) * px + dy) as i64, col);
@@ -128,45 +122,148 @@ pub fn grid_panel(values: &[f64], nx: usize, ny: usize, px: usize, lo: f64, hi: 
     c
 }
 
+/// The colour [`grid_panel`] gives `v` on the scale `lo..hi` (light grey for NaN).
+fn panel_colour(v: f64, lo: f64, hi: f64) -> [u8; 3] {
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    if v.is_nan() {
+        [230, 230, 230]
+    } else {
+        colormap((v - lo) / span)
+    }
+}
+
+/// One row of a [`grid_panel`] of one pixel per cell, RGB appended to `out`.
+pub fn panel_row(values: &[f64], lo: f64, hi: f64, out: &mut Vec<u8>) {
+    for &v in values {
+        out.extend(panel_colour(v, lo, hi));
+    }
+}
+
+/// A `width x height` RGB PNG whose rows `row(r, rgb)` appends one at a time, top row
+/// first: the file [`Canvas::to_png`] makes of the same pixels, without holding them.
+pub fn png_by_rows<E>(
+    width: usize,
+    height: usize,
+    mut row: impl FnMut(usize, &mut Vec<u8>) -> Result<(), E>,
+) -> Result<Vec<u8>, E> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, width as u32, height as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().expect("in-memory PNG header");
+        let mut stream = w.stream_writer().expect("in-memory PNG stream");
+        let mut rgb = Vec::with_capacity(3 * width);
+        for r in 0..height {
+            rgb.clear();
+            row(r, &mut rgb)?;
+            assert_eq!(rgb.len(), 3 * width, "one pixel per column");
+            std::io::Write::write_all(&mut stream, &rgb).expect("in-memory PNG data");
+        }
+        stream.finish().expect("in-memory PNG end");
+    }
+    Ok(out)
+}
+
 /// Hillshade of a north-up raster (row 0 = north), light from the north-west at 45°
 /// elevation, `cell` metres per cell; NaN cells are light grey. One pixel per cell.
 pub fn hillshade(z: &[f64], cols: usize, rows: usize, cell: f64) -> Canvas {
     let mut c = Canvas::new(cols, rows, [230, 230, 230]);
-    let at = |r: usize, col: usize| z[r * cols + col];
-    let (az, alt) = (315f64.to_radians(), 45f64.to_radians());
+    let row = |r: usize| &z[r * cols..(r + 1) * cols];
+    let mut rgb = Vec::with_capacity(3 * cols);
     for r in 0..rows {
-        for col in 0..cols {
-            let v = at(r, col);
-            if !v.is_finite() {
-                continue;
-            }
-            // Central differences where the neighbours exist, one-sided at edges and NaN.
-            let pick =
-                |rr: usize, cc: usize| Some(at(rr, cc)).filter(|x| x.is_finite()).unwrap_or(v);
-            let (l, rt) = (
-                pick(r, col.saturating_sub(1)),
-                pick(r, (col + 1).min(cols - 1)),
-            );
-            let (up, dn) = (
-                pick(r.saturating_sub(1), col),
-                pick((r + 1).min(rows - 1), col),
-            );
-            let dzdx = (rt - l) / (2.0 * cell);
-            let dzdy = (up - dn) / (2.0 * cell);
-            let slope = dzdx.hypot(dzdy).atan();
-            let aspect = dzdy.atan2(-dzdx);
-            let shade = alt.sin() * slope.cos()
-                + alt.cos() * slope.sin() * (az - std::f64::consts::FRAC_PI_2 - aspect).cos();
-            let g = (255.0 * shade.clamp(0.0, 1.0)).round() as u8;
-            c.set(col as i64, r as i64, [g, g, g]);
-        }
+        rgb.clear();
+        hillshade_row(
+            row(r.saturating_sub(1)),
+            row(r),
+            row((r + 1).min(rows - 1)),
+            cell,
+            &mut rgb,
+        );
+        c.rgb[r * cols * 3..(r + 1) * cols * 3].copy_from_slice(&rgb);
     }
     c
+}
+
+/// One row of [`hillshade`] from the row and its neighbours north (`above`) and south
+/// (`below`; the row itself at the raster's edges), RGB appended to `out`.
+pub fn hillshade_row(above: &[f64], row: &[f64], below: &[f64], cell: f64, out: &mut Vec<u8>) {
+    let cols = row.len();
+    let (az, alt) = (315f64.to_radians(), 45f64.to_radians());
+    for col in 0..cols {
+        let v = row[col];
+        if !v.is_finite() {
+            out.extend([230, 230, 230]);
+            continue;
+        }
+        // Central differences where the neighbours exist, one-sided at edges and NaN.
+        let pick = |x: f64| Some(x).filter(|x| x.is_finite()).unwrap_or(v);
+        let (l, rt) = (
+            pick(row[col.saturating_sub(1)]),
+            pick(row[(col + 1).min(cols - 1)]),
+        );
+        let (up, dn) = (pick(above[col]), pick(below[col]));
+        let dzdx = (rt - l) / (2.0 * cell);
+        let dzdy = (up - dn) / (2.0 * cell);
+        let slope = dzdx.hypot(dzdy).atan();
+        let aspect = dzdy.atan2(-dzdx);
+        let shade = alt.sin() * slope.cos()
+            + alt.cos() * slope.sin() * (az - std::f64::consts::FRAC_PI_2 - aspect).cos();
+        let g = (255.0 * shade.clamp(0.0, 1.0)).round() as u8;
+        out.extend([g, g, g]);
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Decoded RGB pixels of a PNG.
+    fn pixels(png_bytes: &[u8]) -> Vec<u8> {
+        let mut reader = png::Decoder::new(png_bytes).read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        buf.truncate(info.buffer_size());
+        buf
+    }
+
+    /// Row by row, the hillshade and the panel are the pixels of the whole-image ones.
+    #[test]
+    fn rows_written_one_at_a_time_are_the_whole_image() {
+        let (cols, rows) = (37, 23);
+        let z: Vec<f64> = (0..cols * rows)
+            .map(|i| {
+                let (c, r) = ((i % cols) as f64, (i / cols) as f64);
+                if (i * 7) % 11 == 0 {
+                    f64::NAN
+                } else {
+                    (c / 5.0).sin() * 3.0 + r * 0.2
+                }
+            })
+            .collect();
+        let row = |r: usize| &z[r * cols..(r + 1) * cols];
+        let whole = hillshade(&z, cols, rows, 0.5).to_png();
+        let by_rows = png_by_rows(cols, rows, |r, out| {
+            hillshade_row(
+                row(r.saturating_sub(1)),
+                row(r),
+                row((r + 1).min(rows - 1)),
+                0.5,
+                out,
+            );
+            Ok::<(), ()>(())
+        })
+        .unwrap();
+        assert_eq!(pixels(&whole), pixels(&by_rows));
+        // The panel draws row 0 at the bottom: its rows from the last, top first.
+        let panel = grid_panel(&z, cols, rows, 1, -1.0, 4.0).to_png();
+        let by_rows = png_by_rows(cols, rows, |r, out| {
+            panel_row(row(rows - 1 - r), -1.0, 4.0, out);
+            Ok::<(), ()>(())
+        })
+        .unwrap();
+        assert_eq!(pixels(&panel), pixels(&by_rows));
+    }
 
     #[test]
     fn png_has_signature_and_size() {

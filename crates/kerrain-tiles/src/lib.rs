@@ -478,7 +478,7 @@ mod tests {
             let m: Vec<f32> = (0..n)
                 .map(|k| ((t.id * 7 + k) as f32 * 0.37).sin())
                 .collect();
-            let near: Vec<bool> = (0..n).map(|k| (k + t.id) % 3 != 0).collect();
+            let near: Vec<bool> = (0..n).map(|k| !(k + t.id).is_multiple_of(3)).collect();
             (m, vec![0.5; n], near)
         };
         let mut all = whole(grid, 1);

@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, HashMap};
 
 use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
-use kerrain_gp::stationary::{fit_stationary, StationaryFitOptions};
+use kerrain_gp::stationary::{fit_stationary, seeded_subset, StationaryFitOptions};
 use kerrain_gp::{Posterior, SeCov, SeHyper, SolverKind};
 
 use super::knots::{fit_plane, knot_plane, plane_at};
@@ -43,11 +43,17 @@ impl CoarseTrend {
             return Ok((flat, 0));
         }
         let plane = fit_plane(knots, z);
-        let r: Vec<f64> = knots
-            .iter()
-            .zip(z)
-            .map(|(p, v)| v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
-            .collect();
+        // The plane residuals of the seeded subset `fit_stationary` would learn on among
+        // all knots, taken here: a map's knots are not copied.
+        let subset = |opts: &StationaryFitOptions| -> (Vec<Xy>, Vec<f64>) {
+            seeded_subset(knots.len(), opts.max_points, opts.seed)
+                .into_iter()
+                .map(|i| {
+                    let (p, v) = (knots[i], z[i]);
+                    (p, v - plane[0] - plane[1] * p[0] - plane[2] * p[1])
+                })
+                .unzip()
+        };
         // Every start on a scouting subset, then only the best one on the full subset:
         // each likelihood evaluation costs the cube of the points, and most evaluations
         // of a multi-start search are spent in basins that lose.
@@ -55,7 +61,8 @@ impl CoarseTrend {
             max_points: COARSE_SCOUT_KNOTS,
             ..Default::default()
         };
-        let first = fit_stationary(knots, &r, block, &scout, par)?;
+        let (sxy, sr) = subset(&scout);
+        let first = fit_stationary(&sxy, &sr, block, &scout, par)?;
         if knots.len() <= COARSE_SCOUT_KNOTS {
             return Ok((first.hyper, first.evaluations));
         }
@@ -64,7 +71,8 @@ impl CoarseTrend {
             starts: vec![first.hyper],
             ..Default::default()
         };
-        let fit = fit_stationary(knots, &r, block, &refine, par)?;
+        let (sxy, sr) = subset(&refine);
+        let fit = fit_stationary(&sxy, &sr, block, &refine, par)?;
         Ok((fit.hyper, first.evaluations + fit.evaluations))
     }
 
@@ -232,68 +240,49 @@ impl NodeTable {
 impl CoarseField {
     pub(super) fn condition(
         origin: Xy,
-        knots: &[Xy],
+        knots: Vec<Xy>,
         z: &[f64],
         hyper: SeHyper,
         block: f64,
         par: Par,
     ) -> Result<Self, ModelError> {
-        let plane = knot_plane(knots, z);
-        let (lo, hi) = kerrain_geom::bounds(knots);
-        let step = hyper.length_scales[0].min(hyper.length_scales[1]) / LATTICE_PER_LENGTH;
-        if knots.len() <= COARSE_KNOTS {
-            return Ok(Self {
-                origin,
-                corner: lo,
-                size: f64::INFINITY,
-                ramp: 0.0,
-                cols: 1,
-                rows: 1,
-                plane,
-                windows: vec![Some(CoarseTrend::condition_on_plane(
-                    knots, z, hyper, plane,
-                )?)],
-                step,
-                table: None,
-            });
-        }
-        let size = COARSE_WINDOW_BLOCKS * block;
-        let (ramp, margin) = (COARSE_RAMP_BLOCKS * block, COARSE_MARGIN_BLOCKS * block);
-        let cols = (((hi[0] - lo[0]) / size).ceil() as usize).max(1);
-        let rows = (((hi[1] - lo[1]) / size).ceil() as usize).max(1);
-        let index = GridIndex::new(knots, size);
-        let cells: Vec<(usize, usize)> = (0..rows)
-            .flat_map(|r| (0..cols).map(move |c| (r, c)))
-            .collect();
-        let windows = kerrain_gp::par_map(par, &cells, |&(r, c)| {
-            let (x0, y0) = (lo[0] + c as f64 * size, lo[1] + r as f64 * size);
-            let reach = ramp + margin;
-            let centre = [x0 + 0.5 * size, y0 + 0.5 * size];
-            let mut members = Vec::new();
-            index.for_each_within(
-                centre,
-                (0.5 * size + reach) * std::f64::consts::SQRT_2,
-                |j, _| {
-                    let p = knots[j];
-                    if p[0] >= x0 - reach
-                        && p[0] <= x0 + size + reach
-                        && p[1] >= y0 - reach
-                        && p[1] <= y0 + size + reach
-                    {
-                        members.push(j);
-                    }
-                },
-            );
-            members.sort_unstable();
-            if members.is_empty() {
-                return Ok(None);
-            }
-            let (wk, wz): (Vec<Xy>, Vec<f64>) = members.iter().map(|&j| (knots[j], z[j])).unzip();
-            CoarseTrend::condition_on_plane(&wk, &wz, hyper, plane).map(Some)
+        let (mut field, index) = Self::unconditioned(origin, knots, z, hyper, block);
+        field.condition_all(&index, z, hyper, block, par)?;
+        Ok(field)
+    }
+
+    /// Every window conditioned.
+    fn condition_all(
+        &mut self,
+        index: &GridIndex,
+        z: &[f64],
+        hyper: SeHyper,
+        block: f64,
+        par: Par,
+    ) -> Result<(), ModelError> {
+        let all: Vec<usize> = (0..self.windows.len()).collect();
+        self.windows = kerrain_gp::par_map(par, &all, |&w| {
+            self.condition_window(index, z, hyper, block, w)
         })
         .into_iter()
         .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self {
+        Ok(())
+    }
+
+    /// The field's lattice of windows over `knots`, none conditioned yet, and the knots
+    /// indexed by the windows' side, in their order (the index holds them: the map's
+    /// knots are not copied).
+    fn unconditioned(
+        origin: Xy,
+        knots: Vec<Xy>,
+        z: &[f64],
+        hyper: SeHyper,
+        block: f64,
+    ) -> (Self, GridIndex) {
+        let plane = knot_plane(&knots, z);
+        let (lo, hi) = kerrain_geom::bounds(&knots);
+        let step = hyper.length_scales[0].min(hyper.length_scales[1]) / LATTICE_PER_LENGTH;
+        let field = |size: f64, ramp: f64, cols: usize, rows: usize| Self {
             origin,
             corner: lo,
             size,
@@ -301,10 +290,176 @@ impl CoarseField {
             cols,
             rows,
             plane,
-            windows,
+            windows: (0..cols * rows).map(|_| None).collect(),
             step,
             table: None,
-        })
+        };
+        if knots.len() <= COARSE_KNOTS {
+            let side = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1.0);
+            return (
+                field(f64::INFINITY, 0.0, 1, 1),
+                GridIndex::from_vec(knots, side),
+            );
+        }
+        let size = COARSE_WINDOW_BLOCKS * block;
+        let cols = (((hi[0] - lo[0]) / size).ceil() as usize).max(1);
+        let rows = (((hi[1] - lo[1]) / size).ceil() as usize).max(1);
+        (
+            field(size, COARSE_RAMP_BLOCKS * block, cols, rows),
+            GridIndex::from_vec(knots, size),
+        )
+    }
+
+    /// The knots window `w` (row-major) is conditioned on: those within its ramp and
+    /// margin, in order.
+    fn window_members(&self, index: &GridIndex, w: usize, block: f64) -> Vec<usize> {
+        let knots = index.points();
+        let (r, c) = (w / self.cols, w % self.cols);
+        let size = self.size;
+        let (x0, y0) = (
+            self.corner[0] + c as f64 * size,
+            self.corner[1] + r as f64 * size,
+        );
+        let reach = self.ramp + COARSE_MARGIN_BLOCKS * block;
+        let centre = [x0 + 0.5 * size, y0 + 0.5 * size];
+        let mut members = Vec::new();
+        index.for_each_within(
+            centre,
+            (0.5 * size + reach) * std::f64::consts::SQRT_2,
+            |j, _| {
+                let p = knots[j];
+                if p[0] >= x0 - reach
+                    && p[0] <= x0 + size + reach
+                    && p[1] >= y0 - reach
+                    && p[1] <= y0 + size + reach
+                {
+                    members.push(j);
+                }
+            },
+        );
+        members.sort_unstable();
+        members
+    }
+
+    /// Window `w` conditioned on its knots (`None` where it has none: the plane alone);
+    /// `block` is the knots' block side the window's margin is measured in.
+    fn condition_window(
+        &self,
+        index: &GridIndex,
+        z: &[f64],
+        hyper: SeHyper,
+        block: f64,
+        w: usize,
+    ) -> Result<Option<CoarseTrend>, ModelError> {
+        let knots = index.points();
+        if self.size.is_infinite() {
+            return CoarseTrend::condition_on_plane(knots, z, hyper, self.plane).map(Some);
+        }
+        let members = self.window_members(index, w, block);
+        if members.is_empty() {
+            return Ok(None);
+        }
+        let (wk, wz): (Vec<Xy>, Vec<f64>) = members.iter().map(|&j| (knots[j], z[j])).unzip();
+        CoarseTrend::condition_on_plane(&wk, &wz, hyper, self.plane).map(Some)
+    }
+
+    /// [`CoarseField::condition`] and then [`CoarseField::tabulate`] over the absolute box
+    /// `lo..hi`, the same bits, holding a few rows of windows instead of all: the table is
+    /// filled a group of node rows at a time, the window rows those rows weigh conditioned
+    /// as they are first needed and dropped once no row left needs them. Where no table
+    /// would be made, every window is conditioned and kept.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn condition_tabulated(
+        origin: Xy,
+        knots: Vec<Xy>,
+        z: &[f64],
+        hyper: SeHyper,
+        block: f64,
+        lo: Xy,
+        hi: Xy,
+        par: Par,
+    ) -> Result<Self, ModelError> {
+        let (mut field, index) = Self::unconditioned(origin, knots, z, hyper, block);
+        if field.size.is_infinite() {
+            field.condition_all(&index, z, hyper, block, par)?;
+            field.tabulate(lo, hi, par);
+            return Ok(field);
+        }
+        let members: usize = (0..field.windows.len())
+            .map(|w| field.window_members(&index, w, block).len())
+            .sum();
+        let Some([i0, i1, j0, j1]) = field.table_nodes(lo, hi, members) else {
+            field.condition_all(&index, z, hyper, block, par)?;
+            return Ok(field);
+        };
+        let (cols, rows) = ((i1 - i0 + 1) as usize, (j1 - j0 + 1) as usize);
+        let mut values = vec![0.0; cols * rows];
+        // The window rows node row `j` weighs.
+        let weighed = |j: i64| {
+            let w = ramp_weights(j as f64 * field.step, field.rows, field.size, field.ramp);
+            let rows = w.iter().filter(|w| w.1 > 0.0).map(|w| w.0);
+            (rows.clone().min().unwrap_or(0), rows.max().unwrap_or(0))
+        };
+        let (mut next_row, mut j) = (0, j0);
+        while j <= j1 {
+            let (r0, r1) = weighed(j);
+            let mut end = j;
+            while end < j1 && weighed(end + 1) == (r0, r1) && end - j + 1 < LATTICE_CHUNK as i64 {
+                end += 1;
+            }
+            let width = field.cols;
+            field.windows[..r0 * width]
+                .iter_mut()
+                .for_each(|w| *w = None);
+            next_row = next_row.max(r0);
+            if next_row <= r1 {
+                let fresh: Vec<usize> = (next_row * width..(r1 + 1) * width).collect();
+                let conditioned = kerrain_gp::par_map(par, &fresh, |&w| {
+                    field.condition_window(&index, z, hyper, block, w)
+                });
+                for (w, trend) in fresh.into_iter().zip(conditioned) {
+                    field.windows[w] = trend?;
+                }
+                next_row = r1 + 1;
+            }
+            let chunk = LATTICE_CHUNK as i64;
+            let chunks: Vec<[i64; 4]> = (i0..=i1)
+                .step_by(LATTICE_CHUNK)
+                .map(|i| [i, (i + chunk - 1).min(i1), j, end])
+                .collect();
+            let filled = kerrain_gp::par_map(par, &chunks, |&bounds| {
+                let mut out = Vec::new();
+                field.fill_chunk(bounds, &mut |i, j, v| out.push((i, j, v)));
+                out
+            });
+            for (i, j, v) in filled.into_iter().flatten() {
+                values[(j - j0) as usize * cols + (i - i0) as usize] = v;
+            }
+            j = end + 1;
+        }
+        field.windows.iter_mut().for_each(|w| *w = None);
+        field.table = Some(NodeTable {
+            i0,
+            j0,
+            cols,
+            rows,
+            values,
+        });
+        Ok(field)
+    }
+
+    /// The lattice nodes `[i0, i1, j0, j1]` a table over the absolute box `lo..hi` holds,
+    /// or `None` when none is made: more nodes than the windows' `knots` together, or
+    /// beyond the coordinates any map reaches.
+    fn table_nodes(&self, lo: Xy, hi: Xy, knots: usize) -> Option<[i64; 4]> {
+        let node = |t: f64, k: usize| (t - self.origin[k] - self.corner[k]) / self.step;
+        let (i0, i1) = (node(lo[0], 0).floor() - 1.0, node(hi[0], 0).ceil() + 1.0);
+        let (j0, j1) = (node(lo[1], 1).floor() - 1.0, node(hi[1], 1).ceil() + 1.0);
+        let nodes = (i1 - i0 + 1.0) * (j1 - j0 + 1.0);
+        let bound = LATTICE_MAX_COORDINATE;
+        let fits =
+            nodes <= knots as f64 && i0 >= -bound && j0 >= -bound && i1 <= bound && j1 <= bound;
+        fits.then_some([i0 as i64, i1 as i64, j0 as i64, j1 as i64])
     }
 
     /// The lattice nodes around the absolute box `lo..hi`, evaluated once (in parallel by
@@ -314,18 +469,10 @@ impl CoarseField {
     /// nodes than the windows hold knots (short length-scales over a large map): the
     /// windows are then the smaller.
     pub(super) fn tabulate(&mut self, lo: Xy, hi: Xy, par: Par) {
-        let node = |t: f64, k: usize| (t - self.origin[k] - self.corner[k]) / self.step;
-        let (i0, i1) = (node(lo[0], 0).floor() - 1.0, node(hi[0], 0).ceil() + 1.0);
-        let (j0, j1) = (node(lo[1], 1).floor() - 1.0, node(hi[1], 1).ceil() + 1.0);
         let knots: usize = self.windows.iter().flatten().map(|w| w.alpha.len()).sum();
-        let nodes = (i1 - i0 + 1.0) * (j1 - j0 + 1.0);
-        let bound = LATTICE_MAX_COORDINATE;
-        let fits =
-            nodes <= knots as f64 && i0 >= -bound && j0 >= -bound && i1 <= bound && j1 <= bound;
-        if !fits {
+        let Some([i0, i1, j0, j1]) = self.table_nodes(lo, hi, knots) else {
             return;
-        }
-        let (i0, i1, j0, j1) = (i0 as i64, i1 as i64, j0 as i64, j1 as i64);
+        };
         let (cols, rows) = ((i1 - i0 + 1) as usize, (j1 - j0 + 1) as usize);
         let chunk = LATTICE_CHUNK as i64;
         let chunks: Vec<[i64; 4]> = (j0..=j1)
@@ -632,7 +779,7 @@ mod tests {
         });
         let hyper = unit_hyper(6.0);
         let windowed =
-            CoarseField::condition([0.0, 0.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
+            CoarseField::condition([0.0, 0.0], knots.clone(), &z, hyper, 1.0, Par::Seq).unwrap();
         assert!(windowed.windows.len() > 1);
         let single = CoarseTrend::condition(&knots, &z, hyper).unwrap();
         let worst = (0..200)
@@ -664,7 +811,8 @@ mod tests {
     fn the_tabulated_trend_is_the_same_bits_and_the_plane_beyond() {
         let (knots, z) = knot_grid(56, |x, y| 2.0 * (x / 15.0).sin() + (y / 11.0).cos());
         let hyper = unit_hyper(6.0);
-        let field = || CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0, Par::Seq);
+        let field =
+            || CoarseField::condition([10.0, 20.0], knots.clone(), &z, hyper, 1.0, Par::Seq);
         let (windowed, mut tabulated) = (field().unwrap(), field().unwrap());
         tabulated.tabulate([12.0, 25.0], [60.0, 70.0], Par::rayon(2));
         assert!(tabulated.table.is_some() && tabulated.windows.iter().all(Option::is_none));
@@ -684,13 +832,43 @@ mod tests {
         let mut wide = field().unwrap();
         wide.tabulate([-5e3, -5e3], [5e3, 5e3], Par::Seq);
         assert!(wide.table.is_none() && wide.windows.iter().any(Option::is_some));
+        // Conditioned a few window rows at a time while tabulating: the same table, and
+        // where no table is made, the same windows.
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for par in [Par::Seq, Par::rayon(2)] {
+            let rowwise = |lo, hi| {
+                CoarseField::condition_tabulated(
+                    [10.0, 20.0],
+                    knots.clone(),
+                    &z,
+                    hyper,
+                    1.0,
+                    lo,
+                    hi,
+                    par,
+                )
+                .unwrap()
+            };
+            let banded = rowwise([12.0, 25.0], [60.0, 70.0]);
+            let (a, b) = (
+                banded.table.as_ref().unwrap(),
+                tabulated.table.as_ref().unwrap(),
+            );
+            assert_eq!((a.i0, a.j0, a.cols, a.rows), (b.i0, b.j0, b.cols, b.rows));
+            assert_eq!(bits(&a.values), bits(&b.values));
+            assert!(banded.windows.iter().all(Option::is_none));
+            let kept = rowwise([-5e3, -5e3], [5e3, 5e3]);
+            assert!(kept.table.is_none());
+            assert_eq!(bits(&kept.at_all(&qs)), bits(&windowed.at_all(&qs)));
+        }
     }
 
     #[test]
     fn the_interpolated_trend_is_close_and_does_not_depend_on_the_query_set() {
         let (knots, z) = knot_grid(30, |x, y| 2.0 * (x / 5.0).sin() + (y / 4.0).cos());
         let hyper = unit_hyper(3.0);
-        let field = CoarseField::condition([10.0, 20.0], &knots, &z, hyper, 1.0, Par::Seq).unwrap();
+        let field =
+            CoarseField::condition([10.0, 20.0], knots.clone(), &z, hyper, 1.0, Par::Seq).unwrap();
         let qs: Vec<Xy> = (0..500)
             .map(|k| [12.0 + 0.051 * k as f64, 21.0 + 0.047 * k as f64])
             .collect();

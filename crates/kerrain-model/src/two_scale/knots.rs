@@ -17,12 +17,7 @@ pub(super) fn block_knots(xy: &[Xy], z: &[f64], block: f64) -> (Vec<Xy>, Vec<f64
 /// [`block_knots`], each knot made by `knot(position, height)`: one vector of the knots'
 /// own size, however the caller keeps them. Points sorted by x are sorted by block one
 /// strip of block columns at a time ([`strip_knots`]).
-pub(super) fn block_knots_as<T>(
-    xy: &[Xy],
-    z: &[f64],
-    block: f64,
-    knot: impl Fn(Xy, f64) -> T,
-) -> Vec<T> {
+fn block_knots_as<T>(xy: &[Xy], z: &[f64], block: f64, knot: impl Fn(Xy, f64) -> T) -> Vec<T> {
     assert!(xy.len() < u32::MAX as usize, "too many points to thin");
     let cell = |p: &Xy| ((p[0] / block).floor() as i64, (p[1] / block).floor() as i64);
     if xy.windows(2).all(|w| w[0][0] <= w[1][0]) {
@@ -53,37 +48,76 @@ pub(super) fn block_knots_as<T>(
 /// strips of one block column each, and each strip sorted by block on its own gives the
 /// order one sort of all gives, holding one strip's keys instead of every point's.
 fn strip_knots<T>(xy: &[Xy], z: &[f64], block: f64, knot: impl Fn(Xy, f64) -> T) -> Vec<T> {
-    let column = |i: usize| (xy[i][0] / block).floor() as i64;
-    let mut strips = Vec::new();
-    let mut start = 0;
-    for i in 1..=xy.len() {
-        if i == xy.len() || column(i) != column(start) {
-            strips.push(start..i);
-            start = i;
-        }
-    }
-    let keyed = |strip: &std::ops::Range<usize>| {
-        let mut keyed: Vec<(i64, u32)> = strip
-            .clone()
-            .map(|i| ((xy[i][1] / block).floor() as i64, i as u32))
-            .collect();
-        keyed.sort_unstable();
-        keyed
-    };
-    // Counted first, so that the knots are reserved at their size.
-    let blocks: usize = strips
-        .iter()
-        .map(|s| keyed(s).chunk_by(|a, b| a.0 == b.0).count())
-        .sum();
-    let mut knots = Vec::with_capacity(blocks);
-    let mut zs = Vec::new();
-    for s in &strips {
-        let keyed = keyed(s);
-        for members in keyed.chunk_by(|a, b| a.0 == b.0) {
-            knots.push(knot_of(members, xy, z, &mut zs, &knot));
-        }
-    }
+    let mut knots = Vec::new();
+    let mut columns = KnotColumns::new(block);
+    let mut emit = |p: Xy, h: f64| knots.push(knot(p, h));
+    columns.push(xy, z, &mut emit);
+    columns.finish(&mut emit);
     knots
+}
+
+/// [`strip_knots`] fed a run of points at a time: points sorted by x arrive in runs of any
+/// length, and each block column's knots go to `emit` (in block order) as soon as a point
+/// beyond the column arrives, or at [`KnotColumns::finish`]. What it holds is one block
+/// column of points, so a map's knots can be made from its points read off a file.
+pub(crate) struct KnotColumns {
+    block: f64,
+    column: Option<i64>,
+    xy: Vec<Xy>,
+    z: Vec<f64>,
+    keyed: Vec<(i64, u32)>,
+    zs: Vec<f64>,
+}
+
+impl KnotColumns {
+    pub(crate) fn new(block: f64) -> Self {
+        Self {
+            block,
+            column: None,
+            xy: Vec::new(),
+            z: Vec::new(),
+            keyed: Vec::new(),
+            zs: Vec::new(),
+        }
+    }
+
+    /// The next run of points (after every point pushed before, in x).
+    pub(crate) fn push(&mut self, xy: &[Xy], z: &[f64], emit: &mut impl FnMut(Xy, f64)) {
+        for (p, &h) in xy.iter().zip(z) {
+            let column = (p[0] / self.block).floor() as i64;
+            if self.column != Some(column) {
+                self.flush(emit);
+                self.column = Some(column);
+            }
+            assert!(self.xy.len() < u32::MAX as usize, "too many points to thin");
+            self.xy.push(*p);
+            self.z.push(h);
+        }
+    }
+
+    /// The last column's knots.
+    pub(crate) fn finish(&mut self, emit: &mut impl FnMut(Xy, f64)) {
+        self.flush(emit);
+        self.column = None;
+    }
+
+    fn flush(&mut self, emit: &mut impl FnMut(Xy, f64)) {
+        let block = self.block;
+        self.keyed.clear();
+        self.keyed.extend(
+            self.xy
+                .iter()
+                .enumerate()
+                .map(|(i, p)| ((p[1] / block).floor() as i64, i as u32)),
+        );
+        self.keyed.sort_unstable();
+        for members in self.keyed.chunk_by(|a, b| a.0 == b.0) {
+            let (p, h) = knot_of(members, &self.xy, &self.z, &mut self.zs, |p, h| (p, h));
+            emit(p, h);
+        }
+        self.xy.clear();
+        self.z.clear();
+    }
 }
 
 /// [`block_knots_as`] from each point's block key and index, sorted here: the knots in key
@@ -177,7 +211,7 @@ mod tests {
     }
 
     #[test]
-    fn strips_of_points_sorted_by_x_give_what_one_sort_gives() {
+    fn strips_and_runs_of_points_sorted_by_x_give_what_one_sort_gives() {
         // Seeded points on a coarse lattice (ties in x and y, blocks of one and of many)
         // and fine offsets, sorted by x alone (ties in x keep their order).
         let mut state = 7u64;
@@ -207,6 +241,18 @@ mod tests {
                 (cell, i as u32)
             });
             let sorted = knots_of_sorted(keyed.collect(), &xy, &z, |p, h| (p, h));
+            // Fed in runs of 333 points, the columns give the same knots.
+            let mut runs = Vec::new();
+            let mut columns = KnotColumns::new(block);
+            for (cxy, cz) in xy.chunks(333).zip(z.chunks(333)) {
+                columns.push(cxy, cz, &mut |p, h| runs.push((p, h)));
+            }
+            columns.finish(&mut |p, h| runs.push((p, h)));
+            assert_eq!(runs.len(), sorted.len());
+            for (a, b) in runs.iter().zip(&sorted) {
+                assert_eq!(a.0.map(f64::to_bits), b.0.map(f64::to_bits));
+                assert_eq!(a.1.to_bits(), b.1.to_bits());
+            }
             assert!(strips.len() > 10 && strips.len() < xy.len());
             assert_eq!(strips.len(), sorted.len());
             for (a, b) in strips.iter().zip(&sorted) {

@@ -44,9 +44,11 @@ use kerrain_interp::{Interpolator, Tin};
 use blend::GapBlend;
 use coarse::{CoarseField, CoarseTrend};
 use gaps::GapBins;
-use knots::{block_knots, block_knots_as};
+pub(crate) use knots::KnotColumns;
+pub(crate) use params::CALIBRATION_POINTS;
 use params::*;
 
+use crate::survey::{Canonical, Survey};
 use crate::{
     FittedGp, ModelConfig, ModelError, ModelOutput, Progress, Silent, TrainingSet, TwoScaleParts,
     Wanted,
@@ -96,58 +98,168 @@ pub(crate) fn learn<'t>(
     cfg: &'t ModelConfig,
     progress: &dyn Progress,
     par: Par,
-    keep: Option<&mut crate::KeepThinned<'_>>,
+    keep: Option<&mut dyn crate::KeepThinned>,
 ) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
-    let (unconditioned, whole) = learn_from_points(train, stationary, cfg, progress, par, keep)?;
-    Ok((unconditioned.condition(stationary, progress, par)?, whole))
+    learn_from_points(
+        train,
+        stationary,
+        cfg,
+        progress,
+        par,
+        keep,
+        CALIBRATION_POINTS,
+    )
 }
 
-/// What [`learn`] learns from the points themselves, before the coarse trend is
-/// conditioned on its knots: a caller that owns the points can drop them first.
-pub(crate) struct Unconditioned {
-    origin: Xy,
-    spacing: f64,
-    block: f64,
-    knots: Vec<Xy>,
-    knot_z: Vec<f64>,
-    hyper: kerrain_gp::SeHyper,
-    blend: GapBlend,
+/// What the default model takes from one sweep over the map's points: the knots, the
+/// footprint, the sum of the heights and the thinned points (held, or handed to a keeper).
+pub(crate) struct MapSurvey {
+    pub(crate) survey: Survey,
     gap_points: Vec<[f64; 3]>,
     detached: Option<Detached>,
-    thin: bool,
 }
 
-/// [`learn`] up to the conditioning of the coarse trend.
+/// Sweeps `points` (canonical, local about `origin`) once for [`MapSurvey`]. The thinned
+/// points go to `keep` when given, a run at a time, else are held.
+pub(crate) fn survey(
+    points: &dyn Canonical,
+    origin: Xy,
+    spacing: f64,
+    cfg: &ModelConfig,
+    keep: Option<&mut dyn crate::KeepThinned>,
+) -> Result<MapSurvey, ModelError> {
+    let block = cfg.two_scale.block * spacing;
+    let thin_block = GAP_POINT_BLOCK * spacing;
+    let (mut gap_points, mut count) = (Vec::new(), 0u64);
+    let (survey, detached) = match keep {
+        Some(keep) => {
+            let survey = Survey::of(points, origin, block, thin_block, &mut |run| {
+                count += run.len() as u64;
+                keep.push(run)
+            })?;
+            let hash = keep.finish()?;
+            (survey, Some(Detached { count, hash }))
+        }
+        None => {
+            let survey = Survey::of(points, origin, block, thin_block, &mut |run| {
+                gap_points.extend_from_slice(run);
+                Ok(())
+            })?;
+            (survey, None)
+        }
+    };
+    Ok(MapSurvey {
+        survey,
+        gap_points,
+        detached,
+    })
+}
+
+/// [`learn`], the gap blend calibrated on all points up to `calibrate_up_to` of them
+/// ([`CALIBRATION_POINTS`]).
 pub(crate) fn learn_from_points<'t>(
     train: &'t TrainingSet,
     stationary: &StationaryFit,
     cfg: &'t ModelConfig,
     progress: &dyn Progress,
     par: Par,
-    keep: Option<&mut crate::KeepThinned<'_>>,
-) -> Result<(Unconditioned, Option<FittedGp<'t>>), ModelError> {
-    let block = cfg.two_scale.block * train.spacing;
+    keep: Option<&mut dyn crate::KeepThinned>,
+    calibrate_up_to: usize,
+) -> Result<(TwoScaleFit, Option<FittedGp<'t>>), ModelError> {
+    let surveyed = survey(train, train.origin, train.spacing, cfg, keep)?;
+    let mut whole = None;
+    let fit = learn_surveyed(
+        train,
+        train.origin,
+        &train.frame(),
+        surveyed,
+        stationary,
+        cfg,
+        progress,
+        par,
+        None,
+        &mut |bins, block, hyper, seed| {
+            if train.len() > calibrate_up_to {
+                return Ok(false);
+            }
+            let fine = FittedGp::fit_fine(train, stationary, cfg, progress)?;
+            bins.collect(train, &fine.denoised(), block, hyper, seed)?;
+            whole = Some(fine);
+            Ok(true)
+        },
+    )?;
+    Ok((fit, whole))
+}
+
+/// [`learn_from_points`] from a map's canonical `points` (local about `origin`, in
+/// `frame`) swept for `surveyed`, too many to hold: the gap blend is calibrated on
+/// windows of them. With `table` (an absolute box), the trend is tabulated over it as
+/// [`TwoScaleFit::tabulate_trend`] does, its windows conditioned a few rows at a time
+/// ([`CoarseField::condition_tabulated`]).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn learn_from_map(
+    points: &dyn Canonical,
+    origin: Xy,
+    frame: &crate::training::Frame,
+    surveyed: MapSurvey,
+    stationary: &StationaryFit,
+    cfg: &ModelConfig,
+    progress: &dyn Progress,
+    par: Par,
+    table: Option<(Xy, Xy)>,
+) -> Result<TwoScaleFit, ModelError> {
+    learn_surveyed(
+        points,
+        origin,
+        frame,
+        surveyed,
+        stationary,
+        cfg,
+        progress,
+        par,
+        table,
+        &mut |_, _, _, _| Ok(false),
+    )
+}
+
+/// Calibrates the gap blend on all of the map's points, if it does so (`Ok(true)`), into
+/// the bins given, with the block, coarse hyperparameters and seed given.
+type CalibrateWhole<'a> =
+    dyn FnMut(&mut GapBins, f64, &kerrain_gp::SeHyper, u64) -> Result<bool, ModelError> + 'a;
+
+/// What [`learn_from_points`] and [`learn_from_map`] share: from canonical `points` (local
+/// about `origin`, in `frame`) and their [`MapSurvey`], the coarse hyperparameters and
+/// the coarse trend from the knots (tabulated over `table`, if given), then the gap blend
+/// on all points where `calibrate_whole` does it, else on windows of the points nearest
+/// to seeded centres. The trend is conditioned first, so that the knots are dropped
+/// before the calibration's fits are made.
+#[allow(clippy::too_many_arguments)]
+fn learn_surveyed(
+    points: &dyn Canonical,
+    origin: Xy,
+    frame: &crate::training::Frame,
+    surveyed: MapSurvey,
+    stationary: &StationaryFit,
+    cfg: &ModelConfig,
+    progress: &dyn Progress,
+    par: Par,
+    table: Option<(Xy, Xy)>,
+    calibrate_whole: &mut CalibrateWhole<'_>,
+) -> Result<TwoScaleFit, ModelError> {
+    let MapSurvey {
+        survey,
+        gap_points,
+        detached,
+    } = surveyed;
+    let spacing = frame.spacing;
+    let block = cfg.two_scale.block * spacing;
     let seed = GAP_SEED.wrapping_add(cfg.two_scale.gap_seed);
-    // The map's points thinned to one per block of `GAP_POINT_BLOCK` spacings (mean
-    // position, median height): what a tile reaches beyond its buffer across a gap. First,
-    // while nothing else of the map's size is held but the points, and handed to `keep`
-    // (if any) at once.
-    let mut gap_points = block_knots_as(
-        train.index.points(),
-        &train.z,
-        GAP_POINT_BLOCK * train.spacing,
-        |p, z| [p[0] + train.origin[0], p[1] + train.origin[1], z],
-    );
-    let detached = match keep {
-        Some(keep) => {
-            let hash = keep(&gap_points)?;
-            let count = gap_points.len() as u64;
-            gap_points = Vec::new();
-            Some(Detached { count, hash })
-        }
-        None => None,
-    };
-    let (knots, knot_z) = block_knots(train.index.points(), &train.z, block);
+    let Survey {
+        knots,
+        knot_z,
+        footprint,
+        ..
+    } = survey;
     progress.message(&format!(
         "adaptive: coarse trend over {} knots",
         knots.len()
@@ -156,30 +268,28 @@ pub(crate) fn learn_from_points<'t>(
     progress.message(&format!(
         "adaptive: coarse hyperparameters learned ({evaluations} likelihood evaluations)"
     ));
-    // The gap blend is calibrated before the trend is conditioned (the artificial gaps
-    // condition trends of their own), so that the trend's windows and the calibration's
-    // fits are never held at once.
+    progress.message("adaptive: conditioning the coarse trend");
+    let coarse = match table {
+        Some((lo, hi)) => {
+            CoarseField::condition_tabulated(origin, knots, &knot_z, hyper, block, lo, hi, par)?
+        }
+        None => CoarseField::condition(origin, knots, &knot_z, hyper, block, par)?,
+    };
+    drop(knot_z);
     let mut bins = GapBins::new();
-    let mut whole = None;
-    if train.len() <= CALIBRATION_POINTS {
-        let fine = FittedGp::fit_fine(train, stationary, cfg, progress)?;
-        bins.collect(train, &fine.denoised(), block, &hyper, seed)?;
-        whole = Some(fine);
-    } else {
-        let windows = crate::patches(
-            &train.index,
-            CALIBRATION_WINDOWS,
-            CALIBRATION_WINDOW_POINTS,
-            seed,
-        );
+    if !calibrate_whole(&mut bins, block, &hyper, seed)? {
+        let windows = crate::patches(points, CALIBRATION_WINDOWS, CALIBRATION_WINDOW_POINTS, seed)?;
         progress.message(&format!(
             "adaptive: calibrating the gap blend on {} windows of {CALIBRATION_WINDOW_POINTS} points",
             windows.len(),
         ));
         // Each window's gap errors on their own, pooled in window order.
         let collected = kerrain_gp::par_map(par, &windows, |members| {
-            let points: Vec<[f64; 3]> = members.iter().map(|&i| train.point(i)).collect();
-            let part = TrainingSet::part_of(&points, &train.frame())?;
+            let window: Vec<[f64; 3]> = members
+                .iter()
+                .map(|&(_, p, z)| [p[0] + origin[0], p[1] + origin[1], z])
+                .collect();
+            let part = TrainingSet::part_of(&window, frame)?;
             let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
             let mut window_bins = GapBins::new();
             window_bins.collect(&part, &fine.denoised(), block, &hyper, seed)?;
@@ -190,63 +300,26 @@ pub(crate) fn learn_from_points<'t>(
         }
     }
     let blend = GapBlend::fit(&bins, cfg.two_scale.max_weight, cfg.two_scale.covered);
-    let footprint = kerrain_geom::ConvexHull::of_slice(train.index.points());
-    let thin = footprint.area() < train.spacing * train.extent;
-    Ok((
-        Unconditioned {
-            origin: train.origin,
-            spacing: train.spacing,
-            block,
-            knots,
-            knot_z,
-            hyper,
-            blend,
-            gap_points,
-            detached,
-            thin,
-        },
-        whole,
-    ))
-}
-
-impl Unconditioned {
-    /// The coarse trend conditioned on the knots: the fit.
-    pub(crate) fn condition(
-        mut self,
-        stationary: &StationaryFit,
-        progress: &dyn Progress,
-        par: Par,
-    ) -> Result<TwoScaleFit, ModelError> {
-        progress.message("adaptive: conditioning the coarse trend");
-        let (knots, knot_z) = (
-            std::mem::take(&mut self.knots),
-            std::mem::take(&mut self.knot_z),
-        );
-        let coarse =
-            CoarseField::condition(self.origin, &knots, &knot_z, self.hyper, self.block, par)?;
-        drop((knots, knot_z));
-        let hyper = &self.hyper;
-        progress.message(&format!(
-            "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
-            stationary.hyper.signal_var.sqrt(),
-            stationary.hyper.noise_var.sqrt(),
-            hyper.signal_var.sqrt(),
-            hyper.length_scales[0],
-            hyper.length_scales[1],
-            hyper.noise_var.sqrt(),
-            coarse.windows.len(),
-            self.blend.describe(self.spacing)
-        ));
-        Ok(TwoScaleFit {
-            coarse,
-            blend: self.blend,
-            gap_points: self.gap_points,
-            gap_index: OnceLock::new(),
-            detached: self.detached,
-            attached: None,
-            thin: self.thin,
-        })
-    }
+    progress.message(&format!(
+        "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
+        stationary.hyper.signal_var.sqrt(),
+        stationary.hyper.noise_var.sqrt(),
+        hyper.signal_var.sqrt(),
+        hyper.length_scales[0],
+        hyper.length_scales[1],
+        hyper.noise_var.sqrt(),
+        coarse.windows.len(),
+        blend.describe(spacing)
+    ));
+    Ok(TwoScaleFit {
+        coarse,
+        blend,
+        gap_points,
+        gap_index: OnceLock::new(),
+        detached,
+        attached: None,
+        thin: footprint.area() < spacing * frame.extent,
+    })
 }
 
 /// The default model at `queries` (absolute): the fine GP `fine` (fitted on `train`)
@@ -640,11 +713,7 @@ mod tests {
         let cfg = ModelConfig::default();
         let held =
             crate::GlobalFit::learn(&set, Method::TwoScale, &cfg, &Silent, Par::Seq).unwrap();
-        let mut kept = Vec::new();
-        let mut keep = |points: &[[f64; 3]]| {
-            kept = points.to_vec();
-            Ok(7)
-        };
+        let mut keep = crate::survey::tests::Collect(Vec::new());
         let mut detached = crate::GlobalFit::learn_detaching_thinned(
             TrainingSet::new(&train).unwrap(),
             Method::TwoScale,
@@ -654,6 +723,7 @@ mod tests {
             &mut keep,
         )
         .unwrap();
+        let kept = keep.0;
         assert_eq!(
             detached.detached_thinned(),
             Some(Detached {

@@ -36,7 +36,7 @@ pub(super) const MIN_VARIANCE_FRACTION: f64 = 0.01;
 /// the `CALIBRATION_WINDOW_POINTS` points nearest to seeded centres: the fine GP's factor is
 /// nearly dense within its taper radius, so its cost grows with the cube of a window's
 /// points (docs/results/default-model/design-history.md).
-pub(super) const CALIBRATION_POINTS: usize = 40_000;
+pub(crate) const CALIBRATION_POINTS: usize = 40_000;
 pub(super) const CALIBRATION_WINDOWS: usize = 8;
 pub(super) const CALIBRATION_WINDOW_POINTS: usize = 2_500;
 /// Knots up to which the coarse GP is conditioned on all of them at once; beyond, on
