@@ -271,7 +271,7 @@ impl GlobalFit {
             _ => None,
         };
         let height_sum = match &surveyed {
-            Some(s) => s.survey.height_sum,
+            Some(s) => s.height_sum,
             None => survey::height_sum(&points)?,
         };
         let frame = Frame {

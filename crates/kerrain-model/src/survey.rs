@@ -250,6 +250,25 @@ impl Survey {
     }
 }
 
+/// The knots of blocks of `block` of one sweep over `points`: the ones [`Survey::of`]
+/// gives, made again where they were not held.
+pub(crate) fn knots(points: &dyn Canonical, block: f64) -> Result<(Vec<Xy>, Vec<f64>), ModelError> {
+    let mut columns = crate::two_scale::KnotColumns::new(block);
+    let (mut knots, mut knot_z) = (Vec::new(), Vec::new());
+    let mut emit = |p: Xy, h: f64| {
+        knots.push(p);
+        knot_z.push(h);
+    };
+    points.sweep(&mut |xy, z| {
+        columns.push(xy, z, &mut emit);
+        Ok(())
+    })?;
+    columns.finish(&mut emit);
+    knots.shrink_to_fit();
+    knot_z.shrink_to_fit();
+    Ok((knots, knot_z))
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;

@@ -84,12 +84,17 @@ pub fn encode(points: &[[f64; 3]], out: &mut Vec<u8>) {
 }
 
 pub fn decode(body: &[u8]) -> Vec<[f64; 3]> {
-    body.chunks_exact(POINT_BYTES)
-        .map(|c| {
-            let v = |k: usize| f64::from_le_bytes(c[8 * k..8 * k + 8].try_into().expect("8 bytes"));
-            [v(0), v(1), v(2)]
-        })
-        .collect()
+    let mut points = Vec::with_capacity(body.len() / POINT_BYTES);
+    decode_into(body, &mut points);
+    points
+}
+
+/// [`decode`], appending to `points`.
+fn decode_into(body: &[u8], points: &mut Vec<[f64; 3]>) {
+    points.extend(body.chunks_exact(POINT_BYTES).map(|c| {
+        let v = |k: usize| f64::from_le_bytes(c[8 * k..8 * k + 8].try_into().expect("8 bytes"));
+        [v(0), v(1), v(2)]
+    }));
 }
 
 fn io_context(path: &Path) -> impl Fn() -> String + '_ {
@@ -200,19 +205,35 @@ pub struct Banded {
 impl Banded {
     /// The points of bands `range`, in order.
     pub fn read(&self, range: Range<usize>) -> Result<Vec<[f64; 3]>> {
+        let mut points = Vec::new();
+        self.read_into(range, &mut points)?;
+        Ok(points)
+    }
+
+    /// [`Banded::read`] into `points` (cleared first): a pass reuses one vector for every
+    /// band's neighbourhood rather than allocating each anew.
+    pub fn read_into(&self, range: Range<usize>, points: &mut Vec<[f64; 3]>) -> Result<()> {
+        points.clear();
         if range.is_empty() {
-            return Ok(Vec::new());
+            return Ok(());
         }
         let first = self.bands[range.start].first;
         let last = self.bands[range.end - 1];
-        let n = last.first + last.count - first;
+        let n = (last.first + last.count - first) as usize;
         let mut f = File::open(&self.path).with_context(io_context(&self.path))?;
         f.seek(SeekFrom::Start(first * POINT_BYTES as u64))
             .with_context(io_context(&self.path))?;
-        let mut bytes = vec![0u8; n as usize * POINT_BYTES];
-        f.read_exact(&mut bytes)
-            .with_context(io_context(&self.path))?;
-        Ok(decode(&bytes))
+        // Decoded a block at a time: the bands' bytes are never held beside their points.
+        points.reserve(n);
+        let mut bytes = vec![0u8; STREAM_POINTS.min(n) * POINT_BYTES];
+        let mut left = n;
+        while left > 0 {
+            let block = &mut bytes[..STREAM_POINTS.min(left) * POINT_BYTES];
+            f.read_exact(block).with_context(io_context(&self.path))?;
+            decode_into(block, points);
+            left -= block.len() / POINT_BYTES;
+        }
+        Ok(())
     }
 
     /// The bands with points whose y lies in `lo..=hi`, as one range (bands are ordered
@@ -244,8 +265,10 @@ impl Banded {
 
     /// Calls `each` with every band's points in turn.
     pub fn for_each_band(&self, mut each: impl FnMut(&[[f64; 3]]) -> Result<()>) -> Result<()> {
+        let mut points = Vec::new();
         for i in 0..self.bands.len() {
-            each(&self.read(i..i + 1)?)?;
+            self.read_into(i..i + 1, &mut points)?;
+            each(&points)?;
         }
         Ok(())
     }
@@ -316,28 +339,46 @@ impl BandedWriter {
 
 /// [`kerrain_geom::median_spacing`] of all of `set`'s points in coordinates relative to
 /// `origin`, with the same value: each band's distances are computed among the bands within
-/// a reach (first `reach` metres), doubled until every distance is within it (no point
-/// beyond can be nearer); the distances go to `scratch` and the median is selected there.
-pub fn median_spacing(set: &Banded, origin: Xy, reach: f64, scratch: &Path) -> Result<Option<f64>> {
+/// a reach (first `reach` metres), column by column of `column` metres with the points
+/// within the reach of the column ([`for_each_column`]), the reach doubled until every
+/// distance is within it (no point beyond can be nearer); the distances go to `scratch`
+/// and the median is selected there.
+pub fn median_spacing(
+    set: &Banded,
+    origin: Xy,
+    reach: f64,
+    column: f64,
+    scratch: &Path,
+) -> Result<Option<f64>> {
     let mut values = BufWriter::new(File::create(scratch).with_context(io_context(scratch))?);
     let mut n = 0u64;
+    let (mut band, mut points, mut columns) = (Vec::new(), Vec::new(), Columns::default());
     for i in 0..set.bands.len() {
         let mut reach = reach.max(f64::MIN_POSITIVE);
         loop {
             let (range, targets, whole) = set.around(i, reach);
-            let local: Vec<Xy> = set
-                .read(range)?
-                .iter()
-                .map(|p| [p[0] - origin[0], p[1] - origin[1]])
-                .collect();
-            let nn = kerrain_geom::nearest_distinct(&local, targets);
-            // A point outside the bands read is more than `reach` away in y; a margin of a
-            // millionth keeps the rounding of the local coordinates out of the comparison.
-            let certain = nn
-                .iter()
-                .all(|d| d.is_some_and(|d| d <= reach * (1.0 - 1e-6)));
+            set.read_into(range, &mut points)?;
+            band.clear();
+            band.resize(targets.len(), None);
+            let mut certain = true;
+            columns.each(&points, targets.clone(), reach, column, |local, ids| {
+                let local: Vec<Xy> = local
+                    .iter()
+                    .map(|p| [p[0] - origin[0], p[1] - origin[1]])
+                    .collect();
+                let nn = kerrain_geom::nearest_distinct(&local, 0..ids.len());
+                // A point outside the points read is more than `reach` away in x or y; a
+                // margin of a millionth keeps the rounding of the local coordinates out of
+                // the comparison.
+                certain &= nn
+                    .iter()
+                    .all(|d| d.is_some_and(|d| d <= reach * (1.0 - 1e-6)));
+                for (&id, d) in ids.iter().zip(nn) {
+                    band[id as usize] = d;
+                }
+            });
             if whole || certain {
-                for d in nn.into_iter().flatten() {
+                for d in band.iter().flatten() {
                     values
                         .write_all(&d.to_le_bytes())
                         .with_context(io_context(scratch))?;
@@ -356,6 +397,117 @@ pub fn median_spacing(set: &Banded, origin: Xy, reach: f64, scratch: &Path) -> R
     let median = select(scratch, n / 2)?;
     let _ = std::fs::remove_file(scratch);
     Ok(Some(median))
+}
+
+/// A band's neighbourhood column by column of x ([`Columns::each`]), with the buffers a
+/// pass reuses from band to band.
+#[derive(Default)]
+struct Columns {
+    key: Vec<u32>,
+    starts: Vec<usize>,
+    order: Vec<u32>,
+    ids: Vec<u32>,
+    local: Vec<[f64; 3]>,
+}
+
+impl Columns {
+    /// Calls `each` for every column of `column` metres in x (from x = 0) that holds some
+    /// of `points[targets]`, with the points within `reach` of the column in x, the
+    /// column's targets first (in order), and those targets' positions in `targets`. A
+    /// pass then indexes one column of a band's neighbourhood at a time, not the map's
+    /// width: a point not handed with a target lies more than `reach` from it in x (one
+    /// handed may lie farther). Points spread over more columns than there are points are
+    /// one column.
+    fn each(
+        &mut self,
+        points: &[[f64; 3]],
+        targets: Range<usize>,
+        reach: f64,
+        column: f64,
+        mut each: impl FnMut(&[[f64; 3]], &[u32]),
+    ) {
+        let of = |p: &[f64; 3]| (p[0] / column).floor();
+        let (lo, hi) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(of(p)), hi.max(of(p)))
+            });
+        let Self {
+            key,
+            starts,
+            order,
+            ids,
+            local,
+        } = self;
+        ids.clear();
+        local.clear();
+        if (hi - lo).is_nan() || hi - lo >= points.len() as f64 {
+            ids.extend(0..targets.len() as u32);
+            local.extend_from_slice(&points[targets.clone()]);
+            local.extend_from_slice(&points[..targets.start]);
+            local.extend_from_slice(&points[targets.end..]);
+            return each(local, ids);
+        }
+        // The points by column (a counting sort: in index order within one).
+        let columns = (hi - lo) as usize + 1;
+        key.clear();
+        key.extend(points.iter().map(|p| (of(p) - lo) as u32));
+        starts.clear();
+        starts.resize(columns + 1, 0);
+        for &k in key.iter() {
+            starts[k as usize + 1] += 1;
+        }
+        for c in 0..columns {
+            starts[c + 1] += starts[c];
+        }
+        order.clear();
+        order.resize(points.len(), 0);
+        for (i, &k) in key.iter().enumerate() {
+            // `starts[k]` runs ahead while column `k` fills, then is put back.
+            order[starts[k as usize]] = i as u32;
+            starts[k as usize] += 1;
+        }
+        for c in (1..=columns).rev() {
+            starts[c] = starts[c - 1];
+        }
+        starts[0] = 0;
+        // A slack beyond the reach keeps the rounding of `x / column` out of the
+        // comparison: points beyond the reach change neither pass.
+        let slack = |c: f64| reach * (1.0 + 1e-6) + 4.0 * f64::EPSILON * (c.abs() + 1.0) * column;
+        let spread = (slack(lo.abs().max(hi.abs())) / column).ceil() as usize;
+        for c in 0..columns {
+            let own = &order[starts[c]..starts[c + 1]];
+            ids.clear();
+            ids.extend(
+                own.iter()
+                    .filter(|&&i| targets.contains(&(i as usize)))
+                    .map(|&i| i - targets.start as u32),
+            );
+            if ids.is_empty() {
+                continue;
+            }
+            let at = lo + c as f64;
+            let reach = slack(at);
+            let (x0, x1) = (at * column - reach, (at + 1.0) * column + reach);
+            local.clear();
+            local.extend(ids.iter().map(|&id| points[targets.start + id as usize]));
+            local.extend(
+                own.iter()
+                    .filter(|&&i| !targets.contains(&(i as usize)))
+                    .map(|&i| points[i as usize]),
+            );
+            // The columns within the reach either side.
+            let before = starts[c.saturating_sub(spread)]..starts[c];
+            let after = starts[c + 1]..starts[(c + 1 + spread).min(columns)];
+            for &i in order[before].iter().chain(&order[after]) {
+                let p = points[i as usize];
+                if p[0] >= x0 && p[0] <= x1 {
+                    local.push(p);
+                }
+            }
+            each(local, ids);
+        }
+    }
 }
 
 /// The `k`-th smallest (0-based) of the non-negative f64 values in `path`, selected on
@@ -426,24 +578,34 @@ fn select_within(path: &Path, mut k: u64, in_memory: usize) -> Result<f64> {
 }
 
 /// `set` without the points over another surface ([`kerrain_geom::over_other_surfaces`]
-/// of all its points at once, band by band), into `out`; and how many were dropped.
+/// of all its points at once, band by band and column by column of `column` metres), into
+/// `out`; and how many were dropped.
 pub fn drop_over_other_surfaces(
     set: &Banded,
     level_gap: f64,
     radius: f64,
+    column: f64,
     mut out: BandedWriter,
 ) -> Result<(Banded, usize)> {
     let mut dropped = 0;
+    let (mut over, mut points, mut columns) = (Vec::new(), Vec::new(), Columns::default());
     for i in 0..set.bands.len() {
         let (range, targets, _) = set.around(i, radius);
-        let points = set.read(range)?;
-        let over =
-            kerrain_geom::over_other_surfaces_of(&points, targets.clone(), level_gap, radius);
+        set.read_into(range, &mut points)?;
+        over.clear();
+        over.resize(targets.len(), false);
+        columns.each(&points, targets.clone(), radius, column, |local, ids| {
+            let local_over =
+                kerrain_geom::over_other_surfaces_of(local, 0..ids.len(), level_gap, radius);
+            for (&id, o) in ids.iter().zip(local_over) {
+                over[id as usize] = o;
+            }
+        });
         dropped += over.iter().filter(|o| **o).count();
         let kept: Vec<[f64; 3]> = points[targets]
             .iter()
-            .zip(over)
-            .filter(|(_, over)| !over)
+            .zip(&over)
+            .filter(|(_, over)| !**over)
             .map(|(p, _)| *p)
             .collect();
         out.band(&kept)?;
@@ -496,24 +658,30 @@ mod tests {
                 .map(|p| [p[0] - origin[0], p[1] - origin[1]])
                 .collect();
             let whole = kerrain_geom::median_spacing(&xy);
-            let by_band = median_spacing(&set, origin, 0.5, &scratch.file("nn")).unwrap();
-            assert_eq!(whole, by_band);
+            // Columns wider than the set, and narrower than the reach.
+            for column in [100.0, 3.0, 0.3] {
+                let by_band =
+                    median_spacing(&set, origin, 0.5, column, &scratch.file("nn")).unwrap();
+                assert_eq!(whole, by_band);
+            }
         }
         let over = kerrain_geom::over_other_surfaces(&all, 1.0, 0.7);
         assert!(over.iter().any(|o| *o) && !over.iter().all(|o| *o));
-        let out = BandedWriter::create(scratch.file("kept")).unwrap();
-        let (kept, dropped) = drop_over_other_surfaces(&set, 1.0, 0.7, out).unwrap();
         let expected: Vec<[f64; 3]> = all
             .iter()
             .zip(&over)
             .filter(|(_, o)| !**o)
             .map(|(p, _)| *p)
             .collect();
-        assert_eq!(kept.read(0..kept.bands.len()).unwrap(), expected);
-        assert_eq!(dropped, over.iter().filter(|o| **o).count());
         let mut bytes = Vec::new();
         encode(&expected, &mut bytes);
-        assert_eq!(kept.hash, kerrain_model::fingerprint(&[&bytes]));
+        for column in [100.0, 3.0, 0.3] {
+            let out = BandedWriter::create(scratch.file("kept")).unwrap();
+            let (kept, dropped) = drop_over_other_surfaces(&set, 1.0, 0.7, column, out).unwrap();
+            assert_eq!(kept.read(0..kept.bands.len()).unwrap(), expected);
+            assert_eq!(dropped, over.iter().filter(|o| **o).count());
+            assert_eq!(kept.hash, kerrain_model::fingerprint(&[&bytes]));
+        }
     }
 
     #[test]

@@ -119,16 +119,23 @@ pub fn ingest_banded(
         return Ok((reduced, counts));
     };
     let band_height = banded::BAND_ROWS as f64 * o.cell;
+    let column = banded::BLOCK_COLUMNS as f64 * o.cell;
     let radius = match o.overhang_radius {
         Some(r) => r,
-        None => banded::median_spacing(&reduced, [0.0, 0.0], band_height, &scratch.file("nn.bin"))?
-            .map_or(0.0, |s| OVERHANG_SPACINGS * s),
+        None => banded::median_spacing(
+            &reduced,
+            [0.0, 0.0],
+            band_height,
+            column,
+            &scratch.file("nn.bin"),
+        )?
+        .map_or(0.0, |s| OVERHANG_SPACINGS * s),
     };
     if radius.is_nan() || radius <= 0.0 {
         return Ok((reduced, counts));
     }
     let kept = BandedWriter::create(scratch.file("kept.bin"))?;
-    let (kept, dropped) = banded::drop_over_other_surfaces(&reduced, gap, radius, kept)?;
+    let (kept, dropped) = banded::drop_over_other_surfaces(&reduced, gap, radius, column, kept)?;
     counts.overhangs = dropped;
     Ok((kept, counts))
 }

@@ -523,10 +523,12 @@ pub fn prepare(loaded: &Loaded) -> Result<Prepared> {
     // The training set's spacing: in coordinates about the centre of the points' bounds.
     let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
     let reach = banded::BAND_ROWS as f64 * j.mls.cell;
-    let spacing = banded::median_spacing(&points, origin, reach, &scratch.file("spacing.bin"))?
-        .filter(|_| lo != hi)
-        .ok_or(kerrain_model::ModelError::Degenerate)
-        .with_context(|| loaded.input.display().to_string())?;
+    let column = banded::BLOCK_COLUMNS as f64 * j.mls.cell;
+    let spacing =
+        banded::median_spacing(&points, origin, reach, column, &scratch.file("spacing.bin"))?
+            .filter(|_| lo != hi)
+            .ok_or(kerrain_model::ModelError::Degenerate)
+            .with_context(|| loaded.input.display().to_string())?;
     // A kept model keeps its own support radius.
     let support = loaded.model.support_radius(
         loaded.method,

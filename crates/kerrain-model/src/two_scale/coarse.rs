@@ -25,26 +25,23 @@ pub(super) struct CoarseTrend {
     pub(super) reach: f64,
 }
 
-impl CoarseTrend {
-    /// Hyperparameters of the GP on the knots' plane residuals, and how many likelihood
-    /// evaluations learning them took.
-    pub(super) fn learn(
-        knots: &[Xy],
-        z: &[f64],
-        block: f64,
-        par: Par,
-    ) -> Result<(SeHyper, usize), ModelError> {
-        if knots.len() < 3 {
-            let flat = SeHyper {
-                signal_var: 1e-12,
-                length_scales: [block, block],
-                noise_var: 1e-12,
-            };
-            return Ok((flat, 0));
-        }
-        let plane = fit_plane(knots, z);
-        // The plane residuals of the seeded subset `fit_stationary` would learn on among
-        // all knots, taken here: a map's knots are not copied.
+/// What learning the coarse hyperparameters needs of the knots: how many there are and
+/// their plane residuals at the two seeded subsets the search runs on (the scouting one,
+/// and the full one of the stationary learner's `max_points`). Taken once from the knots,
+/// so that the knots need not be held while the hyperparameters are learned.
+pub(super) struct CoarseSample {
+    count: usize,
+    scout: (Vec<Xy>, Vec<f64>),
+    refine: (Vec<Xy>, Vec<f64>),
+}
+
+impl CoarseSample {
+    pub(super) fn of(knots: &[Xy], z: &[f64]) -> Self {
+        let plane = if knots.len() < 3 {
+            [0.0; 3]
+        } else {
+            fit_plane(knots, z)
+        };
         let subset = |opts: &StationaryFitOptions| -> (Vec<Xy>, Vec<f64>) {
             seeded_subset(knots.len(), opts.max_points, opts.seed)
                 .into_iter()
@@ -54,16 +51,48 @@ impl CoarseTrend {
                 })
                 .unzip()
         };
+        Self {
+            count: knots.len(),
+            scout: subset(&scout_options()),
+            refine: subset(&StationaryFitOptions::default()),
+        }
+    }
+
+    pub(super) fn count(&self) -> usize {
+        self.count
+    }
+}
+
+/// The coarse search's scouting options: every start, on [`COARSE_SCOUT_KNOTS`] knots.
+fn scout_options() -> StationaryFitOptions {
+    StationaryFitOptions {
+        max_points: COARSE_SCOUT_KNOTS,
+        ..Default::default()
+    }
+}
+
+impl CoarseTrend {
+    /// Hyperparameters of the GP on the knots' plane residuals (of `sample`), and how many
+    /// likelihood evaluations learning them took.
+    pub(super) fn learn(
+        sample: &CoarseSample,
+        block: f64,
+        par: Par,
+    ) -> Result<(SeHyper, usize), ModelError> {
+        if sample.count < 3 {
+            let flat = SeHyper {
+                signal_var: 1e-12,
+                length_scales: [block, block],
+                noise_var: 1e-12,
+            };
+            return Ok((flat, 0));
+        }
         // Every start on a scouting subset, then only the best one on the full subset:
         // each likelihood evaluation costs the cube of the points, and most evaluations
         // of a multi-start search are spent in basins that lose.
-        let scout = StationaryFitOptions {
-            max_points: COARSE_SCOUT_KNOTS,
-            ..Default::default()
-        };
-        let (sxy, sr) = subset(&scout);
-        let first = fit_stationary(&sxy, &sr, block, &scout, par)?;
-        if knots.len() <= COARSE_SCOUT_KNOTS {
+        let (sxy, sr) = &sample.scout;
+        let first = fit_stationary(sxy, sr, block, &scout_options(), par)?;
+        if sample.count <= COARSE_SCOUT_KNOTS {
             return Ok((first.hyper, first.evaluations));
         }
         // The scouting subset is the first part of this one (the same seeded shuffle).
@@ -71,8 +100,8 @@ impl CoarseTrend {
             starts: vec![first.hyper],
             ..Default::default()
         };
-        let (sxy, sr) = subset(&refine);
-        let fit = fit_stationary(&sxy, &sr, block, &refine, par)?;
+        let (sxy, sr) = &sample.refine;
+        let fit = fit_stationary(sxy, sr, block, &refine, par)?;
         Ok((fit.hyper, first.evaluations + fit.evaluations))
     }
 

@@ -42,7 +42,7 @@ use kerrain_gp::stationary::StationaryFit;
 use kerrain_interp::{Interpolator, Tin};
 
 use blend::GapBlend;
-use coarse::{CoarseField, CoarseTrend};
+use coarse::{CoarseField, CoarseSample, CoarseTrend};
 use gaps::GapBins;
 pub(crate) use knots::KnotColumns;
 pub(crate) use params::CALIBRATION_POINTS;
@@ -111,10 +111,15 @@ pub(crate) fn learn<'t>(
     )
 }
 
-/// What the default model takes from one sweep over the map's points: the knots, the
-/// footprint, the sum of the heights and the thinned points (held, or handed to a keeper).
+/// What the default model takes from one sweep over the map's points: the knots' sample
+/// the coarse hyperparameters are learned on, the footprint, the sum of the heights and
+/// the thinned points (held, or handed to a keeper). The knots themselves are made again
+/// when the trend is conditioned: they grow with the map's area, and are not held while
+/// the hyperparameters' fits are.
 pub(crate) struct MapSurvey {
-    pub(crate) survey: Survey,
+    pub(crate) height_sum: f64,
+    coarse: CoarseSample,
+    footprint: kerrain_geom::ConvexHull,
     gap_points: Vec<[f64; 3]>,
     detached: Option<Detached>,
 }
@@ -148,8 +153,16 @@ pub(crate) fn survey(
             (survey, None)
         }
     };
+    let Survey {
+        height_sum,
+        knots,
+        knot_z,
+        footprint,
+    } = survey;
     Ok(MapSurvey {
-        survey,
+        height_sum,
+        coarse: CoarseSample::of(&knots, &knot_z),
+        footprint,
         gap_points,
         detached,
     })
@@ -247,28 +260,26 @@ fn learn_surveyed(
     calibrate_whole: &mut CalibrateWhole<'_>,
 ) -> Result<TwoScaleFit, ModelError> {
     let MapSurvey {
-        survey,
+        coarse: sample,
+        footprint,
         gap_points,
         detached,
+        ..
     } = surveyed;
     let spacing = frame.spacing;
     let block = cfg.two_scale.block * spacing;
     let seed = GAP_SEED.wrapping_add(cfg.two_scale.gap_seed);
-    let Survey {
-        knots,
-        knot_z,
-        footprint,
-        ..
-    } = survey;
     progress.message(&format!(
         "adaptive: coarse trend over {} knots",
-        knots.len()
+        sample.count()
     ));
-    let (hyper, evaluations) = CoarseTrend::learn(&knots, &knot_z, block, par)?;
+    let (hyper, evaluations) = CoarseTrend::learn(&sample, block, par)?;
+    drop(sample);
     progress.message(&format!(
         "adaptive: coarse hyperparameters learned ({evaluations} likelihood evaluations)"
     ));
     progress.message("adaptive: conditioning the coarse trend");
+    let (knots, knot_z) = crate::survey::knots(points, block)?;
     let coarse = match table {
         Some((lo, hi)) => {
             CoarseField::condition_tabulated(origin, knots, &knot_z, hyper, block, lo, hi, par)?
