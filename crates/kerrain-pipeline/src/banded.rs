@@ -12,9 +12,10 @@
 //! - [`drop_over_other_surfaces`]: [`kerrain_geom::over_other_surfaces`] band by band, with
 //!   the bands within its radius as neighbours.
 //!
-//! Memory: a pass holds the bands within its reach (a band is `BAND_ROWS` cell rows across
-//! the map's width), the spill's buffers ([`SPILL_POINTS`]) and at most [`SELECT_VALUES`]
-//! distances; never the whole map.
+//! Memory: a pass holds the points of the bands within its reach (a band is `BAND_ROWS`
+//! cell rows across the map's width, 24 bytes a point), and indexes them one column of
+//! `BLOCK_COLUMNS` cells at a time ([`Columns`]); the spill's buffers ([`SPILL_POINTS`]) and
+//! at most [`SELECT_VALUES`] distances; never the whole map.
 
 use std::collections::BTreeMap;
 use std::fs::File;
