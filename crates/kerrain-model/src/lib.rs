@@ -29,7 +29,7 @@ pub use method::Method;
 pub use saved::{fingerprint, Fingerprint, FitHead, SavedFit, SavedHead, MODEL_REVISION};
 pub use survey::{EachRun, MapPoints};
 pub use training::{canonical_order, TrainingSet};
-pub use two_scale::{Detached, ThinnedPoints};
+pub use two_scale::{Detached, DetachedTable, KeepTable, ThinnedPoints, TrendNodes};
 
 use std::sync::Arc;
 
@@ -68,6 +68,9 @@ pub enum ModelError {
     /// A map's points ([`MapPoints`]) that cannot be read.
     #[error("map points: {0}")]
     Points(String),
+    /// A detached trend table that cannot be read or does not belong to the fit.
+    #[error("trend table: {0}")]
+    Table(String),
 }
 
 /// Takes the default model's thinned points (absolute `x, y, z`, in the model's order) a
@@ -206,6 +209,7 @@ impl GlobalFit {
         par: Par,
         keep: &mut dyn KeepThinned,
         table: Option<(Xy, Xy)>,
+        keep_table: Option<&mut dyn KeepTable>,
     ) -> Result<Self, ModelError> {
         Self::learn_from_map_holding(
             map,
@@ -215,7 +219,7 @@ impl GlobalFit {
             progress,
             par,
             keep,
-            table,
+            table.map(|b| (b, keep_table)),
             two_scale::CALIBRATION_POINTS,
         )
     }
@@ -230,7 +234,7 @@ impl GlobalFit {
         progress: &dyn Progress,
         par: Par,
         keep: &mut dyn KeepThinned,
-        table: Option<(Xy, Xy)>,
+        table: Option<two_scale::TrendTable<'_>>,
         hold: usize,
     ) -> Result<Self, ModelError> {
         let n = map.len();
@@ -244,7 +248,7 @@ impl GlobalFit {
             let mut fit = Self::learn_detaching_thinned_calibrating(
                 whole, method, cfg, progress, par, keep, hold,
             )?;
-            if let Some((lo, hi)) = table {
+            if let Some(((lo, hi), _)) = table {
                 fit.tabulate_trend(lo, hi, par);
             }
             return Ok(fit);
@@ -421,6 +425,21 @@ impl GlobalFit {
     /// How many thinned points were detached and the hash `keep` gave them, if they were.
     pub fn detached_thinned(&self) -> Option<two_scale::Detached> {
         self.two_scale.as_ref()?.detached_thinned()
+    }
+
+    /// The default model's trend table, if it was detached while learning from a map
+    /// ([`GlobalFit::learn_from_map`] with a [`KeepTable`]): how many nodes and their hash.
+    pub fn detached_table(&self) -> Option<DetachedTable> {
+        self.two_scale.as_ref()?.detached_table()
+    }
+
+    /// Gives a fit whose trend table was detached a source of its values; predicting
+    /// where the table is read fails until then.
+    pub fn attach_table(&mut self, source: Arc<dyn TrendNodes>) -> Result<(), ModelError> {
+        match self.two_scale.as_mut() {
+            Some(t) => t.attach_table(source),
+            None => Err(ModelError::Table("the model has no trend".into())),
+        }
     }
 
     /// Gives a fit whose thinned points were detached a source of them (as many as it

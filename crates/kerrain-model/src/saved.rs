@@ -12,7 +12,7 @@ use crate::{GlobalFit, Method, ModelConfig, ModelError};
 pub const MODEL_REVISION: u32 = 5;
 
 const MAGIC: &[u8; 8] = b"KRNMODEL";
-const FORMAT_VERSION: u32 = 4;
+const FORMAT_VERSION: u32 = 5;
 /// Magic, format version and payload hash.
 const HEADER_BYTES: usize = 8 + 4 + 8;
 /// Most bytes a saved model's payload is decoded into (bincode's bound on the lengths in

@@ -17,6 +17,7 @@ use crate::canonical::CanonicalFile;
 use crate::job::Loaded;
 use crate::plan::Planned;
 use crate::thinned::{self, ThinnedFile, ThinnedWriter};
+use crate::trend::{self, KeepInTrendFile, TrendFile, TrendWriter};
 use crate::Observer;
 
 /// A saved model read back, whole or its head alone ([`Reading`]).
@@ -58,10 +59,14 @@ impl Model {
         let (head, fit, hash, data) = match reading {
             Reading::Whole => {
                 let mut saved = GlobalFit::from_reader(file).with_context(ctx)?;
+                let dir = path.parent().expect("a parent");
                 if let Some(d) = saved.fit.detached_thinned() {
-                    let dir = path.parent().expect("a parent");
                     let file = ThinnedFile::open(dir, d.count, d.hash)?;
                     saved.fit.attach_thinned(Arc::new(file)).with_context(ctx)?;
+                }
+                if let Some(d) = saved.fit.detached_table() {
+                    let file = TrendFile::open(dir, d.count, d.cols, d.hash)?;
+                    saved.fit.attach_table(Arc::new(file)).with_context(ctx)?;
                 }
                 (saved.fit.head(), Some(saved.fit), saved.hash, saved.data)
             }
@@ -160,6 +165,9 @@ pub fn learn(
         dir,
         &scratch.file("thinned.bin"),
     )?));
+    // So does the coarse trend's table, row by row as it is filled.
+    let mut keep_table =
+        KeepInTrendFile(Some(TrendWriter::create(dir, &scratch.file("trend.bin"))?));
     // The coarse trend is tabulated over the box every query of a tile lies in: within
     // its buffer of the raster or of the data.
     let m = &plan.manifest;
@@ -178,6 +186,7 @@ pub fn learn(
                 par,
                 &mut keep,
                 Some((lo, hi)),
+                Some(&mut keep_table),
             )
         })
         .with_context(|| format!("{}: learning the model", loaded.input.display()))?;
@@ -185,6 +194,7 @@ pub fn learn(
     crate::outputs::kill_at("learn-thinned-written");
     kerrain_io::write_atomic(&path, |w| fit.write_to(plan.manifest.points_hash, w))?;
     thinned::remove_others(dir, fit.detached_thinned().map(|d| d.hash));
+    trend::remove_others(dir, fit.detached_table().map(|d| d.hash));
     drop(fit);
     let size = std::fs::metadata(&path)
         .with_context(|| format!("{}: cannot read", path.display()))?

@@ -2,7 +2,8 @@
 //! and the stages over one output directory, each a function front ends call ([`run`]):
 //! [`plan`] (ingest, grid, tiling, the reduced points in a store bucketed by tile; its
 //! passes over the map band by band on disk, [`banded`]),
-//! [`learn`] (the global model, saved; its thinned points bucketed apart, [`thinned`]),
+//! [`learn`] (the global model, saved; its thinned points bucketed apart, [`thinned`], and
+//! its trend table apart, [`trend`]),
 //! [`tiles`] (one shard's tiles, [`shard`]; [`checkpoint`]s), [`stitch`] (the rasters and report, [`outputs`]). The `kerrain`
 //! binary parses arguments and draws progress through an [`Observer`].
 
@@ -21,6 +22,7 @@ pub mod shard;
 pub mod stitch;
 pub mod thinned;
 pub mod tiles;
+pub mod trend;
 
 /// Where a job reports what it does; the front end decides how to show it.
 pub trait Observer: kerrain_model::Progress {

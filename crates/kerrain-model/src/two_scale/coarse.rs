@@ -3,6 +3,8 @@
 //! ([`CoarseField`]).
 
 use std::collections::{BTreeMap, HashMap};
+use std::ops::Range;
+use std::sync::Arc;
 
 use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
@@ -248,22 +250,98 @@ pub(super) struct CoarseField {
     pub(super) table: Option<NodeTable>,
 }
 
-/// The trend at the lattice nodes `i0..i0 + cols` x `j0..j0 + rows`, row-major.
+/// The trend at the lattice nodes `i0..i0 + cols` x `j0..j0 + rows`, row-major: held, or
+/// detached when learned from a map (its rows handed to a [`KeepTable`] as they are
+/// filled, their hash kept) and read by rectangle from a [`TrendNodes`] once attached.
 #[derive(serde::Serialize, serde::Deserialize)]
 pub(super) struct NodeTable {
     i0: i64,
     j0: i64,
     cols: usize,
     rows: usize,
+    /// Empty when detached.
     values: Vec<f64>,
+    /// The hash the keeper gave the detached values.
+    detached: Option<u64>,
+    #[serde(skip)]
+    attached: Option<Arc<dyn TrendNodes>>,
 }
 
 impl NodeTable {
-    fn at(&self, i: i64, j: i64) -> Option<f64> {
-        let (a, b) = (i.checked_sub(self.i0)?, j.checked_sub(self.j0)?);
-        let (a, b) = (usize::try_from(a).ok()?, usize::try_from(b).ok()?);
-        (a < self.cols && b < self.rows).then(|| self.values[b * self.cols + a])
+    /// Whether node `(i, j)` lies in the table.
+    fn holds(&self, i: i64, j: i64) -> bool {
+        let inside = |t: i64, t0: i64, n: usize| {
+            t.checked_sub(t0)
+                .is_some_and(|d| d >= 0 && (d as u64) < n as u64)
+        };
+        inside(i, self.i0, self.cols) && inside(j, self.j0, self.rows)
     }
+
+    /// Nodes `a0..=a1` x `b0..=b1` (all in the table) handed to `node` row by row.
+    fn read(
+        &self,
+        [a0, a1, b0, b1]: [i64; 4],
+        node: &mut dyn FnMut(i64, i64, f64),
+    ) -> Result<(), ModelError> {
+        let cols = (a0 - self.i0) as usize..(a1 - self.i0) as usize + 1;
+        let rows = (b0 - self.j0) as usize..(b1 - self.j0) as usize + 1;
+        let read;
+        let (values, stride, first) = match (self.detached, &self.attached) {
+            (None, _) => (
+                &self.values[..],
+                self.cols,
+                rows.start * self.cols + cols.start,
+            ),
+            (Some(_), Some(source)) => {
+                read = source.rectangle(cols.clone(), rows.clone())?;
+                (&read[..], cols.len(), 0)
+            }
+            (Some(_), None) => {
+                return Err(ModelError::Table(
+                    "the model's trend table is detached and was not attached".into(),
+                ))
+            }
+        };
+        for (b, j) in (b0..=b1).enumerate() {
+            let row = &values[first + b * stride..][..cols.len()];
+            for (i, &v) in (a0..=a1).zip(row) {
+                node(i, j, v);
+            }
+        }
+        Ok(())
+    }
+
+    fn len(&self) -> usize {
+        self.cols * self.rows
+    }
+}
+
+/// A trend table detached from a fit: how many nodes, in rows of how many, and the hash its
+/// keeper gave them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DetachedTable {
+    pub count: u64,
+    pub cols: usize,
+    pub hash: u64,
+}
+
+/// A detached trend table's values, read back by rectangle
+/// ([`crate::GlobalFit::attach_table`]).
+pub trait TrendNodes: Send + Sync {
+    /// How many nodes there are in all.
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// The values at columns `cols` of rows `rows`, row by row.
+    fn rectangle(&self, cols: Range<usize>, rows: Range<usize>) -> Result<Vec<f64>, ModelError>;
+}
+
+/// Takes a trend table's values a run of whole rows at a time, in row order, stores them
+/// and, at the end, gives their hash ([`crate::GlobalFit::learn_from_map`]).
+pub trait KeepTable {
+    fn push(&mut self, values: &[f64]) -> Result<(), ModelError>;
+    fn finish(&mut self) -> Result<u64, ModelError>;
 }
 
 impl CoarseField {
@@ -396,7 +474,9 @@ impl CoarseField {
     /// `lo..hi`, the same bits, holding a few rows of windows instead of all: the table is
     /// filled a group of node rows at a time, the window rows those rows weigh conditioned
     /// as they are first needed and dropped once no row left needs them. Where no table
-    /// would be made, every window is conditioned and kept.
+    /// would be made, every window is conditioned and kept. With `keep`, the table's rows
+    /// go to it as they are filled and the table is detached (never held whole); it is
+    /// then made up to [`DETACHED_NODES_PER_KNOT`] nodes per knot of the windows.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn condition_tabulated(
         origin: Xy,
@@ -407,22 +487,33 @@ impl CoarseField {
         lo: Xy,
         hi: Xy,
         par: Par,
+        mut keep: Option<&mut dyn KeepTable>,
     ) -> Result<Self, ModelError> {
         let (mut field, index) = Self::unconditioned(origin, knots, z, hyper, block);
         if field.size.is_infinite() {
             field.condition_all(&index, z, hyper, block, par)?;
             field.tabulate(lo, hi, par);
+            if let (Some(keep), Some(table)) = (keep, field.table.as_mut()) {
+                keep.push(&table.values)?;
+                table.detached = Some(keep.finish()?);
+                table.values = Vec::new();
+            }
             return Ok(field);
         }
         let members: usize = (0..field.windows.len())
             .map(|w| field.window_members(&index, w, block).len())
             .sum();
-        let Some([i0, i1, j0, j1]) = field.table_nodes(lo, hi, members) else {
+        let limit = match keep {
+            Some(_) => members.saturating_mul(DETACHED_NODES_PER_KNOT),
+            None => members,
+        };
+        let Some([i0, i1, j0, j1]) = field.table_nodes(lo, hi, limit) else {
             field.condition_all(&index, z, hyper, block, par)?;
             return Ok(field);
         };
         let (cols, rows) = ((i1 - i0 + 1) as usize, (j1 - j0 + 1) as usize);
-        let mut values = vec![0.0; cols * rows];
+        // The whole table, or (kept) the rows being filled.
+        let mut values = vec![0.0; if keep.is_some() { 0 } else { cols * rows }];
         // The window rows node row `j` weighs.
         let weighed = |j: i64| {
             let w = ramp_weights(j as f64 * field.step, field.rows, field.size, field.ramp);
@@ -461,33 +552,52 @@ impl CoarseField {
                 field.fill_chunk(bounds, &mut |i, j, v| out.push((i, j, v)));
                 out
             });
+            let first = if keep.is_some() {
+                values.clear();
+                values.resize((end - j + 1) as usize * cols, 0.0);
+                j
+            } else {
+                j0
+            };
             for (i, j, v) in filled.into_iter().flatten() {
-                values[(j - j0) as usize * cols + (i - i0) as usize] = v;
+                values[(j - first) as usize * cols + (i - i0) as usize] = v;
+            }
+            if let Some(keep) = keep.as_mut() {
+                keep.push(&values)?;
             }
             j = end + 1;
         }
         field.windows.iter_mut().for_each(|w| *w = None);
+        let detached = match keep {
+            Some(keep) => {
+                values = Vec::new();
+                Some(keep.finish()?)
+            }
+            None => None,
+        };
         field.table = Some(NodeTable {
             i0,
             j0,
             cols,
             rows,
             values,
+            detached,
+            attached: None,
         });
         Ok(field)
     }
 
     /// The lattice nodes `[i0, i1, j0, j1]` a table over the absolute box `lo..hi` holds,
-    /// or `None` when none is made: more nodes than the windows' `knots` together, or
-    /// beyond the coordinates any map reaches.
-    fn table_nodes(&self, lo: Xy, hi: Xy, knots: usize) -> Option<[i64; 4]> {
+    /// or `None` when none is made: more nodes than `limit`, or beyond the coordinates any
+    /// map reaches.
+    fn table_nodes(&self, lo: Xy, hi: Xy, limit: usize) -> Option<[i64; 4]> {
         let node = |t: f64, k: usize| (t - self.origin[k] - self.corner[k]) / self.step;
         let (i0, i1) = (node(lo[0], 0).floor() - 1.0, node(hi[0], 0).ceil() + 1.0);
         let (j0, j1) = (node(lo[1], 1).floor() - 1.0, node(hi[1], 1).ceil() + 1.0);
         let nodes = (i1 - i0 + 1.0) * (j1 - j0 + 1.0);
         let bound = LATTICE_MAX_COORDINATE;
         let fits =
-            nodes <= knots as f64 && i0 >= -bound && j0 >= -bound && i1 <= bound && j1 <= bound;
+            nodes <= limit as f64 && i0 >= -bound && j0 >= -bound && i1 <= bound && j1 <= bound;
         fits.then_some([i0 as i64, i1 as i64, j0 as i64, j1 as i64])
     }
 
@@ -527,6 +637,8 @@ impl CoarseField {
             cols,
             rows,
             values,
+            detached: None,
+            attached: None,
         });
         self.windows.iter_mut().for_each(|w| *w = None);
     }
@@ -541,9 +653,11 @@ impl CoarseField {
     ///
     /// Queries spread far wider than their number needs (a few far from the rest) are
     /// evaluated chunk by chunk instead of over one box holding them all.
-    pub(super) fn at_all(&self, qs: &[Xy]) -> Vec<f64> {
+    ///
+    /// Fails only where the table is detached and its source fails (or was never attached).
+    pub(super) fn at_all(&self, qs: &[Xy]) -> Result<Vec<f64>, ModelError> {
         if qs.is_empty() {
-            return Vec::new();
+            return Ok(Vec::new());
         }
         // Lattice coordinates, clamped to a range no map reaches (the plane continues).
         let bound = LATTICE_MAX_COORDINATE;
@@ -579,18 +693,18 @@ impl CoarseField {
             let mut out = vec![0.0; qs.len()];
             for members in groups.values() {
                 let group: Vec<LatticeCell> = members.iter().map(|&k| cells[k]).collect();
-                for (&k, v) in members.iter().zip(self.at_all_in_box(&group)) {
+                for (&k, v) in members.iter().zip(self.at_all_in_box(&group)?) {
                     out[k] = v;
                 }
             }
-            return out;
+            return Ok(out);
         }
         self.at_all_in_box(&cells)
     }
 
     /// [`CoarseField::at_all`] at queries given as lattice cells, over the bounding box
     /// of their nodes.
-    fn at_all_in_box(&self, cells: &[LatticeCell]) -> Vec<f64> {
+    fn at_all_in_box(&self, cells: &[LatticeCell]) -> Result<Vec<f64>, ModelError> {
         // Nodes and chunks as dense arrays over the queries' bounding box of nodes (a
         // tile's: one node per few dozen cells).
         let (mut i_lo, mut i_hi, mut j_lo, mut j_hi) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
@@ -618,24 +732,49 @@ impl CoarseField {
             let tabulated = self
                 .table
                 .as_ref()
-                .filter(|t| t.at(a0, b0).is_some() && t.at(a1, b1).is_some());
+                .filter(|t| t.holds(a0, b0) && t.holds(a1, b1));
+            let mut put = |i: i64, j: i64, value: f64| nodes[node_at(i, j)] = value;
             match tabulated {
-                Some(t) => (b0..=b1).for_each(|j| {
-                    (a0..=a1).for_each(|i| nodes[node_at(i, j)] = t.at(i, j).expect("inside"))
-                }),
-                None => self.fill_chunk([a0, a1, b0, b1], &mut |i, j, value| {
-                    nodes[node_at(i, j)] = value
-                }),
+                Some(t) => t.read([a0, a1, b0, b1], &mut put)?,
+                None => self.fill_chunk([a0, a1, b0, b1], &mut put),
             }
         }
-        cells
+        Ok(cells
             .iter()
             .map(|&((i, j), (tu, tv))| {
                 let n = |a, b| nodes[node_at(i + a, j + b)];
                 (1.0 - tv) * ((1.0 - tu) * n(0, 0) + tu * n(1, 0))
                     + tv * ((1.0 - tu) * n(0, 1) + tu * n(1, 1))
             })
-            .collect()
+            .collect())
+    }
+
+    /// The detached table's node count and hash, if the table is detached.
+    pub(super) fn detached_table(&self) -> Option<DetachedTable> {
+        let t = self.table.as_ref()?;
+        t.detached.map(|hash| DetachedTable {
+            count: t.len() as u64,
+            cols: t.cols,
+            hash,
+        })
+    }
+
+    /// The detached table's values, read from `source` (which must hold as many).
+    pub(super) fn attach_table(&mut self, source: Arc<dyn TrendNodes>) -> Result<(), ModelError> {
+        match self.table.as_mut() {
+            Some(t) if t.detached.is_some() && t.len() == source.len() => {
+                t.attached = Some(source);
+                Ok(())
+            }
+            Some(t) if t.detached.is_some() => Err(ModelError::Table(format!(
+                "{} nodes, the model detached {}",
+                source.len(),
+                t.len()
+            ))),
+            _ => Err(ModelError::Table(
+                "the model holds no detached trend table".into(),
+            )),
+        }
     }
 
     /// The trend at lattice nodes `i0..=i1` x `j0..=j1`: each window that weighs on some of
@@ -764,6 +903,40 @@ pub(super) fn ramp_weights(t: f64, n: usize, size: f64, ramp: f64) -> [(usize, f
 mod tests {
     use super::*;
 
+    /// Keeps a table's values in memory and counts the runs; their "hash" is 7.
+    struct Rows(Vec<f64>, usize);
+
+    impl KeepTable for Rows {
+        fn push(&mut self, values: &[f64]) -> Result<(), ModelError> {
+            self.0.extend_from_slice(values);
+            self.1 += 1;
+            Ok(())
+        }
+
+        fn finish(&mut self) -> Result<u64, ModelError> {
+            Ok(7)
+        }
+    }
+
+    /// A table's values in memory, in rows of `.1`, read by rectangle.
+    struct HeldNodes(Vec<f64>, usize);
+
+    impl TrendNodes for HeldNodes {
+        fn len(&self) -> usize {
+            self.0.len()
+        }
+
+        fn rectangle(
+            &self,
+            cols: Range<usize>,
+            rows: Range<usize>,
+        ) -> Result<Vec<f64>, ModelError> {
+            Ok(rows
+                .flat_map(|r| self.0[r * self.1..][cols.clone()].to_vec())
+                .collect())
+        }
+    }
+
     #[test]
     fn ramp_weights_are_a_partition_of_unity() {
         for i in 0..400 {
@@ -826,14 +999,17 @@ mod tests {
                 [at(i, 0), at(j, 1)]
             })
             .collect();
-        let lattice = windowed.at_all(&nodes);
+        let lattice = windowed.at_all(&nodes).unwrap();
         let worst = nodes
             .iter()
             .zip(&lattice)
             .map(|(&q, v)| (v - windowed.exact_at(q)).abs())
             .fold(0.0, f64::max);
         assert!(worst < 1e-5, "lattice vs exact at the nodes: {worst:e}");
-        assert_eq!(windowed.at_all(&nodes[150..170]), lattice[150..170]);
+        assert_eq!(
+            windowed.at_all(&nodes[150..170]).unwrap(),
+            lattice[150..170]
+        );
     }
 
     #[test]
@@ -850,13 +1026,20 @@ mod tests {
             .map(|k| [30.0 + 0.1 * (k % 30) as f64, 40.0 + 0.1 * (k / 30) as f64])
             .collect();
         qs.extend((0..300).map(|k| [12.0 + 0.16 * k as f64, 70.0 - 0.15 * k as f64]));
-        assert_eq!(tabulated.at_all(&qs), windowed.at_all(&qs));
+        assert_eq!(
+            tabulated.at_all(&qs).unwrap(),
+            windowed.at_all(&qs).unwrap()
+        );
         for q in [[12.0, 25.0], [60.0, 70.0], [12.0, 70.0]] {
-            assert_eq!(tabulated.at_all(&[q]), windowed.at_all(&[q]), "{q:?}");
+            assert_eq!(
+                tabulated.at_all(&[q]).unwrap(),
+                windowed.at_all(&[q]).unwrap(),
+                "{q:?}"
+            );
         }
         let beyond = [200.0, 300.0];
         let plane = plane_at(&tabulated.plane, [beyond[0] - 10.0, beyond[1] - 20.0]);
-        assert!((tabulated.at_all(&[beyond])[0] - plane).abs() < 1e-9);
+        assert!((tabulated.at_all(&[beyond]).unwrap()[0] - plane).abs() < 1e-9);
         // More nodes than the windows' knots: the windows are kept.
         let mut wide = field().unwrap();
         wide.tabulate([-5e3, -5e3], [5e3, 5e3], Par::Seq);
@@ -865,7 +1048,7 @@ mod tests {
         // where no table is made, the same windows.
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for par in [Par::Seq, Par::rayon(2)] {
-            let rowwise = |lo, hi| {
+            let rowwise = |lo, hi, keep: Option<&mut dyn KeepTable>| {
                 CoarseField::condition_tabulated(
                     [10.0, 20.0],
                     knots.clone(),
@@ -875,10 +1058,11 @@ mod tests {
                     lo,
                     hi,
                     par,
+                    keep,
                 )
                 .unwrap()
             };
-            let banded = rowwise([12.0, 25.0], [60.0, 70.0]);
+            let banded = rowwise([12.0, 25.0], [60.0, 70.0], None);
             let (a, b) = (
                 banded.table.as_ref().unwrap(),
                 tabulated.table.as_ref().unwrap(),
@@ -886,9 +1070,32 @@ mod tests {
             assert_eq!((a.i0, a.j0, a.cols, a.rows), (b.i0, b.j0, b.cols, b.rows));
             assert_eq!(bits(&a.values), bits(&b.values));
             assert!(banded.windows.iter().all(Option::is_none));
-            let kept = rowwise([-5e3, -5e3], [5e3, 5e3]);
+            // Detached: the same values handed to the keeper, row by row, and none held;
+            // read back by rectangle, the same trend.
+            let mut keeper = Rows(Vec::new(), 0);
+            let mut detached = rowwise([12.0, 25.0], [60.0, 70.0], Some(&mut keeper));
+            assert!(keeper.1 > 1, "handed over in more than one run");
+            assert_eq!(bits(&keeper.0), bits(&b.values));
+            assert!(detached.table.as_ref().unwrap().values.is_empty());
+            assert!(matches!(detached.at_all(&qs), Err(ModelError::Table(_))));
+            let d = detached.detached_table().unwrap();
+            assert_eq!(
+                (d.count, d.cols, d.hash),
+                (b.values.len() as u64, b.cols, 7)
+            );
+            detached
+                .attach_table(Arc::new(HeldNodes(keeper.0.clone(), b.cols)))
+                .unwrap();
+            assert_eq!(
+                bits(&detached.at_all(&qs).unwrap()),
+                bits(&tabulated.at_all(&qs).unwrap())
+            );
+            let kept = rowwise([-5e3, -5e3], [5e3, 5e3], None);
             assert!(kept.table.is_none());
-            assert_eq!(bits(&kept.at_all(&qs)), bits(&windowed.at_all(&qs)));
+            assert_eq!(
+                bits(&kept.at_all(&qs).unwrap()),
+                bits(&windowed.at_all(&qs).unwrap())
+            );
         }
     }
 
@@ -901,7 +1108,7 @@ mod tests {
         let qs: Vec<Xy> = (0..500)
             .map(|k| [12.0 + 0.051 * k as f64, 21.0 + 0.047 * k as f64])
             .collect();
-        let all = field.at_all(&qs);
+        let all = field.at_all(&qs).unwrap();
         let worst = qs
             .iter()
             .zip(&all)
@@ -912,6 +1119,6 @@ mod tests {
             "interpolation error {worst}"
         );
         // A tile asks for a subset: the same values, bit for bit.
-        assert_eq!(field.at_all(&qs[100..140]), all[100..140]);
+        assert_eq!(field.at_all(&qs[100..140]).unwrap(), all[100..140]);
     }
 }

@@ -43,6 +43,7 @@ use kerrain_interp::{Interpolator, Tin};
 
 use blend::GapBlend;
 use coarse::{CoarseField, CoarseSample, CoarseTrend};
+pub use coarse::{DetachedTable, KeepTable, TrendNodes};
 use gaps::GapBins;
 pub(crate) use knots::KnotColumns;
 pub(crate) use params::CALIBRATION_POINTS;
@@ -219,7 +220,7 @@ pub(crate) fn learn_from_map(
     cfg: &ModelConfig,
     progress: &dyn Progress,
     par: Par,
-    table: Option<(Xy, Xy)>,
+    table: Option<TrendTable<'_>>,
 ) -> Result<TwoScaleFit, ModelError> {
     learn_surveyed(
         points,
@@ -234,6 +235,10 @@ pub(crate) fn learn_from_map(
         &mut |_, _, _, _| Ok(false),
     )
 }
+
+/// The absolute box a map's trend is tabulated over and, if it is detached, the keeper its
+/// rows go to as they are filled.
+pub(crate) type TrendTable<'a> = ((Xy, Xy), Option<&'a mut dyn KeepTable>);
 
 /// Calibrates the gap blend on all of the map's points, if it does so (`Ok(true)`), into
 /// the bins given, with the block, coarse hyperparameters and seed given.
@@ -256,7 +261,7 @@ fn learn_surveyed(
     cfg: &ModelConfig,
     progress: &dyn Progress,
     par: Par,
-    table: Option<(Xy, Xy)>,
+    table: Option<TrendTable<'_>>,
     calibrate_whole: &mut CalibrateWhole<'_>,
 ) -> Result<TwoScaleFit, ModelError> {
     let MapSurvey {
@@ -281,9 +286,9 @@ fn learn_surveyed(
     progress.message("adaptive: conditioning the coarse trend");
     let (knots, knot_z) = crate::survey::knots(points, block)?;
     let coarse = match table {
-        Some((lo, hi)) => {
-            CoarseField::condition_tabulated(origin, knots, &knot_z, hyper, block, lo, hi, par)?
-        }
+        Some(((lo, hi), keep)) => CoarseField::condition_tabulated(
+            origin, knots, &knot_z, hyper, block, lo, hi, par, keep,
+        )?,
         None => CoarseField::condition(origin, knots, &knot_z, hyper, block, par)?,
     };
     drop(knot_z);
@@ -417,7 +422,7 @@ pub(crate) fn predict(
         },
         Some((train.origin, train.spacing)),
     )?;
-    let mut blended = fit.blend_at(&vertices, queries, &nearest, noise_var, train.extent);
+    let mut blended = fit.blend_at(&vertices, queries, &nearest, noise_var, train.extent)?;
     if let Some(var) = gp_var {
         blended.var = var;
     }
@@ -449,7 +454,7 @@ pub(crate) fn predict_without_fine(
     ];
     let vertices = Vertices::of(fit, points, &at_data, queries, Reach::Part(reach), None)?;
     let nearest = vec![(usize::MAX, f64::INFINITY); queries.len()];
-    let blended = fit.blend_at(&vertices, queries, &nearest, noise_var, extent);
+    let blended = fit.blend_at(&vertices, queries, &nearest, noise_var, extent)?;
     Ok(ModelOutput {
         mean: blended.mean,
         var: Some(blended.var),
@@ -472,6 +477,14 @@ impl TwoScaleFit {
     /// [`CoarseField::tabulate`]).
     pub(crate) fn tabulate_trend(&mut self, lo: Xy, hi: Xy, par: Par) {
         self.coarse.tabulate(lo, hi, par);
+    }
+
+    pub(crate) fn detached_table(&self) -> Option<DetachedTable> {
+        self.coarse.detached_table()
+    }
+
+    pub(crate) fn attach_table(&mut self, source: Arc<dyn TrendNodes>) -> Result<(), ModelError> {
+        self.coarse.attach_table(source)
     }
 
     /// How many thinned points were detached and their hash, if they were.
@@ -519,7 +532,7 @@ impl TwoScaleFit {
         nearest: &[(usize, f64)],
         noise_var: f64,
         extent: f64,
-    ) -> Blended {
+    ) -> Result<Blended, ModelError> {
         let n = vertices.xyz.len();
         let (origin, cell) = vertices.frame.unwrap_or_else(|| {
             let (lo, hi) = kerrain_geom::bounds(&vertices.xyz);
@@ -535,12 +548,15 @@ impl TwoScaleFit {
         let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
         let triangulated = Tin::new(&index, &z);
         let mut tin = triangulated.predict(&qs);
-        let coarse_q = self.coarse.at_all(queries);
+        let coarse_q = self.coarse.at_all(queries)?;
         // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
-        let mut linear_coarse = self.blend.bends().then(|| {
-            let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
-            triangulated.predict_other(&self.coarse.at_all(&at), &qs)
-        });
+        let mut linear_coarse = match self.blend.bends() {
+            true => {
+                let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
+                Some(triangulated.predict_other(&self.coarse.at_all(&at)?, &qs))
+            }
+            false => None,
+        };
         let nearest: Vec<(usize, f64)> = qs
             .iter()
             .zip(nearest)
@@ -581,7 +597,7 @@ impl TwoScaleFit {
             }
             if let Some(linear) = &mut linear_coarse {
                 let gabs: Vec<Xy> = vertices.gap_vertices.iter().map(|p| [p[0], p[1]]).collect();
-                let far = gap_tin.predict_other(&self.coarse.at_all(&gabs), &at);
+                let far = gap_tin.predict_other(&self.coarse.at_all(&gabs)?, &at);
                 for (&(i, lambda), v) in deep.iter().zip(&far) {
                     linear[i] += lambda * (v - linear[i]);
                 }
@@ -620,7 +636,7 @@ impl TwoScaleFit {
             var.push((blend.var - noise + uncalibrated).max(floor));
             distance.push(d);
         }
-        Blended {
+        Ok(Blended {
             mean,
             var,
             parts: TwoScaleParts {
@@ -629,7 +645,7 @@ impl TwoScaleFit {
                 weight,
                 distance,
             },
-        }
+        })
     }
 }
 

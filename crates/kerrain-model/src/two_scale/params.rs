@@ -56,6 +56,10 @@ pub(super) const COARSE_REACH_LENGTHS: f64 = 6.0;
 pub(super) const LATTICE_PER_LENGTH: f64 = 8.0;
 /// Side (nodes) of the chunks the lattice is evaluated in.
 pub(super) const LATTICE_CHUNK: usize = 32;
+/// Nodes a detached trend table may hold per knot its windows hold: a table on disk is
+/// read by rectangle and never held, so it is made even where it outgrows the windows
+/// (held, a table is made only where it is the smaller). Beyond, the windows are kept.
+pub(super) const DETACHED_NODES_PER_KNOT: usize = 16;
 /// Queries whose bounding box holds more lattice nodes than this many per query (and more
 /// than `LATTICE_MIN_BOX`) are evaluated chunk by chunk: a few far queries must not size
 /// a lattice over the space between them.
