@@ -227,15 +227,24 @@ impl<W: Write> Write for Tee<'_, W> {
 
 /// Removes the thinned-point files in `model_dir` other than `keep`'s.
 pub fn remove_others(model_dir: &Path, keep: Option<u64>) {
+    remove_others_named(
+        model_dir,
+        "thinned-",
+        keep.map(|h| thinned_path(model_dir, h)),
+    );
+}
+
+/// Removes the files `<prefix>*.bin` in `model_dir` other than `kept`: a model's files
+/// named by their hash, once another model is in place.
+pub fn remove_others_named(model_dir: &Path, prefix: &str, kept: Option<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(model_dir) else {
         return;
     };
-    let kept = keep.map(|h| thinned_path(model_dir, h));
     for e in entries.flatten() {
         let path = e.path();
         let name = e.file_name();
         let name = name.to_string_lossy();
-        if name.starts_with("thinned-") && name.ends_with(".bin") && Some(&path) != kept.as_ref() {
+        if name.starts_with(prefix) && name.ends_with(".bin") && Some(&path) != kept.as_ref() {
             let _ = std::fs::remove_file(&path);
         }
     }

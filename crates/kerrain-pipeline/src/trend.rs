@@ -108,18 +108,11 @@ impl KeepTable for KeepInTrendFile {
 
 /// Removes the trend-table files in `model_dir` other than `keep`'s.
 pub fn remove_others(model_dir: &Path, keep: Option<u64>) {
-    let Ok(entries) = std::fs::read_dir(model_dir) else {
-        return;
-    };
-    let kept = keep.map(|h| trend_path(model_dir, h));
-    for e in entries.flatten() {
-        let path = e.path();
-        let name = e.file_name();
-        let name = name.to_string_lossy();
-        if name.starts_with("trend-") && name.ends_with(".bin") && Some(&path) != kept.as_ref() {
-            let _ = std::fs::remove_file(&path);
-        }
-    }
+    crate::thinned::remove_others_named(
+        model_dir,
+        "trend-",
+        keep.map(|h| trend_path(model_dir, h)),
+    );
 }
 
 /// A trend-table file opened for reading by rectangle, of a table `cols` nodes wide.
