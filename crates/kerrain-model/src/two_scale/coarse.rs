@@ -287,6 +287,14 @@ impl NodeTable {
         let rows = (b0 - self.j0) as usize..(b1 - self.j0) as usize + 1;
         let read;
         let (values, stride, first) = match (self.detached, &self.attached) {
+            (None, _) if self.values.len() != self.len() => {
+                return Err(ModelError::Table(format!(
+                    "{} values held for {} x {} nodes",
+                    self.values.len(),
+                    self.cols,
+                    self.rows
+                )))
+            }
             (None, _) => (
                 &self.values[..],
                 self.cols,
@@ -312,7 +320,7 @@ impl NodeTable {
     }
 
     fn len(&self) -> usize {
-        self.cols * self.rows
+        self.cols.saturating_mul(self.rows)
     }
 }
 

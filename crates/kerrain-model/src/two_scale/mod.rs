@@ -550,12 +550,11 @@ impl TwoScaleFit {
         let mut tin = triangulated.predict(&qs);
         let coarse_q = self.coarse.at_all(queries)?;
         // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
-        let mut linear_coarse = match self.blend.bends() {
-            true => {
-                let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
-                Some(triangulated.predict_other(&self.coarse.at_all(&at)?, &qs))
-            }
-            false => None,
+        let mut linear_coarse = if self.blend.bends() {
+            let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
+            Some(triangulated.predict_other(&self.coarse.at_all(&at)?, &qs))
+        } else {
+            None
         };
         let nearest: Vec<(usize, f64)> = qs
             .iter()
