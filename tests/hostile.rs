@@ -514,6 +514,90 @@ fn a_learn_killed_while_learning_leaves_the_previous_model_intact() {
     assert!(new[1] == old[1], "the same thinned points");
 }
 
+/// A map large enough to be learned off its sorted points (more than the 40,000 points
+/// learned in memory) and smooth enough that its coarse trend is tabulated: a lattice of
+/// 215 x 215 points 0.5 m apart, jittered, over a gentle relief.
+fn smooth_map(d: &Dir) -> PathBuf {
+    let mut text = String::new();
+    for i in 0..215 {
+        for j in 0..215 {
+            let (fi, fj) = (i as f64, j as f64);
+            let x = 0.5 * fi + 0.13 * (7.1 * fj + 3.3 * fi).sin();
+            let y = 0.5 * fj + 0.13 * (5.3 * fi + 1.7 * fj).cos();
+            let z = 0.02 * x + 3.0 * (x / 40.0).sin() * (y / 35.0).cos();
+            text.push_str(&format!("{x:.3} {y:.3} {z:.4}\n"));
+        }
+    }
+    d.write("smooth.xyz", &text)
+}
+
+/// The default model's trend table lives in `model/trend-<hash>.bin`: a tile worker that
+/// finds it damaged or missing refuses clearly, `kerrain learn` makes it again, and the
+/// rasters are the same bytes as before.
+#[test]
+fn a_damaged_or_missing_trend_table_is_refused_and_learned_again() {
+    let d = Dir::new("hostile-trend-table");
+    let points = smooth_map(&d);
+    let job = d.write(
+        "job.toml",
+        &format!(
+            "[input]\npath = \"{}\"\n\n[output]\ndir = \"out\"\nresolution = 0.5\ncrs = \"EPSG:32612\"\n",
+            s(&points)
+        ),
+    );
+    let out = d.path("out");
+    let stage = |stage: &str| {
+        Command::new(env!("CARGO_BIN_EXE_kerrain"))
+            .args([stage, s(&job), "--out", s(&out)])
+            .env("TMPDIR", d.path(""))
+            .output()
+            .unwrap()
+    };
+    let ok = |stage_name: &str| {
+        let o = stage(stage_name);
+        assert!(
+            o.status.success(),
+            "{stage_name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    for st in ["plan", "learn", "tiles", "stitch"] {
+        ok(st);
+    }
+    let rasters = || ["elevation.tif", "variance.tif"].map(|f| std::fs::read(out.join(f)).unwrap());
+    let before = rasters();
+    let tables: Vec<PathBuf> = std::fs::read_dir(out.join("model"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("trend-")
+        })
+        .collect();
+    assert_eq!(tables.len(), 1, "the trend table was detached to its file");
+    let table = &tables[0];
+    let mut bytes = std::fs::read(table).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x10;
+    std::fs::write(table, &bytes).unwrap();
+    std::fs::remove_dir_all(out.join("tiles")).unwrap();
+    let err = fails(&stage("tiles"), &["trend-", "damaged", "kerrain learn"]);
+    assert!(err.contains(&table.file_name().unwrap().to_string_lossy().to_string()));
+    std::fs::remove_file(table).unwrap();
+    fails(
+        &stage("tiles"),
+        &["trend-", "cannot read the model's trend table"],
+    );
+    for st in ["learn", "tiles", "stitch"] {
+        ok(st);
+    }
+    assert!(table.exists(), "learned again under the same hash");
+    assert!(rasters() == before, "the same rasters");
+}
+
 #[test]
 fn a_second_run_of_a_locked_output_directory_fails_clearly() {
     let d = Dir::new("hostile-lock");
