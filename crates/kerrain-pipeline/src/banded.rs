@@ -341,7 +341,7 @@ impl BandedWriter {
 /// [`kerrain_geom::median_spacing`] of all of `set`'s points in coordinates relative to
 /// `origin`, with the same value: each band's distances are computed among the bands within
 /// a reach (first `reach` metres), column by column of `column` metres with the points
-/// within the reach of the column ([`for_each_column`]), the reach doubled until every
+/// within the reach of the column ([`Columns::each`]), the reach doubled until every
 /// distance is within it (no point beyond can be nearer); the distances go to `scratch`
 /// and the median is selected there.
 pub fn median_spacing(
