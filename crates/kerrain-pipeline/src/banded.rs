@@ -342,8 +342,8 @@ impl BandedWriter {
 /// `origin`, with the same value: each band's distances are computed among the bands within
 /// a reach (first `reach` metres), column by column of `column` metres with the points
 /// within the reach of the column ([`Columns::each`]), the reach doubled until every
-/// distance is within it (no point beyond can be nearer); the distances go to `scratch`
-/// and the median is selected there.
+/// distance is within it (no point beyond can be nearer) or every band is read (then among
+/// all points at once); the distances go to `scratch` and the median is selected there.
 pub fn median_spacing(
     set: &Banded,
     origin: Xy,
@@ -378,7 +378,17 @@ pub fn median_spacing(
                     band[id as usize] = d;
                 }
             });
-            if whole || certain {
+            if whole && !certain {
+                // Every band is read but some nearest neighbour lies beyond the reach in
+                // x: the distances among all the points at once.
+                let local: Vec<Xy> = points
+                    .iter()
+                    .map(|p| [p[0] - origin[0], p[1] - origin[1]])
+                    .collect();
+                band = kerrain_geom::nearest_distinct(&local, targets);
+                certain = true;
+            }
+            if certain {
                 for d in band.iter().flatten() {
                     values
                         .write_all(&d.to_le_bytes())
@@ -475,7 +485,7 @@ impl Columns {
         // A slack beyond the reach keeps the rounding of `x / column` out of the
         // comparison: points beyond the reach change neither pass.
         let slack = |c: f64| reach * (1.0 + 1e-6) + 4.0 * f64::EPSILON * (c.abs() + 1.0) * column;
-        let spread = (slack(lo.abs().max(hi.abs())) / column).ceil() as usize;
+        let spread = ((slack(lo.abs().max(hi.abs())) / column).ceil() as usize).min(columns);
         for c in 0..columns {
             let own = &order[starts[c]..starts[c + 1]];
             ids.clear();
@@ -650,6 +660,11 @@ mod tests {
         // A far point alone: its neighbour lies bands away.
         points.push([5.0, 40.0, 0.0]);
         points.push([5.0, 40.0, 0.0]);
+        // Stray points far east, farther from everything than the set is high: their
+        // nearest neighbours lie beyond the reach at which every band is read.
+        for x in [300.0, 700.0] {
+            points.push([x, 6.0, 1.0]);
+        }
         let set = banded(&points, &scratch, "set");
         assert!(set.bands.len() > 10);
         let all = set.read(0..set.bands.len()).unwrap();
