@@ -3,11 +3,16 @@
 //! memory does not hold. Two sources: a [`TrainingSet`] (held and indexed) and a
 //! [`MapPoints`] (a caller's store, read as often as learning needs), both seen through
 //! [`Canonical`] in the training frame's local coordinates, where every sum, seeded draw
-//! and neighbour search gives the same bits from either.
+//! and neighbour search gives the same bits from either. [`GlobalFit::learn_from_map`]
+//! learns from the latter.
 
 use kerrain_geom::{ConvexHull, Xy};
 
-use crate::{ModelError, TrainingSet};
+use crate::training::Frame;
+use crate::{
+    learn_stationary_reporting, two_scale, GlobalFit, KeepTable, KeepThinned, Method, ModelConfig,
+    ModelError, Par, Progress, TrainingSet,
+};
 
 /// Takes a run of a map's points (absolute `x, y, z`).
 pub type EachRun<'a> = dyn FnMut(&[[f64; 3]]) -> Result<(), ModelError> + 'a;
@@ -267,6 +272,131 @@ pub(crate) fn knots(points: &dyn Canonical, block: f64) -> Result<(Vec<Xy>, Vec<
     knots.shrink_to_fit();
     knot_z.shrink_to_fit();
     Ok((knots, knot_z))
+}
+
+impl GlobalFit {
+    /// [`GlobalFit::learn_detaching_thinned`] from a map's points read off `map` (in
+    /// canonical order, of median spacing `spacing`) rather than held: the same fit, bit
+    /// for bit, as from a training set of the same points. A map of up to
+    /// [`two_scale::CALIBRATION_POINTS`] points is read into one (its gap blend is
+    /// calibrated on all of them); a larger one is swept once for the mean height, the
+    /// knots, the thinned points and the footprint, and read again only where the
+    /// learning samples lie (the stationary patches, the calibration windows), so that
+    /// learning holds the knots and those samples, never the points. With `table` (an
+    /// absolute box), the default model's trend is tabulated over it, as
+    /// [`GlobalFit::tabulate_trend`] would, while its windows are conditioned, a few rows
+    /// of them at a time.
+    #[allow(clippy::too_many_arguments)]
+    pub fn learn_from_map(
+        map: &dyn MapPoints,
+        spacing: f64,
+        method: Method,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+        par: Par,
+        keep: &mut dyn KeepThinned,
+        table: Option<(Xy, Xy)>,
+        keep_table: Option<&mut dyn KeepTable>,
+    ) -> Result<Self, ModelError> {
+        Self::learn_from_map_holding(
+            map,
+            spacing,
+            method,
+            cfg,
+            progress,
+            par,
+            keep,
+            table.map(|b| (b, keep_table)),
+            two_scale::CALIBRATION_POINTS,
+        )
+    }
+
+    /// [`GlobalFit::learn_from_map`], reading maps of up to `hold` points into a training set.
+    #[allow(clippy::too_many_arguments)]
+    fn learn_from_map_holding(
+        map: &dyn MapPoints,
+        spacing: f64,
+        method: Method,
+        cfg: &ModelConfig,
+        progress: &dyn Progress,
+        par: Par,
+        keep: &mut dyn KeepThinned,
+        table: Option<two_scale::TrendTable<'_>>,
+        hold: usize,
+    ) -> Result<Self, ModelError> {
+        let n = map.len();
+        if n <= hold || n < 3 {
+            let mut points = Vec::with_capacity(n);
+            map.sweep(&mut |run| {
+                points.extend_from_slice(run);
+                Ok(())
+            })?;
+            let whole = TrainingSet::from_points(points)?;
+            let mut fit = Self::learn_detaching_thinned_calibrating(
+                whole, method, cfg, progress, par, keep, hold,
+            )?;
+            if let Some(((lo, hi), _)) = table {
+                fit.tabulate_trend(lo, hi, par);
+            }
+            return Ok(fit);
+        }
+        let (lo, hi) = map.bounds();
+        if lo == hi {
+            return Err(ModelError::Degenerate);
+        }
+        // The frame a training set of these points would have.
+        let origin = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+        let points = Framed {
+            map,
+            origin,
+            spacing,
+        };
+        let surveyed = match method {
+            Method::TwoScale => Some(two_scale::survey(
+                &points,
+                origin,
+                spacing,
+                cfg,
+                Some(keep),
+            )?),
+            _ => None,
+        };
+        let height_sum = match &surveyed {
+            Some(s) => s.height_sum,
+            None => height_sum(&points)?,
+        };
+        let frame = Frame {
+            spacing,
+            mean: height_sum / n as f64,
+            extent: (hi[0] - lo[0]).hypot(hi[1] - lo[1]),
+        };
+        let mut fit = Self {
+            frame,
+            stationary: None,
+            two_scale: None,
+            method,
+            config: cfg.clone(),
+        };
+        if !method.is_gp() {
+            return Ok(fit);
+        }
+        let stationary = learn_stationary_reporting(&points, &frame, cfg, progress, par)?;
+        if let Some(surveyed) = surveyed {
+            fit.two_scale = Some(two_scale::learn_from_map(
+                &points,
+                origin,
+                &frame,
+                surveyed,
+                &stationary,
+                cfg,
+                progress,
+                par,
+                table,
+            )?);
+        }
+        fit.stationary = Some(stationary);
+        Ok(fit)
+    }
 }
 
 #[cfg(test)]
