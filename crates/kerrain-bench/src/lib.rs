@@ -114,6 +114,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<Vec<BenchResu
             min_std: 0.001 * s,
             max_std: 1e3 * s,
             bounded_start: false,
+            loo_first_step: true,
         };
         let cells = raster(&xy, opts.cell);
         let field = KernelField::uniform(n, hyper.sigma());

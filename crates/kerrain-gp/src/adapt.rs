@@ -11,7 +11,9 @@
 //!    eigenvalue — across the edge, along the strongest ascent.
 //! 4. `Σ_i <- η_i Σ_i* + (1 - η_i) Σ_i`, with the learning rate `η_i` from the
 //!    leave-one-out data fit and the kernel complexity. Repeat until no kernel moves by
-//!    more than `tolerance` (relative, Frobenius) or `max_iterations`.
+//!    more than `tolerance` (relative, Frobenius) or `max_iterations`. Without
+//!    [`AdaptationParams::loo_first_step`] the first step takes every point as well fitted,
+//!    so the starting kernels are never factorised.
 
 use std::sync::Arc;
 
@@ -23,7 +25,7 @@ use crate::nonstationary::{KernelField, NonStationaryCov};
 use crate::posterior::Posterior;
 use crate::solver::{Factorization, SolverKind};
 use crate::sparse::{SparseFactor, SparsePattern};
-use crate::stationary::{lml_from_factor, SeHyper};
+use crate::stationary::SeHyper;
 use crate::taper::Tapered;
 use crate::GpError;
 
@@ -90,6 +92,13 @@ pub struct AdaptationParams {
     /// `sigma_max` under one) is cut by the taper anyway, and while it shrinks over the
     /// iterations every structure tensor averages over metres of neighbours.
     pub bounded_start: bool,
+    /// The first step's learning rates from the leave-one-out fit of the starting kernels,
+    /// as in the paper (a factorisation and a selected inversion of the starting model).
+    /// Off: the first step takes every point as well fitted (`df = 1`); from a uniform
+    /// start (`c = 1`) every kernel then moves `η(1, 1)` of the way. The fit only moves
+    /// `η` within `[η(1, 1), η(0, 1)]` there (0.73-0.95 with the default rate); later
+    /// steps weigh it as the paper does.
+    pub loo_first_step: bool,
 }
 
 impl AdaptationParams {
@@ -127,8 +136,6 @@ impl AdaptationParams {
 pub struct IterationStats {
     pub mean_eta: f64,
     pub max_relative_change: f64,
-    /// LML of the model the iteration started from.
-    pub lml: f64,
 }
 
 /// The history of an adaptation run.
@@ -145,8 +152,6 @@ pub struct Adapted {
     pub field: KernelField,
     pub trace: AdaptationTrace,
     pub posterior: Posterior,
-    /// LML of the final model.
-    pub lml: f64,
 }
 
 /// Factorises the non-stationary model over fixed points for one kernel field after
@@ -387,16 +392,22 @@ pub fn adapt_kernels(
     let tensor_index = GridIndex::new(xy, params.sigma_max);
     let field_solver = FieldSolver::new(xy, solver, taper_radius)?;
     let factorize = |field: &KernelField| field_solver.factorize(xy, field, hyper, y, par);
-    let mut posterior = factorize(&field)?;
+    // The model each step starts from, where its leave-one-out fit is wanted.
+    let mut posterior = if params.loo_first_step || params.max_iterations == 0 {
+        Some(factorize(&field)?)
+    } else {
+        None
+    };
     for _ in 0..params.max_iterations {
-        let lml = lml_from_factor(posterior.factor(), y).0;
-        let (loo_mean, loo_var) = posterior.leave_one_out(y);
+        let loo = posterior.as_ref().map(|p| p.leave_one_out(y));
         let mut etas = Vec::with_capacity(n);
         let mut next = Vec::with_capacity(n);
         let mut max_change: f64 = 0.0;
         let tensors = structure_tensors(&tensor_index, &grads, &field.sigmas, cutoff);
         for (i, est) in tensors.iter().enumerate() {
-            let df = (-0.5 * (y[i] - loo_mean[i]).powi(2) / loo_var[i]).exp();
+            let df = loo.as_ref().map_or(1.0, |(mean, var)| {
+                (-0.5 * (y[i] - mean[i]).powi(2) / var[i]).exp()
+            });
             let complexity = det0 / field.sigmas[i].det();
             let eta = params.learning_rate.eta(df, complexity);
             let target = apply_rule(est, params);
@@ -409,26 +420,23 @@ pub fn adapt_kernels(
         let stats = IterationStats {
             mean_eta: etas.iter().sum::<f64>() / n as f64,
             max_relative_change: max_change,
-            lml,
         };
         report(&stats);
         trace.iterations.push(stats);
         trace.etas.push(etas);
         field.sigmas = next;
         // The old factor goes first: a tile never holds two.
-        drop(posterior);
-        posterior = factorize(&field)?;
+        drop(posterior.take());
+        posterior = Some(factorize(&field)?);
         if max_change < params.tolerance {
             trace.converged = true;
             break;
         }
     }
-    let lml = lml_from_factor(posterior.factor(), y).0;
     Ok(Adapted {
         field,
         trace,
-        posterior,
-        lml,
+        posterior: posterior.expect("factorised at the start or by the last step"),
     })
 }
 
@@ -448,6 +456,7 @@ mod tests {
             min_std: 0.01,
             max_std: 10.0,
             bounded_start: false,
+            loo_first_step: true,
         }
     }
 

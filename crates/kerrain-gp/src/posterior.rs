@@ -40,6 +40,12 @@ impl Posterior {
         &self.alpha
     }
 
+    /// The log marginal likelihood of `y`, the targets it was made with:
+    /// [`crate::stationary::lml_from_factor`] without solving again.
+    pub fn lml(&self, y: &[f64]) -> f64 {
+        crate::stationary::lml_of(y, &self.alpha, self.factor.log_det())
+    }
+
     pub fn factor(&self) -> &dyn Factorization {
         self.factor.as_ref()
     }

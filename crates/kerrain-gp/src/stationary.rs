@@ -79,12 +79,14 @@ impl Covariance for SeCov<'_> {
 pub fn lml_from_factor(factor: &dyn Factorization, y: &[f64]) -> (f64, Vec<f64>) {
     let mut alpha = y.to_vec();
     factor.solve_in_place(&mut alpha);
-    let fit: f64 = y.iter().zip(&alpha).map(|(a, b)| a * b).sum();
+    (lml_of(y, &alpha, factor.log_det()), alpha)
+}
+
+/// The log marginal likelihood of `y` from `alpha = K⁻¹ y` and `log |K|`.
+pub(crate) fn lml_of(y: &[f64], alpha: &[f64], log_det: f64) -> f64 {
+    let fit: f64 = y.iter().zip(alpha).map(|(a, b)| a * b).sum();
     let n = y.len() as f64;
-    (
-        -0.5 * fit - 0.5 * factor.log_det() - 0.5 * n * (2.0 * std::f64::consts::PI).ln(),
-        alpha,
-    )
+    -0.5 * fit - 0.5 * log_det - 0.5 * n * (2.0 * std::f64::consts::PI).ln()
 }
 
 /// Unconstrained parameters `[ln sf, t1, t2, ln sn]` ↔ hyperparameters.

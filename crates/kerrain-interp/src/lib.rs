@@ -127,6 +127,71 @@ impl HasPosition for Vertex {
     }
 }
 
+/// The last vertex inserted in each cell of a coarse grid over the points (about
+/// [`HINT_POINTS_PER_CELL`] per cell): where to start the walk to a new point's triangle.
+/// Points arrive sorted by x, so the last vertex inserted is most often far away in y.
+struct Hints {
+    lo: Xy,
+    inv_cell: f64,
+    nx: usize,
+    ny: usize,
+    last: Vec<usize>,
+}
+
+const HINT_POINTS_PER_CELL: f64 = 4.0;
+
+impl Hints {
+    fn over(points: &[Xy]) -> Self {
+        let (lo, hi) = kerrain_geom::bounds(points);
+        let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(0.0);
+        let cell = (HINT_POINTS_PER_CELL * area / points.len().max(1) as f64).sqrt();
+        let (lo, inv_cell) = if cell.is_finite() && cell > 0.0 {
+            (lo, 1.0 / cell)
+        } else {
+            ([0.0, 0.0], 0.0)
+        };
+        let side = |extent: f64| ((extent * inv_cell).max(0.0) as usize).min(1 << 12) + 1;
+        let (nx, ny) = (side(hi[0] - lo[0]), side(hi[1] - lo[1]));
+        Self {
+            lo,
+            inv_cell,
+            nx,
+            ny,
+            last: vec![usize::MAX; nx * ny],
+        }
+    }
+
+    fn cell(&self, p: Xy) -> (usize, usize) {
+        let at =
+            |v: f64, lo: f64, n: usize| (((v - lo) * self.inv_cell).max(0.0) as usize).min(n - 1);
+        (at(p[0], self.lo[0], self.nx), at(p[1], self.lo[1], self.ny))
+    }
+
+    /// A vertex inserted within two cells of `p`'s, nearest cells first.
+    fn near(&self, p: Xy) -> Option<usize> {
+        let (cx, cy) = self.cell(p);
+        for ring in 0..=2usize {
+            let (x0, x1) = (cx.saturating_sub(ring), (cx + ring).min(self.nx - 1));
+            let (y0, y1) = (cy.saturating_sub(ring), (cy + ring).min(self.ny - 1));
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let on_ring = x.abs_diff(cx) == ring || y.abs_diff(cy) == ring;
+                    let v = self.last[y * self.nx + x];
+                    if on_ring && v != usize::MAX {
+                        return Some(v);
+                    }
+                }
+            }
+        }
+        None
+    }
+
+    fn set(&mut self, p: Xy, vertex: usize) {
+        let (cx, cy) = self.cell(p);
+        self.last[cy * self.nx + cx] = vertex;
+    }
+}
+
 /// Delaunay linear interpolation.
 pub struct Tin<'a> {
     triangulation: DelaunayTriangulation<Vertex>,
@@ -142,14 +207,20 @@ impl<'a> Tin<'a> {
         // Per vertex, the sum and count of the heights merged into it: inserting a point at
         // a vertex's position replaces that vertex's data and returns its handle.
         let mut sums: Vec<(f64, f64)> = Vec::new();
+        let mut hints = Hints::over(index.points());
         for (p, &zi) in index.points().iter().zip(z) {
             // One point at a time, in the index's order: the order decides how co-circular
-            // points are triangulated (a bulk load ties them differently).
-            let inserted = triangulation.insert(Vertex {
+            // points are triangulated (a bulk load ties them differently). The hint only
+            // shortens the walk to the point's triangle, which is the same from anywhere.
+            let vertex = Vertex {
                 pos: Point2::new(p[0], p[1]),
                 z: zi,
                 count: 1.0,
-            });
+            };
+            let inserted = match hints.near(*p) {
+                Some(h) => triangulation.insert_with_hint(vertex, FixedVertexHandle::from_index(h)),
+                None => triangulation.insert(vertex),
+            };
             // Finite coordinates are checked by the readers; spade rejects others.
             let Ok(v) = inserted.map(|h| h.index()) else {
                 vertex_of.push(usize::MAX);
@@ -161,6 +232,7 @@ impl<'a> Tin<'a> {
                 sums[v].0 += zi;
                 sums[v].1 += 1.0;
             }
+            hints.set(*p, v);
             vertex_of.push(v);
         }
         for (v, &(z, count)) in sums.iter().enumerate() {
@@ -186,6 +258,32 @@ impl<'a> Tin<'a> {
     /// outside the hull): [`Interpolator::predict`] of a TIN built on `other`, without
     /// building it again.
     pub fn predict_other(&self, other: &[f64], queries: &[Xy]) -> Vec<f64> {
+        let sums = self.merged(other);
+        let mut out = Vec::with_capacity(queries.len());
+        self.interpolate(queries, |located| {
+            out.push(located.value(other, |v| sums[v].0 / sums[v].1));
+        });
+        out
+    }
+
+    /// [`Interpolator::predict`] and [`Tin::predict_other`] of `other` at the same
+    /// `queries`, each query located once: the same values as the two calls.
+    pub fn predict_pair(&self, other: &[f64], queries: &[Xy]) -> (Vec<f64>, Vec<f64>) {
+        let sums = self.merged(other);
+        let mut out = (
+            Vec::with_capacity(queries.len()),
+            Vec::with_capacity(queries.len()),
+        );
+        self.interpolate(queries, |located| {
+            out.0
+                .push(located.value(self.nearest.z, |v| self.height(v)));
+            out.1.push(located.value(other, |v| sums[v].0 / sums[v].1));
+        });
+        out
+    }
+
+    /// The sums and counts of `other` merged into each vertex.
+    fn merged(&self, other: &[f64]) -> Vec<(f64, f64)> {
         let mut sums = vec![(0.0, 0.0); self.triangulation.num_vertices()];
         for (&v, &zi) in self.vertex_of.iter().zip(other) {
             if let Some(s) = sums.get_mut(v) {
@@ -193,41 +291,58 @@ impl<'a> Tin<'a> {
                 s.1 += 1.0;
             }
         }
-        self.interpolate(|v| sums[v].0 / sums[v].1, other, queries)
+        sums
     }
 
-    /// Barycentric interpolation of `value` (per vertex index) at `queries`; outside the
-    /// hull, `at_points` (per training point) at the nearest training point.
-    fn interpolate(
-        &self,
-        value: impl Fn(usize) -> f64,
-        at_points: &[f64],
-        queries: &[Xy],
-    ) -> Vec<f64> {
+    fn height(&self, v: usize) -> f64 {
+        let vertex = self.triangulation.vertex(FixedVertexHandle::from_index(v));
+        vertex.data().z / vertex.data().count
+    }
+
+    /// Locates each of `queries` in turn and hands `f` where it lies.
+    fn interpolate(&self, queries: &[Xy], mut f: impl FnMut(Located<'_>)) {
         let bary = self.triangulation.barycentric();
         let mut weights = Vec::with_capacity(3);
-        queries
-            .iter()
-            .map(|&q| {
-                bary.get_weights(Point2::new(q[0], q[1]), &mut weights);
-                if weights.is_empty() {
-                    return self.nearest(q).map_or(f64::NAN, |(j, _)| at_points[j]);
-                }
-                weights
-                    .iter()
-                    .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * w)
-            })
-            .collect()
+        for &q in queries {
+            bary.get_weights(Point2::new(q[0], q[1]), &mut weights);
+            f(if weights.is_empty() {
+                Located::Outside(self.nearest(q).map(|(j, _)| j))
+            } else {
+                Located::Inside(&weights)
+            });
+        }
+    }
+}
+
+/// Where a query lies in a triangulation.
+enum Located<'w> {
+    /// Inside the hull: the vertices of its triangle (or edge, or vertex) and their
+    /// barycentric weights.
+    Inside(&'w [(FixedVertexHandle, f64)]),
+    /// Outside: the nearest training point, if any.
+    Outside(Option<usize>),
+}
+
+impl Located<'_> {
+    /// Barycentric interpolation of `value` (per vertex index); outside the hull,
+    /// `at_points` (per training point) at the nearest training point.
+    fn value(&self, at_points: &[f64], value: impl Fn(usize) -> f64) -> f64 {
+        match self {
+            Located::Inside(weights) => weights
+                .iter()
+                .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * w),
+            Located::Outside(nearest) => nearest.map_or(f64::NAN, |j| at_points[j]),
+        }
     }
 }
 
 impl Interpolator for Tin<'_> {
     fn predict(&self, queries: &[Xy]) -> Vec<f64> {
-        let data = |v: usize| {
-            let vertex = self.triangulation.vertex(FixedVertexHandle::from_index(v));
-            vertex.data().z / vertex.data().count
-        };
-        self.interpolate(data, self.nearest.z, queries)
+        let mut out = Vec::with_capacity(queries.len());
+        self.interpolate(queries, |located| {
+            out.push(located.value(self.nearest.z, |v| self.height(v)));
+        });
+        out
     }
 }
 
@@ -275,6 +390,10 @@ mod tests {
             Tin::new(&index, &other).predict(&queries)
         );
         assert_eq!(tin.predict_other(&z, &queries), tin.predict(&queries));
+        assert_eq!(
+            tin.predict_pair(&other, &queries),
+            (tin.predict(&queries), tin.predict_other(&other, &queries))
+        );
     }
 
     #[test]

@@ -44,6 +44,13 @@ pub struct TwoScaleConfig {
     /// factorisation and a selected inversion of every tile
     /// (docs/results/default-model/design-history.md).
     pub iterations: usize,
+    /// The fine GP's first adaptation step weighs its learning rates by the leave-one-out
+    /// fit of the starting kernels, as the paper's methods do. Off: every kernel moves the
+    /// well-fitted point's rate (`kerrain_gp::AdaptationParams::loo_first_step`), and the
+    /// starting model is never factorised. Off changes the real splits' MSE by at most
+    /// 0.04 % and saves a factorisation and a selected inversion per tile, a quarter of
+    /// the tiles' time (docs/results/performance.md).
+    pub loo_first_step: bool,
     /// The fine GP's taper radius in units of `sigma_max` with the sparse solver, unless
     /// `solver.taper_factor` sets one for every method (the paper's methods:
     /// [`SolverConfig::TAPER_FACTOR`]). 2: the fine GP only denoises near the data (TIN and
@@ -75,6 +82,7 @@ impl Default for TwoScaleConfig {
             gap_variance: true,
             bounded_start: true,
             iterations: 1,
+            loo_first_step: false,
             taper_factor: 2.0,
             gap_seed: 0,
             max_weight: 0.5,

@@ -37,7 +37,6 @@ use kerrain_geom::{GridIndex, Sym2, Xy};
 use kerrain_gp::adapt::{adapt_kernels, AdaptationParams, FieldSolver};
 use kerrain_gp::nonstationary::KernelAveraging;
 use kerrain_gp::posterior::{CompactPredictor, TrainCovariance};
-use kerrain_gp::stationary::lml_from_factor;
 use kerrain_gp::{Covariance, GpError, NonStationaryCov, Prediction, SolverKind, Tapered};
 use kerrain_interp::{Idw, Interpolator, Nearest, Tin};
 use survey::Canonical;
@@ -568,6 +567,7 @@ impl<'t> FittedGp<'t> {
                     min_std: AdaptationConfig::SIGMA_MIN_SPACINGS * s,
                     max_std: train.extent.max(s),
                     bounded_start: fine.is_some_and(|t| t.bounded_start),
+                    loo_first_step: fine.is_none_or(|t| t.loo_first_step),
                 };
                 let adapted = adapt_kernels(
                     index,
@@ -721,7 +721,7 @@ impl<'t> FittedGp<'t> {
     /// The fit's diagnostics, without predictions (`mean` empty, `var` `None`).
     pub(crate) fn diagnostics(self) -> ModelOutput {
         let y = self.train.centred();
-        let lml = lml_from_factor(self.posterior.factor(), &y).0;
+        let lml = self.posterior.lml(&y);
         let nnz_per_row = self.posterior.factor().nnz_lower() as f64 / self.train.len() as f64;
         let field = self.method.adaptation_rule().map(|_| self.field);
         ModelOutput {

@@ -96,7 +96,7 @@ fn output_only_edits_reuse_every_tile_and_a_model_revision_reuses_none() {
 
 /// The checkpoint of tile 4 of the CI job, as bytes of its mean and variance: the output
 /// of the model's numerics that `MODEL_REVISION` stands for.
-const PINNED: (u32, u64) = (5, 0x8909_8e53_ce3f_7c0e);
+const PINNED: (u32, u64) = (6, 0x7f6a_1f2a_4be9_c206);
 
 #[test]
 fn the_model_revision_is_pinned_to_a_reference_tiles_output() {

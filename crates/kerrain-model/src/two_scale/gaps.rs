@@ -4,7 +4,7 @@
 use kerrain_geom::{GridIndex, Xy};
 use kerrain_gp::stationary::seeded_subset;
 use kerrain_gp::SeHyper;
-use kerrain_interp::{Interpolator, Tin};
+use kerrain_interp::Tin;
 
 use super::coarse::CoarseTrend;
 use super::knots::block_knots;
@@ -141,11 +141,10 @@ impl GapBins {
             let kindex = GridIndex::new(&kxy, s);
             let qxy: Vec<Xy> = gone.iter().map(|&i| xy[i]).collect();
             let triangulated = Tin::new(&kindex, &kdenoised);
-            let tin = triangulated.predict(&qxy);
             let (knots, knot_z) = block_knots(&kxy, &kz, block);
             let trend = CoarseTrend::condition(&knots, &knot_z, *hyper)?;
             let coarse = trend.at_all(&qxy);
-            let linear_coarse = triangulated.predict_other(&trend.at_all(&kxy), &qxy);
+            let (tin, linear_coarse) = triangulated.predict_pair(&trend.at_all(&kxy), &qxy);
             for (k, &i) in gone.iter().enumerate() {
                 let d = kindex.nearest(xy[i]).map_or(0.0, |(_, d)| d);
                 let b = (BIN_EDGES.partition_point(|&e| e <= d / s) - 1).min(BIN_EDGES.len() - 2);

@@ -271,6 +271,23 @@ impl TwoScaleFit {
         noise_var.min(self.blend.near_data_var().unwrap_or(f64::INFINITY))
     }
 
+    /// TIN over `triangulated` (built on the absolute `vertices`) at the local `queries`,
+    /// and, where the blend bends, TIN through the coarse trend at the vertices: each
+    /// query located once for both.
+    fn tin_and_linear(
+        &self,
+        triangulated: &Tin,
+        vertices: &[[f64; 3]],
+        queries: &[Xy],
+    ) -> Result<(Vec<f64>, Option<Vec<f64>>), ModelError> {
+        if !self.blend.bends() {
+            return Ok((triangulated.predict(queries), None));
+        }
+        let at: Vec<Xy> = vertices.iter().map(|p| [p[0], p[1]]).collect();
+        let (tin, linear) = triangulated.predict_pair(&self.coarse.at_all(&at)?, queries);
+        Ok((tin, Some(linear)))
+    }
+
     /// The blend at absolute `queries` over `vertices`. `nearest`: the nearest training
     /// point and its distance per query, `(usize::MAX, inf)` where it must be looked up
     /// among all vertices (gaps). `extent`: the map's bounding-box diagonal, the length
@@ -297,15 +314,11 @@ impl TwoScaleFit {
         let index = GridIndex::new(&xy, cell);
         let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
         let triangulated = Tin::new(&index, &z);
-        let mut tin = triangulated.predict(&qs);
         let coarse_q = self.coarse.at_all(queries)?;
-        // TIN through the coarse trend at the data, for the bent TIN (if any bin uses it).
-        let mut linear_coarse = if self.blend.bends() {
-            let at: Vec<Xy> = vertices.xyz.iter().map(|p| [p[0], p[1]]).collect();
-            Some(triangulated.predict_other(&self.coarse.at_all(&at)?, &qs))
-        } else {
-            None
-        };
+        // With TIN, TIN through the coarse trend at the data, for the bent TIN (if any bin
+        // uses it).
+        let (mut tin, mut linear_coarse) =
+            self.tin_and_linear(&triangulated, &vertices.xyz, &qs)?;
         let nearest: Vec<(usize, f64)> = qs
             .iter()
             .zip(nearest)
@@ -340,13 +353,11 @@ impl TwoScaleFit {
             let gindex = GridIndex::new(&gk, cell);
             let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
             let gap_tin = Tin::new(&gindex, &gz);
-            let far = gap_tin.predict(&at);
+            let (far, far_linear) = self.tin_and_linear(&gap_tin, &vertices.gap_vertices, &at)?;
             for (&(i, lambda), v) in deep.iter().zip(&far) {
                 tin[i] += lambda * (v - tin[i]);
             }
-            if let Some(linear) = &mut linear_coarse {
-                let gabs: Vec<Xy> = vertices.gap_vertices.iter().map(|p| [p[0], p[1]]).collect();
-                let far = gap_tin.predict_other(&self.coarse.at_all(&gabs)?, &at);
+            if let (Some(linear), Some(far)) = (&mut linear_coarse, far_linear) {
                 for (&(i, lambda), v) in deep.iter().zip(&far) {
                     linear[i] += lambda * (v - linear[i]);
                 }
