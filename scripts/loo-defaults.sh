@@ -24,6 +24,7 @@ keys=(
   "block|mse|3 4.5 6 9 12"
   "max_weight|mse|0.25 0.5 0.75 1"
   "covered|nlpd|0.9 0.93 0.95 0.97"
+  "taper_factor|mse|0.75 1 1.25 1.5 2"
 )
 one_key() {
   local key=$1 by=$2

@@ -138,21 +138,41 @@ fn the_campus_variance_covers_the_truth_in_every_fifth_of_cells() {
     let (var, _) = decode(&d.path("map/variance.tif"));
     // The map's extent is the points' bounds snapped to the grid: compare where both are.
     assert_eq!(tw, mw, "the scene fills its extent");
+    // Every cell inside the points' convex hull gets a value (outside it, those within the
+    // support radius of a point).
+    let text = std::fs::read_to_string(scene.join("points.xyz")).unwrap();
+    let hull =
+        kerrain_geom::ConvexHull::of(text.lines().filter(|l| !l.starts_with('#')).map(|l| {
+            let mut v = l.split_whitespace().map(|t| t.parse::<f64>().unwrap());
+            [v.next().unwrap(), v.next().unwrap()]
+        }));
+    let centre = |k: usize| {
+        let (row, col) = ((k / mw) as f64, (k % mw) as f64);
+        [0.1 * (col + 0.5), 47.0 - 0.1 * (row + 0.5)]
+    };
     let mut cells: Vec<(f64, bool)> = Vec::new();
-    let (mut nodata, mut zero) = (0, 0);
+    let (mut nodata, mut outside, mut zero) = (0, 0, 0);
     for k in 0..truth.len().min(mean.len()) {
         if truth[k].is_nan() || truth[k] < -9000.0 {
             continue;
         }
         if mean[k] < -9000.0 {
-            nodata += 1;
+            if hull.contains(centre(k)) {
+                nodata += 1;
+            } else {
+                outside += 1;
+            }
             continue;
         }
         zero += (var[k] == 0.0) as usize;
         let sd = (var[k] as f64).sqrt();
         cells.push((sd, ((mean[k] - truth[k]) as f64).abs() <= 2.0 * sd));
     }
-    assert_eq!(nodata, 0, "cells with truth but no value");
+    assert_eq!(nodata, 0, "cells inside the points' hull with no value");
+    assert!(
+        outside as f64 <= 0.001 * cells.len() as f64,
+        "{outside} cells outside the hull with no value"
+    );
     assert!(
         zero as f64 <= 0.001 * cells.len() as f64,
         "{zero} cells with variance 0"

@@ -53,9 +53,10 @@ pub struct TwoScaleConfig {
     pub loo_first_step: bool,
     /// The fine GP's taper radius in units of `sigma_max` with the sparse solver, unless
     /// `solver.taper_factor` sets one for every method (the paper's methods:
-    /// [`SolverConfig::TAPER_FACTOR`]). 2: the fine GP only denoises near the data (TIN and
-    /// the trend carry the gaps), at about half the cost of 3 and no loss of accuracy
-    /// (docs/results/default-model/design-history.md).
+    /// [`SolverConfig::TAPER_FACTOR`]). The fine GP only denoises near the data (TIN and the
+    /// trend carry the gaps). 1.25: chosen leave one dataset out among 0.75-2, five of the
+    /// six folds pick it (docs/results/loo-defaults.md); the factor's fill, and so the
+    /// tiles' time, falls with it (docs/results/performance.md).
     pub taper_factor: f64,
     /// Seed of the artificial gaps and calibration windows the blend is fitted on. Another
     /// seed draws other gaps: the spread of a map's figures over seeds is how much of them
@@ -83,7 +84,7 @@ impl Default for TwoScaleConfig {
             bounded_start: true,
             iterations: 1,
             loo_first_step: false,
-            taper_factor: 2.0,
+            taper_factor: 1.25,
             gap_seed: 0,
             max_weight: 0.5,
             covered: 0.95,
