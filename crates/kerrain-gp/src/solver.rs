@@ -21,6 +21,12 @@ pub trait Covariance: Sync {
     }
     /// `k(x_i, x_j)`, symmetric in `i, j`.
     fn k(&self, i: usize, j: usize) -> f64;
+    /// `out[i - j] = k(x_i, x_j)` for `i = j..`: column `j` of the lower triangle.
+    fn column(&self, j: usize, out: &mut [f64]) {
+        for (o, i) in out.iter_mut().zip(j..) {
+            *o = self.k(i, j);
+        }
+    }
     /// Noise variance added on the diagonal.
     fn noise_var(&self) -> f64;
     /// Training locations and the radius beyond which `k` is exactly zero, for
@@ -117,9 +123,7 @@ impl DenseFactor {
         let noise = cov.noise_var();
         let mut l = Mat::<f64>::zeros(n, n);
         for j in 0..n {
-            for i in j..n {
-                l[(i, j)] = cov.k(i, j);
-            }
+            cov.column(j, &mut l.col_as_slice_mut(j)[j..]);
             l[(j, j)] += noise;
         }
         Self::from_lower(l, par)

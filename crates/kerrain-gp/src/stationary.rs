@@ -32,8 +32,16 @@ impl SeHyper {
     }
 
     pub fn k(&self, d: [f64; 2]) -> f64 {
+        self.kernel().at(d)
+    }
+
+    /// The kernel with its constants worked out once, for loops over many pairs.
+    pub fn kernel(&self) -> SeKernel {
         let [l1, l2] = self.length_scales;
-        self.signal_var * crate::exp::exp(-0.5 * ((d[0] / l1).powi(2) + (d[1] / l2).powi(2)))
+        SeKernel {
+            signal_var: self.signal_var,
+            scale: [-0.5 / (l1 * l1), -0.5 / (l2 * l2)],
+        }
     }
 
     fn validate(&self) -> Result<(), GpError> {
@@ -56,6 +64,30 @@ impl SeHyper {
     }
 }
 
+/// [`SeHyper::k`] as `sf² exp(s_1 d_1² + s_2 d_2²)` with `s_k = -1 / (2 l_k²)`.
+#[derive(Clone, Copy, Debug)]
+pub struct SeKernel {
+    signal_var: f64,
+    scale: [f64; 2],
+}
+
+impl SeKernel {
+    #[inline]
+    pub fn at(&self, d: [f64; 2]) -> f64 {
+        let [s1, s2] = self.scale;
+        self.signal_var * crate::exp::exp(s1 * d[0] * d[0] + s2 * d[1] * d[1])
+    }
+
+    /// `(d_k / l_k)²` for both axes.
+    #[inline]
+    fn scaled_squares(&self, d: [f64; 2]) -> [f64; 2] {
+        [
+            -2.0 * self.scale[0] * d[0] * d[0],
+            -2.0 * self.scale[1] * d[1] * d[1],
+        ]
+    }
+}
+
 /// The stationary covariance over a set of training locations.
 pub struct SeCov<'a> {
     pub xy: &'a [Xy],
@@ -69,6 +101,13 @@ impl Covariance for SeCov<'_> {
     fn k(&self, i: usize, j: usize) -> f64 {
         let (a, b) = (self.xy[i], self.xy[j]);
         self.hyper.k([a[0] - b[0], a[1] - b[1]])
+    }
+    fn column(&self, j: usize, out: &mut [f64]) {
+        let kernel = self.hyper.kernel();
+        let b = self.xy[j];
+        for (o, a) in out.iter_mut().zip(&self.xy[j..]) {
+            *o = kernel.at([a[0] - b[0], a[1] - b[1]]);
+        }
     }
     fn noise_var(&self) -> f64 {
         self.hyper.noise_var
@@ -160,7 +199,7 @@ pub fn lml_and_gradient(
     let cov = SeCov { xy, hyper };
     let factor = SolverKind::Dense.factorize(&cov, par)?;
     let (lml, alpha) = lml_from_factor(factor.as_ref(), y);
-    let [l1, l2] = hyper.length_scales;
+    let kernel = hyper.kernel();
     let mut grad = [0.0; 4];
     let sn2_free = (2.0 * theta[3]).exp();
     let (dl1, dl2) = (params.dlog_length(theta[1]), params.dlog_length(theta[2]));
@@ -169,10 +208,11 @@ pub fn lml_and_gradient(
         let w = if i == j { 0.5 * w } else { w }; // the pair stands for (i,j) and (j,i)
         let dx = xy[i][0] - xy[j][0];
         let dy = xy[i][1] - xy[j][1];
-        let kf = hyper.k([dx, dy]);
+        let kf = kernel.at([dx, dy]);
+        let [sx, sy] = kernel.scaled_squares([dx, dy]);
         grad[0] += w * 2.0 * kf;
-        grad[1] += w * kf * (dx / l1).powi(2) * dl1;
-        grad[2] += w * kf * (dy / l2).powi(2) * dl2;
+        grad[1] += w * kf * sx * dl1;
+        grad[2] += w * kf * sy * dl2;
         if i == j {
             grad[3] += w * 2.0 * sn2_free;
         }

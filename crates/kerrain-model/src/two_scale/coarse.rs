@@ -135,9 +135,10 @@ impl CoarseTrend {
 
     pub(super) fn at(&self, q: Xy) -> f64 {
         let pts = self.index.points();
+        let kernel = self.hyper.kernel();
         let mut gp = 0.0;
         self.index.for_each_within(q, self.reach, |j, _| {
-            gp += self.hyper.k([q[0] - pts[j][0], q[1] - pts[j][1]]) * self.alpha[j];
+            gp += kernel.at([q[0] - pts[j][0], q[1] - pts[j][1]]) * self.alpha[j];
         });
         plane_at(&self.plane, q) + gp
     }

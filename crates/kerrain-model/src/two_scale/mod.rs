@@ -112,23 +112,22 @@ pub(crate) fn predict(
     progress.message(&format!("adaptive: predicting {} points", queries.len()));
     let local: Vec<Xy> = queries.iter().map(|&q| train.local(q)).collect();
     let reach = cfg.support_radius(crate::Method::TwoScale, train.spacing);
-    let deep: Vec<bool> = local
-        .iter()
-        .map(|&q| train.part && !train.index.any_within(q, reach))
-        .collect();
+    // The nearest training point; on a part, only within the reach: a query with none is
+    // deep in a gap (its nearest vertex is looked up among all of them below).
     let nearest: Vec<(usize, f64)> = local
         .iter()
-        .zip(&deep)
-        .map(|(&q, &deep)| {
-            if deep {
-                (usize::MAX, f64::INFINITY)
+        .map(|&q| {
+            let found = if train.part {
+                train.index.nearest_within(q, reach)
             } else {
-                train
-                    .index
-                    .nearest(q)
-                    .unwrap_or((usize::MAX, f64::INFINITY))
-            }
+                train.index.nearest(q)
+            };
+            found.unwrap_or((usize::MAX, f64::INFINITY))
         })
+        .collect();
+    let deep: Vec<bool> = nearest
+        .iter()
+        .map(|&(j, _)| train.part && j == usize::MAX)
         .collect();
     // The gap blend starts at the data from the fine GP's variance at the nearest training
     // point (exact, one selected inversion) and grows with the distance to the calibrated
