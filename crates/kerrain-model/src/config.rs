@@ -47,9 +47,9 @@ pub struct TwoScaleConfig {
     /// The fine GP's first adaptation step weighs its learning rates by the leave-one-out
     /// fit of the starting kernels, as the paper's methods do. Off: every kernel moves the
     /// well-fitted point's rate (`kerrain_gp::AdaptationParams::loo_first_step`), and the
-    /// starting model is never factorised. Off changes the real splits' MSE by at most
-    /// 0.04 % and saves a factorisation and a selected inversion per tile, a quarter of
-    /// the tiles' time (docs/results/performance.md).
+    /// starting model is never factorised. Off changes the real splits' MSE by under 0.1 %
+    /// and saves a factorisation and a selected inversion per tile, a third of the tiles'
+    /// time (docs/results/performance.md).
     pub loo_first_step: bool,
     /// The fine GP's taper radius in units of `sigma_max` with the sparse solver, unless
     /// `solver.taper_factor` sets one for every method (the paper's methods:
