@@ -114,7 +114,6 @@ impl Interpolator for Idw<'_> {
     }
 }
 
-#[derive(Clone)]
 struct Vertex {
     pos: Point2<f64>,
     z: f64,
@@ -201,103 +200,41 @@ pub struct Tin<'a> {
     nearest: Nearest<'a>,
 }
 
-/// Points triangulated once for several TINs through them and more points each
-/// ([`Tin::extending`]): the part of the work they share.
-#[derive(Clone)]
-pub struct Shared {
-    triangulation: DelaunayTriangulation<Vertex>,
-    /// Per vertex, the sum and count of the heights merged into it.
-    sums: Vec<(f64, f64)>,
-    /// The vertex each point was merged into.
-    vertex_of: Vec<usize>,
-}
-
-impl Shared {
-    /// The triangulation of `xy` with heights `z`, inserted in their order.
-    pub fn new(xy: &[Xy], z: &[f64]) -> Self {
-        let mut shared = Self {
-            triangulation: DelaunayTriangulation::new(),
-            sums: Vec::new(),
-            vertex_of: Vec::with_capacity(xy.len()),
-        };
-        let mut hints = Hints::over(xy);
-        for (&p, &zi) in xy.iter().zip(z) {
-            let v = shared.insert(p, zi, &mut hints);
-            shared.vertex_of.push(v);
-        }
-        shared
-    }
-
-    /// Inserts one point and returns its vertex (`usize::MAX` if spade refuses it).
-    fn insert(&mut self, p: Xy, zi: f64, hints: &mut Hints) -> usize {
-        // The hint only shortens the walk to the point's triangle, which is the same from
-        // anywhere.
-        let vertex = Vertex {
-            pos: Point2::new(p[0], p[1]),
-            z: zi,
-            count: 1.0,
-        };
-        let inserted = match hints.near(p) {
-            Some(h) => self
-                .triangulation
-                .insert_with_hint(vertex, FixedVertexHandle::from_index(h)),
-            None => self.triangulation.insert(vertex),
-        };
-        // Finite coordinates are checked by the readers; spade rejects others.
-        let Ok(v) = inserted.map(|h| h.index()) else {
-            return usize::MAX;
-        };
-        // Inserting a point at a vertex's position replaces that vertex's data and returns
-        // its handle: the heights merged into it are summed here.
-        if v == self.sums.len() {
-            self.sums.push((zi, 1.0));
-        } else {
-            self.sums[v].0 += zi;
-            self.sums[v].1 += 1.0;
-        }
-        hints.set(p, v);
-        v
-    }
-}
-
 impl<'a> Tin<'a> {
     pub fn new(index: &'a GridIndex, z: &'a [f64]) -> Self {
-        let none = Shared::new(&[], &[]);
-        Self::extending(&none, 0..0, index, z)
-    }
-
-    /// The TIN through `index`'s points whose range `base` holds the points `shared` was
-    /// made of (the same coordinates and heights, in order): a copy of `shared` with the
-    /// other points inserted, in the index's order. One point at a time: the order decides
-    /// how co-circular points are triangulated (a bulk load ties them differently).
-    pub fn extending(
-        shared: &Shared,
-        base: std::ops::Range<usize>,
-        index: &'a GridIndex,
-        z: &'a [f64],
-    ) -> Self {
-        let points = index.points();
-        debug_assert_eq!(base.len(), shared.vertex_of.len());
-        let mut grown = shared.clone();
-        let mut hints = Hints::over(points);
-        for (&p, &v) in points[base.clone()].iter().zip(&shared.vertex_of) {
-            if v != usize::MAX {
-                hints.set(p, v);
-            }
-        }
-        let mut vertex_of = Vec::with_capacity(points.len());
-        for (i, (&p, &zi)) in points.iter().zip(z).enumerate() {
-            vertex_of.push(if base.contains(&i) {
-                shared.vertex_of[i - base.start]
+        let mut triangulation = DelaunayTriangulation::<Vertex>::new();
+        let mut vertex_of = Vec::with_capacity(z.len());
+        // Per vertex, the sum and count of the heights merged into it: inserting a point at
+        // a vertex's position replaces that vertex's data and returns its handle.
+        let mut sums: Vec<(f64, f64)> = Vec::new();
+        let mut hints = Hints::over(index.points());
+        for (p, &zi) in index.points().iter().zip(z) {
+            // One point at a time, in the index's order: the order decides how co-circular
+            // points are triangulated (a bulk load ties them differently). The hint only
+            // shortens the walk to the point's triangle, which is the same from anywhere.
+            let vertex = Vertex {
+                pos: Point2::new(p[0], p[1]),
+                z: zi,
+                count: 1.0,
+            };
+            let inserted = match hints.near(*p) {
+                Some(h) => triangulation.insert_with_hint(vertex, FixedVertexHandle::from_index(h)),
+                None => triangulation.insert(vertex),
+            };
+            // Finite coordinates are checked by the readers; spade rejects others.
+            let Ok(v) = inserted.map(|h| h.index()) else {
+                vertex_of.push(usize::MAX);
+                continue;
+            };
+            if v == sums.len() {
+                sums.push((zi, 1.0));
             } else {
-                grown.insert(p, zi, &mut hints)
-            });
+                sums[v].0 += zi;
+                sums[v].1 += 1.0;
+            }
+            hints.set(*p, v);
+            vertex_of.push(v);
         }
-        let Shared {
-            mut triangulation,
-            sums,
-            ..
-        } = grown;
         for (v, &(z, count)) in sums.iter().enumerate() {
             let d = triangulation.vertex_data_mut(FixedVertexHandle::from_index(v));
             (d.z, d.count) = (z, count);
@@ -457,45 +394,6 @@ mod tests {
             tin.predict_pair(&other, &queries),
             (tin.predict(&queries), tin.predict_other(&other, &queries))
         );
-    }
-
-    /// Points in general position (no four co-circular) have one Delaunay triangulation,
-    /// whatever the insertion order: a TIN grown from a shared part predicts what one built
-    /// from scratch does, and two TINs grown from the same part each their own.
-    #[test]
-    fn a_tin_grown_from_a_shared_triangulation_is_the_tin_of_its_points() {
-        let at = |i: usize, salt: f64| {
-            let t = i as f64 + salt;
-            [(t * 0.618).fract() * 30.0, (t * 0.414 + 0.1).fract() * 20.0]
-        };
-        let base: Vec<Xy> = (0..150).map(|i| at(i, 0.0)).collect();
-        let base_z: Vec<f64> = base
-            .iter()
-            .map(|p| (p[0] * 0.3).sin() + 0.1 * p[1])
-            .collect();
-        let shared = Shared::new(&base, &base_z);
-        let queries: Vec<Xy> = (0..400).map(|k| at(k, 0.37)).collect();
-        for (salt, before) in [(0.5, true), (0.25, false)] {
-            let more: Vec<Xy> = (0..120).map(|i| at(i, salt)).collect();
-            let (pts, z): (Vec<Xy>, Vec<f64>) = if before {
-                let z = more.iter().map(|p| p[0] - p[1]).chain(base_z.clone());
-                (more.iter().chain(&base).copied().collect(), z.collect())
-            } else {
-                let z = base_z
-                    .iter()
-                    .copied()
-                    .chain(more.iter().map(|p| p[0] * p[1]));
-                (base.iter().chain(&more).copied().collect(), z.collect())
-            };
-            let range = if before { 120..270 } else { 0..150 };
-            let index = GridIndex::new(&pts, 2.0);
-            let grown = Tin::extending(&shared, range, &index, &z);
-            let fresh = Tin::new(&index, &z);
-            let (a, b) = (grown.predict(&queries), fresh.predict(&queries));
-            for (x, y) in a.iter().zip(&b) {
-                assert!((x - y).abs() < 1e-12, "{x} vs {y}");
-            }
-        }
     }
 
     #[test]

@@ -41,7 +41,7 @@ use std::sync::{Arc, OnceLock};
 
 use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
-use kerrain_interp::{Interpolator, Shared, Tin};
+use kerrain_interp::{Interpolator, Tin};
 
 use blend::GapBlend;
 use field::CoarseField;
@@ -312,9 +312,7 @@ impl TwoScaleFit {
         let z: Vec<f64> = vertices.xyz.iter().map(|p| p[2]).collect();
         let index = GridIndex::new(&xy, cell);
         let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
-        // The thinned points beyond the part's box are in both TINs: triangulated once.
-        let shared = Shared::new(&xy[n - vertices.shared..], &z[n - vertices.shared..]);
-        let triangulated = Tin::extending(&shared, n - vertices.shared..n, &index, &z);
+        let triangulated = Tin::new(&index, &z);
         let coarse_q = self.coarse.at_all(queries)?;
         // With TIN, TIN through the coarse trend at the data, for the bent TIN (if any bin
         // uses it).
@@ -353,7 +351,7 @@ impl TwoScaleFit {
                 .max(1e-6);
             let gindex = GridIndex::new(&gk, cell);
             let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
-            let gap_tin = Tin::extending(&shared, 0..vertices.shared, &gindex, &gz);
+            let gap_tin = Tin::new(&gindex, &gz);
             let (far, far_linear) = self.tin_and_linear(&gap_tin, &vertices.gap_vertices, &at)?;
             for (&(i, lambda), v) in deep.iter().zip(&far) {
                 tin[i] += lambda * (v - tin[i]);

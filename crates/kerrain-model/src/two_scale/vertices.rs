@@ -21,11 +21,8 @@ pub(super) struct Vertices {
     pub(super) frame: Option<(Xy, f64)>,
     /// Deep in gaps, TIN through the thinned points alone (inside the part's box too): the
     /// same vertices for every tile that reaches the gap, so tiles agree there. Empty when
-    /// no query is deep. Those outside the box come first: they are the last
-    /// `shared` of `xyz` too.
+    /// no query is deep.
     pub(super) gap_vertices: Vec<[f64; 3]>,
-    /// How many thinned points `xyz` and `gap_vertices` share (0 when no query is deep).
-    pub(super) shared: usize,
     /// The part's support radius: deep-gap TIN takes over from 1 to 2 of them.
     pub(super) reach: f64,
 }
@@ -56,7 +53,6 @@ impl Vertices {
     ) -> Result<Self, ModelError> {
         let mut xyz = points.to_vec();
         let mut gap_vertices = Vec::new();
-        let mut shared = 0;
         let held;
         let knots: &dyn ThinnedPoints = match &fit.attached {
             Some(source) => source.as_ref(),
@@ -115,12 +111,10 @@ impl Vertices {
                         2.0 * margin
                     };
                 };
-                if !deep.is_empty() {
-                    shared = chosen.len();
-                    gap_vertices = chosen.clone();
-                    gap_vertices.extend(all.into_iter().filter(|k| within(k, 0.0)));
-                }
                 xyz.extend(chosen);
+                if !deep.is_empty() {
+                    gap_vertices = all;
+                }
             }
         }
         let frame = frame.filter(|_| xyz.len() == points.len());
@@ -129,7 +123,6 @@ impl Vertices {
             at_data: at_data.to_vec(),
             frame,
             gap_vertices,
-            shared,
             reach: match reach {
                 Reach::Part(r) => r,
                 _ => f64::INFINITY,
