@@ -26,15 +26,15 @@ fn height(x: f64, y: f64) -> f64 {
     2.0 * (x / 13.0).sin() * (y / 17.0).cos() + 0.03 * x
 }
 
-/// A jittered 1 m grid over 60 x 60 m with a disc of radius 15 m cut out of its middle
-/// (far wider than the support radius and the 8 m tiles), as `x y z` text.
-fn holed_scan(d: &Dir) -> std::path::PathBuf {
+/// A 1 m grid over 60 x 60 m, jittered by up to `jitter` m, with a disc of radius 15 m cut
+/// out of its middle (far wider than the support radius and the 8 m tiles), as `x y z` text.
+fn holed_scan(d: &Dir, jitter: f64) -> std::path::PathBuf {
     let mut text = String::new();
     for i in 0..60 {
         for j in 0..60 {
             let k = (i * 60 + j) as f64;
-            let x = i as f64 + 0.5 + 0.2 * (k * 1.3).sin();
-            let y = j as f64 + 0.5 + 0.2 * (k * 2.1).cos();
+            let x = i as f64 + 0.5 + jitter * (k * 1.3).sin();
+            let y = j as f64 + 0.5 + jitter * (k * 2.1).cos();
             if (x - 30.0).hypot(y - 30.0) > 15.0 {
                 text += &format!(
                     "{x:.4} {y:.4} {:.5}\n",
@@ -47,7 +47,11 @@ fn holed_scan(d: &Dir) -> std::path::PathBuf {
 }
 
 fn holed_job(d: &Dir, extra: &str) -> std::path::PathBuf {
-    let points = holed_scan(d);
+    holed_job_jittered(d, extra, 0.2)
+}
+
+fn holed_job_jittered(d: &Dir, extra: &str, jitter: f64) -> std::path::PathBuf {
+    let points = holed_scan(d, jitter);
     d.write(
         "job.toml",
         &format!(
@@ -120,6 +124,19 @@ fn a_gap_wider_than_a_tile_is_filled_with_a_variance_that_grows_into_it() {
         masked[at(30.0 + 13.5, 30.0)] > -9000.0,
         "1.5 m from the data is kept"
     );
+}
+
+/// On an exact grid every four neighbouring points are co-circular, and the triangulation
+/// of such points depends on the order they are inserted in: tiles that reach the same gap
+/// must insert its thinned points in the same order to triangulate it alike.
+#[test]
+fn tiles_agree_across_a_gap_in_gridded_data() {
+    let d = Dir::new("whole-map-grid-gap");
+    run_ok(&holed_job_jittered(&d, "", 0.0));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path("out/report.json")).unwrap()).unwrap();
+    let max = report["max_overlap_disagreement_m"].as_f64().unwrap();
+    assert!(max < 0.4, "overlap disagreement up to {max} m");
 }
 
 #[test]

@@ -129,7 +129,8 @@ impl HasPosition for Vertex {
 
 /// The last vertex inserted in each cell of a coarse grid over the points (about
 /// [`HINT_POINTS_PER_CELL`] per cell): where to start the walk to a new point's triangle.
-/// Points arrive sorted by x, so the last vertex inserted is most often far away in y.
+/// A tile's points arrive sorted by x, so the last vertex inserted is most often far away
+/// in y.
 struct Hints {
     lo: Xy,
     inv_cell: f64,
@@ -139,18 +140,24 @@ struct Hints {
 }
 
 const HINT_POINTS_PER_CELL: f64 = 4.0;
+const HINT_CELLS_PER_SIDE: usize = 1 << 12;
 
 impl Hints {
     fn over(points: &[Xy]) -> Self {
         let (lo, hi) = kerrain_geom::bounds(points);
         let area = ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(0.0);
-        let cell = (HINT_POINTS_PER_CELL * area / points.len().max(1) as f64).sqrt();
+        // At most `HINT_CELLS_PER_SIDE` cells along either side (a thin strip's cells grow).
+        let longer = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        let cell = (HINT_POINTS_PER_CELL * area / points.len().max(1) as f64)
+            .sqrt()
+            .max(longer / HINT_CELLS_PER_SIDE as f64);
         let (lo, inv_cell) = if cell.is_finite() && cell > 0.0 {
             (lo, 1.0 / cell)
         } else {
             ([0.0, 0.0], 0.0)
         };
-        let side = |extent: f64| ((extent * inv_cell).max(0.0) as usize).min(1 << 12) + 1;
+        let side =
+            |extent: f64| ((extent * inv_cell).max(0.0) as usize).min(HINT_CELLS_PER_SIDE) + 1;
         let (nx, ny) = (side(hi[0] - lo[0]), side(hi[1] - lo[1]));
         Self {
             lo,
