@@ -137,9 +137,31 @@ impl GridIndex {
 
     /// Calls `f(index, squared_distance)` for every point within `radius` of `q`,
     /// in a deterministic order (cell by cell, then by insertion).
-    pub fn for_each_within(&self, q: Xy, radius: f64, mut f: impl FnMut(usize, f64)) {
+    pub fn for_each_within(&self, q: Xy, radius: f64, f: impl FnMut(usize, f64)) {
+        self.for_each_within_from(q, radius, false, f);
+    }
+
+    /// [`GridIndex::for_each_within`] over the cells from `q`'s column rightwards only: of
+    /// points sorted by x, those after a point `q` of the set (and some before it), in the
+    /// order `for_each_within` gives them.
+    pub fn for_each_within_rightwards(&self, q: Xy, radius: f64, f: impl FnMut(usize, f64)) {
+        self.for_each_within_from(q, radius, true, f);
+    }
+
+    fn for_each_within_from(
+        &self,
+        q: Xy,
+        radius: f64,
+        rightwards: bool,
+        mut f: impl FnMut(usize, f64),
+    ) {
         let Some([x0, x1, y0, y1]) = self.cells_within(q, radius) else {
             return;
+        };
+        let x0 = if rightwards {
+            x0.max(self.cell_range(q[0], 0, self.nx))
+        } else {
+            x0
         };
         let r2 = radius * radius;
         for iy in y0..=y1 {

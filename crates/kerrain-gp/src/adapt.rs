@@ -296,11 +296,13 @@ pub fn structure_tensors(
     let radius = (3.0 * sigma.eigen().lambda1.max(0.0).sqrt()).min(cutoff);
     let pts = index.points();
     let outer: Vec<Sym2> = grads.iter().map(|&g| Sym2::outer(g)).collect();
-    // The point itself weighs 1 (q = 0); pairs j > i are added to both ends.
+    // The point itself weighs 1 (q = 0); pairs j > i are added to both ends. Points sorted
+    // by x (a training set's order) have every j > i in the cells from i's column on.
+    let sorted = pts.windows(2).all(|w| w[0][0] <= w[1][0]);
     let mut sum = outer.clone();
     let mut wsum = vec![1.0; pts.len()];
     for (i, &p) in pts.iter().enumerate() {
-        index.for_each_within(p, radius, |j, _| {
+        let mut pair = |j: usize, _| {
             if j <= i {
                 return;
             }
@@ -313,7 +315,12 @@ pub fn structure_tensors(
             sum[j] = sum[j].add(&outer[i].scale(w));
             wsum[i] += w;
             wsum[j] += w;
-        });
+        };
+        if sorted {
+            index.for_each_within_rightwards(p, radius, &mut pair);
+        } else {
+            index.for_each_within(p, radius, &mut pair);
+        }
     }
     sum.iter()
         .zip(&wsum)
@@ -534,6 +541,17 @@ mod tests {
                     );
                 }
             }
+        }
+        // Sorted by x, the pairs are found from each point's column rightwards only.
+        let mut by_x: Vec<(Xy, [f64; 2])> = pts.iter().copied().zip(grads.clone()).collect();
+        by_x.sort_by(|a, b| a.0[0].total_cmp(&b.0[0]));
+        let (sorted, sorted_grads): (Vec<Xy>, Vec<[f64; 2]>) = by_x.into_iter().unzip();
+        let index_x = GridIndex::new(&sorted, 1.0);
+        let sigma = Sym2::new(0.3, 0.1, 0.2);
+        let pairwise = structure_tensors(&index_x, &sorted_grads, &vec![sigma; pts.len()], 10.0);
+        for (i, t) in pairwise.iter().enumerate() {
+            let own = structure_tensor(&index_x, &sorted_grads, i, &sigma, 10.0);
+            assert!(t.add(&own.scale(-1.0)).norm() < 1e-12 * own.norm().max(1e-12));
         }
         // A non-uniform field takes the per-point path (same values by construction).
         let mut field = vec![Sym2::diag(0.16, 0.09); pts.len()];
