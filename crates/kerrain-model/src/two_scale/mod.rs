@@ -125,10 +125,6 @@ pub(crate) fn predict(
             found.unwrap_or((usize::MAX, f64::INFINITY))
         })
         .collect();
-    let deep: Vec<bool> = nearest
-        .iter()
-        .map(|&(j, _)| train.part && j == usize::MAX)
-        .collect();
     // The gap blend starts at the data from the fine GP's variance at the nearest training
     // point (exact, one selected inversion) and grows with the distance to the calibrated
     // gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
@@ -155,8 +151,8 @@ pub(crate) fn predict(
     let at_data: Vec<f64> = at_data.iter().map(|&v| v.min(data_cap)).collect();
     let deep_queries: Vec<Xy> = queries
         .iter()
-        .zip(&deep)
-        .filter(|(_, &d)| d)
+        .zip(&nearest)
+        .filter(|(_, &(j, _))| train.part && j == usize::MAX)
         .map(|(q, _)| *q)
         .collect();
     let vertices = Vertices::of(
