@@ -289,6 +289,34 @@ impl<'a> Tin<'a> {
         out
     }
 
+    /// TIN at `queries`, [`Tin::predict_other`] of `other` if given, and the variance of
+    /// TIN's value were the heights at the training points uncorrelated with variances
+    /// `var`: `Σ w_i² var_i` over the query's vertices (a merged vertex's variance is that of
+    /// its points' mean; the nearest point's `var` outside the hull). Each query is located
+    /// once for all three.
+    pub fn predict_with_variance(
+        &self,
+        other: Option<&[f64]>,
+        var: &[f64],
+        queries: &[Xy],
+    ) -> (Vec<f64>, Option<Vec<f64>>, Vec<f64>) {
+        let other_sums = other.map(|o| self.merged(o));
+        let var_sums = self.merged(var);
+        let mut tin = Vec::with_capacity(queries.len());
+        let mut linear = other.map(|_| Vec::with_capacity(queries.len()));
+        let mut spread = Vec::with_capacity(queries.len());
+        self.interpolate(queries, |located| {
+            tin.push(located.value(self.nearest.z, |v| self.height(v)));
+            if let (Some(out), Some(o), Some(sums)) = (&mut linear, other, &other_sums) {
+                out.push(located.value(o, |v| sums[v].0 / sums[v].1));
+            }
+            spread.push(
+                located.squared_weights(var, |v| var_sums[v].0 / (var_sums[v].1 * var_sums[v].1)),
+            );
+        });
+        (tin, linear, spread)
+    }
+
     /// The sums and counts of `other` merged into each vertex.
     fn merged(&self, other: &[f64]) -> Vec<(f64, f64)> {
         let mut sums = vec![(0.0, 0.0); self.triangulation.num_vertices()];
@@ -338,6 +366,17 @@ impl Located<'_> {
             Located::Inside(weights) => weights
                 .iter()
                 .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * w),
+            Located::Outside(nearest) => nearest.map_or(f64::NAN, |j| at_points[j]),
+        }
+    }
+
+    /// `Σ w² value` over the query's vertices; outside the hull, `at_points` at the
+    /// nearest training point.
+    fn squared_weights(&self, at_points: &[f64], value: impl Fn(usize) -> f64) -> f64 {
+        match self {
+            Located::Inside(weights) => weights
+                .iter()
+                .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * w * w),
             Located::Outside(nearest) => nearest.map_or(f64::NAN, |j| at_points[j]),
         }
     }
@@ -401,6 +440,68 @@ mod tests {
             tin.predict_pair(&other, &queries),
             (tin.predict(&queries), tin.predict_other(&other, &queries))
         );
+    }
+
+    #[test]
+    fn tin_variance_is_that_of_tin_through_independently_drawn_heights() {
+        // Jittered grid with a merged pair; per point its own variance. TIN through heights
+        // drawn with those variances, many times: the sample variance at each query against
+        // `Σ w² var`.
+        let mut pts: Vec<Xy> = (0..64)
+            .map(|i| {
+                let t = i as f64;
+                [
+                    (i % 8) as f64 + 0.3 * (t * 1.7).sin(),
+                    (i / 8) as f64 + 0.3 * (t * 2.3).cos(),
+                ]
+            })
+            .collect();
+        pts.push(pts[27]);
+        let var: Vec<f64> = (0..pts.len()).map(|i| 0.5 + (i % 5) as f64).collect();
+        let z = vec![0.0; pts.len()];
+        let index = GridIndex::new(&pts, 1.0);
+        let tin = Tin::new(&index, &z);
+        let queries: Vec<Xy> = (0..40)
+            .map(|k| [0.5 + 0.15 * k as f64, 6.5 - 0.13 * k as f64])
+            .chain([pts[27], pts[3], [-5.0, -5.0]])
+            .collect();
+        let (at, linear, predicted) = tin.predict_with_variance(Some(&var), &var, &queries);
+        assert_eq!((at, linear.unwrap()), tin.predict_pair(&var, &queries));
+        // A seeded linear congruential generator and Box-Muller: normal draws.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let draws = 20_000;
+        let mut sum_sq = vec![0.0; queries.len()];
+        for _ in 0..draws {
+            let heights: Vec<f64> = var
+                .iter()
+                .map(|v| {
+                    let (u1, u2) = (uniform(), uniform());
+                    v.sqrt() * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+                })
+                .collect();
+            for (s, value) in sum_sq.iter_mut().zip(tin.predict_other(&heights, &queries)) {
+                *s += value * value;
+            }
+        }
+        for (k, (s, p)) in sum_sq.iter().zip(&predicted).enumerate() {
+            let sample = s / draws as f64;
+            assert!(
+                (sample - p).abs() < 0.05 * p,
+                "query {k}: sample {sample}, predicted {p}"
+            );
+        }
+        // On a point its own variance, on the merged pair that of their mean, outside the
+        // hull the nearest point's; inside a triangle less than its vertices' largest.
+        assert!((predicted[41] - var[3]).abs() < 1e-12);
+        assert!((predicted[40] - (var[27] + var[64]) / 4.0).abs() < 1e-12);
+        assert_eq!(predicted[42], var[0]);
+        assert!(predicted[..40].iter().all(|&p| p < 4.5));
     }
 
     #[test]

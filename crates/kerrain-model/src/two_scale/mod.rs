@@ -266,21 +266,35 @@ impl TwoScaleFit {
         noise_var.min(self.blend.near_data_var().unwrap_or(f64::INFINITY))
     }
 
-    /// TIN over `triangulated` (built on the absolute `vertices`) at the local `queries`,
-    /// and, where the blend bends, TIN through the coarse trend at the vertices: each
-    /// query located once for both.
+    /// TIN over `triangulated` (built on the absolute `vertices`) at the local `queries`;
+    /// where the blend bends, TIN through the coarse trend at the vertices; and, given the
+    /// vertices' latent variances `var`, TIN's latent variance ([`Tin::predict_with_variance`]):
+    /// each query located once for all.
     fn tin_and_linear(
         &self,
         triangulated: &Tin,
         vertices: &[[f64; 3]],
+        var: Option<&[f64]>,
         queries: &[Xy],
-    ) -> Result<(Vec<f64>, Option<Vec<f64>>), ModelError> {
-        if !self.blend.bends() {
-            return Ok((triangulated.predict(queries), None));
-        }
-        let at: Vec<Xy> = vertices.iter().map(|p| [p[0], p[1]]).collect();
-        let (tin, linear) = triangulated.predict_pair(&self.coarse.at_all(&at)?, queries);
-        Ok((tin, Some(linear)))
+    ) -> Result<(Vec<f64>, Option<Vec<f64>>, Option<Vec<f64>>), ModelError> {
+        let coarse = if self.blend.bends() {
+            let at: Vec<Xy> = vertices.iter().map(|p| [p[0], p[1]]).collect();
+            Some(self.coarse.at_all(&at)?)
+        } else {
+            None
+        };
+        Ok(match (var, coarse) {
+            (Some(var), coarse) => {
+                let (tin, linear, tin_var) =
+                    triangulated.predict_with_variance(coarse.as_deref(), var, queries);
+                (tin, linear, Some(tin_var))
+            }
+            (None, Some(coarse)) => {
+                let (tin, linear) = triangulated.predict_pair(&coarse, queries);
+                (tin, Some(linear), None)
+            }
+            (None, None) => (triangulated.predict(queries), None, None),
+        })
     }
 
     /// The blend at absolute `queries` over `vertices`. `nearest`: the nearest training
@@ -312,8 +326,15 @@ impl TwoScaleFit {
         let coarse_q = self.coarse.at_all(queries)?;
         // With TIN, TIN through the coarse trend at the data, for the bent TIN (if any bin
         // uses it).
-        let (mut tin, mut linear_coarse) =
-            self.tin_and_linear(&triangulated, &vertices.xyz, &qs)?;
+        // The latent variance at each vertex: the part's points' own, the noise at the
+        // thinned points (their heights are measurements).
+        let noise = self.effective_noise(noise_var);
+        let vertex_var: Vec<f64> = (0..n)
+            .map(|j| vertices.at_data.get(j).copied().unwrap_or(noise))
+            .collect();
+        let (mut tin, mut linear_coarse, tin_var) =
+            self.tin_and_linear(&triangulated, &vertices.xyz, Some(&vertex_var), &qs)?;
+        let tin_var = tin_var.expect("asked for");
         let nearest: Vec<(usize, f64)> = qs
             .iter()
             .zip(nearest)
@@ -348,7 +369,8 @@ impl TwoScaleFit {
             let gindex = GridIndex::new(&gk, cell);
             let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
             let gap_tin = Tin::new(&gindex, &gz);
-            let (far, far_linear) = self.tin_and_linear(&gap_tin, &vertices.gap_vertices, &at)?;
+            let (far, far_linear, _) =
+                self.tin_and_linear(&gap_tin, &vertices.gap_vertices, None, &at)?;
             for (&(i, lambda), v) in deep.iter().zip(&far) {
                 tin[i] += lambda * (v - tin[i]);
             }
@@ -362,16 +384,21 @@ impl TwoScaleFit {
             let m = z.iter().sum::<f64>() / n.max(1) as f64;
             z.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n.max(1) as f64
         };
-        // The noise in the gap blend's variances of a new measurement: the learned one, but
+        // `noise`, in the gap blend's variances of a new measurement: the learned one, but
         // never above what the artificial gaps measured one spacing from the data where TIN
         // and the coarse trend agree (noise and error together).
-        let noise = self.effective_noise(noise_var);
         let mut mean = Vec::with_capacity(qs.len());
         let mut var = Vec::with_capacity(qs.len());
         let mut weight = Vec::with_capacity(qs.len());
         let mut distance = Vec::with_capacity(qs.len());
-        for (i, &(j, d)) in nearest.iter().enumerate() {
-            let data_var = vertices.at_data.get(j).copied().unwrap_or(0.0);
+        for (i, &(_, d)) in nearest.iter().enumerate() {
+            // TIN's latent variance through the vertices' (none outside the hull of an
+            // empty part).
+            let data_var = if tin_var[i].is_finite() {
+                tin_var[i]
+            } else {
+                0.0
+            };
             let blend = self.blend.at(d, tin[i] - coarse_q[i], data_var + noise);
             weight.push(blend.coarse + blend.bent);
             let mut m = tin[i] + blend.coarse * (coarse_q[i] - tin[i]);
