@@ -209,6 +209,14 @@ pub(crate) fn predict_without_fine(
     })
 }
 
+/// TIN at queries and what [`TwoScaleFit::tin_and_linear`] was asked for with it: TIN
+/// through the coarse trend at the vertices, and TIN's latent variance.
+struct TinAt {
+    tin: Vec<f64>,
+    linear: Option<Vec<f64>>,
+    var: Option<Vec<f64>>,
+}
+
 /// The blend's output at a set of queries.
 struct Blended {
     mean: Vec<f64>,
@@ -276,14 +284,14 @@ impl TwoScaleFit {
         vertices: &[[f64; 3]],
         var: Option<&[f64]>,
         queries: &[Xy],
-    ) -> Result<(Vec<f64>, Option<Vec<f64>>, Option<Vec<f64>>), ModelError> {
+    ) -> Result<TinAt, ModelError> {
         let coarse = if self.blend.bends() {
             let at: Vec<Xy> = vertices.iter().map(|p| [p[0], p[1]]).collect();
             Some(self.coarse.at_all(&at)?)
         } else {
             None
         };
-        Ok(match (var, coarse) {
+        let (tin, linear, var) = match (var, coarse) {
             (Some(var), coarse) => {
                 let (tin, linear, tin_var) =
                     triangulated.predict_with_variance(coarse.as_deref(), var, queries);
@@ -294,7 +302,8 @@ impl TwoScaleFit {
                 (tin, Some(linear), None)
             }
             (None, None) => (triangulated.predict(queries), None, None),
-        })
+        };
+        Ok(TinAt { tin, linear, var })
     }
 
     /// The blend at absolute `queries` over `vertices`. `nearest`: the nearest training
@@ -332,8 +341,11 @@ impl TwoScaleFit {
         let vertex_var: Vec<f64> = (0..n)
             .map(|j| vertices.at_data.get(j).copied().unwrap_or(noise))
             .collect();
-        let (mut tin, mut linear_coarse, tin_var) =
-            self.tin_and_linear(&triangulated, &vertices.xyz, Some(&vertex_var), &qs)?;
+        let TinAt {
+            mut tin,
+            linear: mut linear_coarse,
+            var: tin_var,
+        } = self.tin_and_linear(&triangulated, &vertices.xyz, Some(&vertex_var), &qs)?;
         let tin_var = tin_var.expect("asked for");
         let nearest: Vec<(usize, f64)> = qs
             .iter()
@@ -369,8 +381,11 @@ impl TwoScaleFit {
             let gindex = GridIndex::new(&gk, cell);
             let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
             let gap_tin = Tin::new(&gindex, &gz);
-            let (far, far_linear, _) =
-                self.tin_and_linear(&gap_tin, &vertices.gap_vertices, None, &at)?;
+            let TinAt {
+                tin: far,
+                linear: far_linear,
+                ..
+            } = self.tin_and_linear(&gap_tin, &vertices.gap_vertices, None, &at)?;
             for (&(i, lambda), v) in deep.iter().zip(&far) {
                 tin[i] += lambda * (v - tin[i]);
             }
