@@ -9,7 +9,7 @@ use crate::{GlobalFit, Method, ModelConfig, ModelError};
 /// window and saved model changes only with it. It must change whenever the numerics do
 /// (a test of kerrain-pipeline pins it to the hash of a reference tile's output), so that
 /// tiles computed by another revision are recomputed, never mixed into one raster.
-pub const MODEL_REVISION: u32 = 9;
+pub const MODEL_REVISION: u32 = 10;
 
 const MAGIC: &[u8; 8] = b"KRNMODEL";
 const FORMAT_VERSION: u32 = 6;

@@ -20,7 +20,8 @@ pub(super) struct GapBlend {
     /// empty for the anchor at the data.
     pub(super) var: Vec<Vec<(f64, f64)>>,
     /// `[a, b]` of the variance `a + b δ²` fitted to all of each bin's errors
-    /// ([`pooled_line`]); the bin's variance is the larger of the two.
+    /// ([`pooled_line`]), `a` at most the variance of the bin's first group; the bin's
+    /// variance is the larger of the two.
     pub(super) pooled: Vec<[f64; 2]>,
 }
 
@@ -152,9 +153,15 @@ impl GapBlend {
                 Trend::Coarse => [w, 0.0],
                 Trend::Bent => [0.0, w],
             });
-            out.pooled.push(pooled_line(&pairs, covered));
-            out.var
-                .push(calibrated_by_disagreement(&mut pairs, covered));
+            // The pooled line extends the variance's growth with the disagreement; where
+            // TIN and the trend agree it never exceeds what the group of the smallest
+            // disagreements measured: errors the disagreement does not explain (walls one
+            // spacing from the data) raise the line's intercept, and with it the variance
+            // of every cell of flat ground.
+            let [a, b] = pooled_line(&pairs, covered);
+            let groups = calibrated_by_disagreement(&mut pairs, covered);
+            out.pooled.push([a.min(groups[0].1), b]);
+            out.var.push(groups);
         }
         out
     }
@@ -435,6 +442,48 @@ mod tests {
         }
         assert!(var[0].1 < 0.01 && var[3].1 > 0.1, "{var:?}");
         assert!((interpolate(&var, -1.0) - var[0].1).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_pooled_line_does_not_raise_the_variance_where_tin_and_trend_agree() {
+        // One bin: most errors small where TIN and the trend agree, one in 25 of them
+        // large (walls, which the disagreement does not explain), and errors that grow with
+        // the disagreement.
+        let mut bin = Vec::new();
+        for k in 0..400 {
+            let wiggle = if k % 2 == 0 { 1.0 } else { -1.0 };
+            // TIN - trend is 0.01 at the walls too: the trend follows them.
+            let (tin, coarse) = if k < 300 {
+                let e = if k % 25 == 0 { 2.0 } else { 0.01 };
+                (e * wiggle, (e - 0.01) * wiggle)
+            } else {
+                let delta = 0.005 * (k - 300) as f64;
+                (delta * wiggle, 0.0)
+            };
+            bin.push(GapError {
+                distance: 1.0,
+                tin,
+                coarse,
+                bent: tin,
+                group: k % 3,
+            });
+        }
+        let mut bins = GapBins::new();
+        bins.bins[0] = bin;
+        let blend = GapBlend::fit(&bins, 0.0, COVERED);
+        let [a, b] = blend.pooled[1];
+        let first = blend.var[1][0].1;
+        assert!(a <= first && b > 0.0, "{a} {b} {first}");
+        // Where TIN and the trend agree: the first group's variance; far apart, the line.
+        assert_eq!(blend.var_in(1, 0.0), first);
+        assert!(blend.var_in(1, 0.5) >= a + 0.25 * b);
+        // Without the cap the walls' share would set the variance of flat ground.
+        let mut pairs: Vec<(f64, f64)> = bins.bins[0]
+            .iter()
+            .map(|g| ((g.tin - g.coarse).powi(2), g.tin * g.tin))
+            .collect();
+        assert!(pooled_line(&pairs, COVERED)[0] > 10.0 * first);
+        assert_eq!(calibrated_by_disagreement(&mut pairs, COVERED)[0].1, first);
     }
 
     #[test]
