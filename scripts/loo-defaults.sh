@@ -3,7 +3,8 @@
 # and candidate value, `kerrain eval --methods adaptive` on every real split (the other keys
 # at their defaults); then, for each split, the value with the best score on the other five
 # splits is scored on it (scripts/loo-summary.py). Keys that move the mean are scored by the
-# geometric mean of the MSE ratios, `covered` (variances only) by the mean NLPD.
+# geometric mean of the MSE ratios, `covered` (variances only) by the mean NLPD and, from the
+# same runs, by the mean distance of the held-out coverage from 0.95.
 # Writes out/loo/<key>/<value>/<split>.json (kept: a rerun evaluates only what is missing)
 # and docs/results/loo-defaults.md. Needs ../shared/data and the splits of
 # scripts/real-splits.sh.
@@ -24,6 +25,7 @@ keys=(
   "block|mse|3 4.5 6 9 12"
   "max_weight|mse|0.25 0.5 0.75 1"
   "covered|nlpd|0.9 0.93 0.95 0.97"
+  "covered|cover|0.9 0.93 0.95 0.97"
   "taper_factor|mse|0.75 1 1.25 1.5 2"
 )
 one_key() {

@@ -3,14 +3,16 @@
 
 CRITERION `mse`: a value's score on a set of splits is the geometric mean of its MSE ratios
 (the default model's MSE over the best of TIN, IDW and the stationary GP on the same split,
-docs/results/real-<split>.json, written by scripts/real-splits.sh); `nlpd`: the mean NLPD.
-Lower is better. For each split, the value with the best score on the other splits is
+docs/results/real-<split>.json, written by scripts/real-splits.sh); `nlpd`: the mean NLPD;
+`cover`: the mean distance of the 2-sigma coverage (with noise) from 0.95. Lower is better. For each split, the value with the best score on the other splits is
 scored on it."""
 import json
 import math
 import sys
 
 SPLITS = ["lone-star", "autzen", "topography", "hexbin", "nebraska", "jacksboro"]
+# The coverage the `cover` criterion aims at: what 2 sd of a calibrated variance cover.
+COVERED = 0.95
 
 
 def gmean(xs):
@@ -36,10 +38,16 @@ def main():
     def score(v, splits):
         if by == "mse":
             return gmean([ratio[v, t] for t in splits])
+        if by == "cover":
+            return sum(abs(cover[v, t] - COVERED) for t in splits) / len(splits)
         return sum(nlpd[v, t] for t in splits) / len(splits)
 
-    what = "geometric-mean MSE ratio" if by == "mse" else "mean NLPD"
-    print(f"## `two_scale.{key}`\n")
+    what = {
+        "mse": "geometric-mean MSE ratio",
+        "nlpd": "mean NLPD",
+        "cover": f"mean distance of the 2-sigma coverage from {COVERED}",
+    }[by]
+    print(f"## `two_scale.{key}`" + (", by coverage" if by == "cover" else "") + "\n")
     print(f"`scripts/loo-defaults.sh {key} {' '.join(values)}`; chosen by the {what}.\n")
     if by == "mse":
         print("| value | " + " | ".join(SPLITS) + " | geometric mean |")
@@ -50,7 +58,7 @@ def main():
             print(f"| {v} | " + " | ".join(cells) + " | %.3f / %.3f |" % g)
     else:
         print("Cover 2σ / NLPD per split (the MSEs do not change with it):\n")
-        print("| value | " + " | ".join(SPLITS) + " | mean NLPD |")
+        print("| value | " + " | ".join(SPLITS) + f" | {what} |")
         print("|---" * (len(SPLITS) + 2) + "|")
         for v in values:
             cells = ["%.3f / %.3f" % (cover[v, s], nlpd[v, s]) for s in SPLITS]

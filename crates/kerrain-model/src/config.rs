@@ -68,10 +68,9 @@ pub struct TwoScaleConfig {
     pub max_weight: f64,
     /// The fraction of the artificial gaps' errors that 2 predicted standard deviations
     /// cover, in each disagreement group and by the pooled line (`[0.5, 1)`). A bin's
-    /// variance is the larger of the two, so it covers more than either. 0.95, the nominal
-    /// coverage: leave one dataset out by the mean NLPD every fold picks 0.93, but at 0.93
-    /// the synthetic campus's deep gaps are covered less than 0.85
-    /// (docs/results/loo-defaults.md, docs/results/whole-map.md).
+    /// variance is the larger of the two, so it covers more than either. 0.95: left one
+    /// dataset out by the held-out coverage's distance from 0.95 the folds pick 0.93 or
+    /// 0.95, and 0.95 on all six splits (docs/results/loo-defaults.md).
     pub covered: f64,
 }
 
