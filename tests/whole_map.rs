@@ -206,8 +206,8 @@ fn the_campus_variance_covers_the_truth_in_every_fifth_of_cells() {
         "2-sigma coverage of the truth: {overall:.3}, by fifth of predicted sd: {fifths:.3?}"
     );
     assert!(
-        overall >= 0.93,
-        "2-sigma coverage of the truth {overall:.3}"
+        (0.93..=0.97).contains(&overall),
+        "2-sigma coverage of the truth {overall:.3}, outside 0.93-0.97"
     );
     for (i, c) in fifths.iter().enumerate() {
         assert!(*c >= 0.85, "fifth {i} by predicted sd: coverage {c:.3}");
