@@ -304,17 +304,17 @@ impl<'a> Tin<'a> {
         let var_sums = self.merged(var);
         let mut tin = Vec::with_capacity(queries.len());
         let mut linear = other.map(|_| Vec::with_capacity(queries.len()));
-        let mut spread = Vec::with_capacity(queries.len());
+        let mut variance = Vec::with_capacity(queries.len());
         self.interpolate(queries, |located| {
             tin.push(located.value(self.nearest.z, |v| self.height(v)));
             if let (Some(out), Some(o), Some(sums)) = (&mut linear, other, &other_sums) {
                 out.push(located.value(o, |v| sums[v].0 / sums[v].1));
             }
-            spread.push(
+            variance.push(
                 located.squared_weights(var, |v| var_sums[v].0 / (var_sums[v].1 * var_sums[v].1)),
             );
         });
-        (tin, linear, spread)
+        (tin, linear, variance)
     }
 
     /// The sums and counts of `other` merged into each vertex.

@@ -333,11 +333,13 @@ impl TwoScaleFit {
         let qs: Vec<Xy> = queries.iter().map(|q| local(q)).collect();
         let triangulated = Tin::new(&index, &z);
         let coarse_q = self.coarse.at_all(queries)?;
-        // With TIN, TIN through the coarse trend at the data, for the bent TIN (if any bin
-        // uses it).
-        // The latent variance at each vertex: the part's points' own, the noise at the
-        // thinned points (their heights are measurements).
+        // The noise in the gap blend's variances of a new measurement: the learned one, but
+        // never above what the artificial gaps measured one spacing from the data where TIN
+        // and the coarse trend agree (noise and error together).
         let noise = self.effective_noise(noise_var);
+        // With TIN, TIN through the coarse trend at the data (for the bent TIN, if any bin
+        // uses it) and TIN's latent variance through the vertices': the part's points' own,
+        // the noise at the thinned points (their heights are measurements).
         let vertex_var: Vec<f64> = (0..n)
             .map(|j| vertices.at_data.get(j).copied().unwrap_or(noise))
             .collect();
@@ -399,9 +401,6 @@ impl TwoScaleFit {
             let m = z.iter().sum::<f64>() / n.max(1) as f64;
             z.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n.max(1) as f64
         };
-        // `noise`, in the gap blend's variances of a new measurement: the learned one, but
-        // never above what the artificial gaps measured one spacing from the data where TIN
-        // and the coarse trend agree (noise and error together).
         let mut mean = Vec::with_capacity(qs.len());
         let mut var = Vec::with_capacity(qs.len());
         let mut weight = Vec::with_capacity(qs.len());
