@@ -9,7 +9,7 @@
 # and docs/results/loo-defaults.md. Needs ../shared/data and the splits of
 # scripts/real-splits.sh.
 # Usage: scripts/loo-defaults.sh            every key below, into docs/results/loo-defaults.md
-#        scripts/loo-defaults.sh KEY V...   one key's table on standard output
+#        scripts/loo-defaults.sh KEY V...   one key's tables (one per criterion) on standard output
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -n "${KERRAIN:-}" ] || cargo build --release --quiet
@@ -47,12 +47,17 @@ one_key() {
 if [ $# -gt 0 ]; then
   key=$1
   shift
-  by=mse
+  # Every criterion the key is listed with (mse when it is not listed).
+  criteria=()
   for entry in "${keys[@]}"; do
     IFS='|' read -r name criterion _ <<<"$entry"
-    [ "$name" = "$key" ] && by=$criterion
+    [ "$name" = "$key" ] && criteria+=("$criterion")
   done
-  one_key "$key" "$by" "$@"
+  [ ${#criteria[@]} -gt 0 ] || criteria=(mse)
+  for by in "${criteria[@]}"; do
+    one_key "$key" "$by" "$@"
+    echo
+  done
   exit
 fi
 {

@@ -5,9 +5,11 @@ heteroscedastic nugget), on the shared lone-star scan.
     python3 scripts/mls-spread.py [SHARED_DATA_DIR]   (default ../shared/data)
 
 Reads the raw scan (gh/lone_star_tls/lone-star.laz, laspy) and the shared split's training
-points (the lowest point per 0.1 m cell of that scan, grid origin from the reduced file's
-header). Per training point: its cell's count `k` and the spread `s` (standard deviation) of
-the cell's lowest level (points within 0.5 m of the lowest, as `[mls] level_gap = 0.5`), and
+points (the lowest point per 0.1 m cell of that scan; the grid origin, ORIGIN below, is the
+one the reduced file's header states). Per training point: the count `k` and the spread `s`
+(standard deviation) of its cell's lowest level (the cell's heights from the lowest up to
+the first gap between consecutive heights larger than 0.5 m, kerrain's levels with
+`[mls] level_gap = 0.5`), and
 its residual against a plane fitted to its 8 nearest other training points. Prints the
 residual by spread class, the rank correlations of the squared residual with `s²`, `s²/k`
 (the variance of a level's mean, the nugget a mean reduction would carry) and `k`, and
@@ -41,7 +43,12 @@ def main():
     key, z = key[order], z[order]
     cells, start, count = np.unique(key, return_index=True, return_counts=True)
     cell = np.repeat(np.arange(len(cells)), count)
-    level = (z - z[start][cell]) <= LEVEL_GAP
+    # A new level starts where a cell's sorted heights jump by more than LEVEL_GAP: the
+    # lowest level is a cell's heights before its first jump.
+    jump = np.zeros(len(z), dtype=bool)
+    jump[1:] = (np.diff(z) > LEVEL_GAP) & (cell[1:] == cell[:-1])
+    jumps = np.cumsum(jump)
+    level = jumps == jumps[start][cell]
     k = np.bincount(cell, weights=level.astype(float))
     mean = np.bincount(cell, weights=z * level) / k
     spread = np.sqrt(np.maximum(np.bincount(cell, weights=z * z * level) / k - mean**2, 0.0))

@@ -290,10 +290,10 @@ impl<'a> Tin<'a> {
     }
 
     /// TIN at `queries`, [`Tin::predict_other`] of `other` if given, and the variance of
-    /// TIN's value were the heights at the training points uncorrelated with variances
-    /// `var`: `Σ w_i² var_i` over the query's vertices (a merged vertex's variance is that of
-    /// its points' mean; the nearest point's `var` outside the hull). Each query is located
-    /// once for all three.
+    /// TIN's value were the heights at the vertices uncorrelated with variances `var`:
+    /// `Σ w_i² var_i` over the query's vertices (the nearest point's `var` outside the hull).
+    /// Points merged into one vertex share one height, so its variance is their variances'
+    /// mean. Each query is located once for all three.
     pub fn predict_with_variance(
         &self,
         other: Option<&[f64]>,
@@ -310,9 +310,7 @@ impl<'a> Tin<'a> {
             if let (Some(out), Some(o), Some(sums)) = (&mut linear, other, &other_sums) {
                 out.push(located.value(o, |v| sums[v].0 / sums[v].1));
             }
-            variance.push(
-                located.squared_weights(var, |v| var_sums[v].0 / (var_sums[v].1 * var_sums[v].1)),
-            );
+            variance.push(located.squared_weights(var, |v| var_sums[v].0 / var_sums[v].1));
         });
         (tin, linear, variance)
     }
@@ -444,9 +442,9 @@ mod tests {
 
     #[test]
     fn tin_variance_is_that_of_tin_through_independently_drawn_heights() {
-        // Jittered grid with a merged pair; per point its own variance. TIN through heights
-        // drawn with those variances, many times: the sample variance at each query against
-        // `Σ w² var`.
+        // Jittered grid with a merged pair; per vertex its own variance (the merged pair's
+        // the same for both). TIN through heights drawn with those variances, many times:
+        // the sample variance at each query against `Σ w² var`.
         let mut pts: Vec<Xy> = (0..64)
             .map(|i| {
                 let t = i as f64;
@@ -457,7 +455,8 @@ mod tests {
             })
             .collect();
         pts.push(pts[27]);
-        let var: Vec<f64> = (0..pts.len()).map(|i| 0.5 + (i % 5) as f64).collect();
+        let mut var: Vec<f64> = (0..pts.len()).map(|i| 0.5 + (i % 5) as f64).collect();
+        var[64] = var[27];
         let z = vec![0.0; pts.len()];
         let index = GridIndex::new(&pts, 1.0);
         let tin = Tin::new(&index, &z);
@@ -478,13 +477,14 @@ mod tests {
         let draws = 20_000;
         let mut sum_sq = vec![0.0; queries.len()];
         for _ in 0..draws {
-            let heights: Vec<f64> = var
+            let mut heights: Vec<f64> = var
                 .iter()
                 .map(|v| {
                     let (u1, u2) = (uniform(), uniform());
                     v.sqrt() * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
                 })
                 .collect();
+            heights[64] = heights[27];
             for (s, value) in sum_sq.iter_mut().zip(tin.predict_other(&heights, &queries)) {
                 *s += value * value;
             }
@@ -496,10 +496,10 @@ mod tests {
                 "query {k}: sample {sample}, predicted {p}"
             );
         }
-        // On a point its own variance, on the merged pair that of their mean, outside the
-        // hull the nearest point's; inside a triangle less than its vertices' largest.
+        // On a point its own variance, on the merged pair its shared one, outside the hull
+        // the nearest point's; inside a triangle less than its vertices' largest.
         assert!((predicted[41] - var[3]).abs() < 1e-12);
-        assert!((predicted[40] - (var[27] + var[64]) / 4.0).abs() < 1e-12);
+        assert!((predicted[40] - var[27]).abs() < 1e-12);
         assert_eq!(predicted[42], var[0]);
         assert!(predicted[..40].iter().all(|&p| p < 4.5));
     }

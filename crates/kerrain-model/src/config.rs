@@ -70,7 +70,8 @@ pub struct TwoScaleConfig {
     /// cover, in each disagreement group and by the pooled line (`[0.5, 1)`). A bin's
     /// variance is the larger of the two, so it covers more than either. 0.95: left one
     /// dataset out by the held-out coverage's distance from 0.95 the folds pick 0.93 or
-    /// 0.95, and 0.95 on all six splits (docs/results/loo-defaults.md).
+    /// 0.95, and all six splits 0.95 by a near tie with 0.93; by the mean NLPD five folds
+    /// pick 0.97, which covers three splits more than 0.98 (docs/results/loo-defaults.md).
     pub covered: f64,
 }
 

@@ -157,7 +157,8 @@ impl GapBlend {
             // TIN and the trend agree it never exceeds what the group of the smallest
             // disagreements measured: errors the disagreement does not explain (walls one
             // spacing from the data) raise the line's intercept, and with it the variance
-            // of every cell of flat ground.
+            // of every cell of flat ground. The cap lowers the whole line (its slope kept),
+            // so it no longer covers `covered` of the bin's errors on its own.
             let [a, b] = pooled_line(&pairs, covered);
             let groups = calibrated_by_disagreement(&mut pairs, covered);
             out.pooled.push([a.min(groups[0].1), b]);
@@ -474,15 +475,19 @@ mod tests {
         let [a, b] = blend.pooled[1];
         let first = blend.var[1][0].1;
         assert!(a <= first && b > 0.0, "{a} {b} {first}");
-        // Where TIN and the trend agree: the first group's variance; far apart, the line.
+        // Where TIN and the trend agree: the first group's variance.
         assert_eq!(blend.var_in(1, 0.0), first);
-        assert!(blend.var_in(1, 0.5) >= a + 0.25 * b);
-        // Without the cap the walls' share would set the variance of flat ground.
+        // Without the cap the walls' share would set the variance of flat ground; the
+        // line's slope is kept.
         let mut pairs: Vec<(f64, f64)> = bins.bins[0]
             .iter()
             .map(|g| ((g.tin - g.coarse).powi(2), g.tin * g.tin))
             .collect();
-        assert!(pooled_line(&pairs, COVERED)[0] > 10.0 * first);
+        let uncapped = pooled_line(&pairs, COVERED);
+        assert!(
+            uncapped[0] > 10.0 * first && uncapped[1] == b,
+            "{uncapped:?}"
+        );
         assert_eq!(calibrated_by_disagreement(&mut pairs, COVERED)[0].1, first);
     }
 

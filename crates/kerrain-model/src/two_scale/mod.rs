@@ -125,9 +125,9 @@ pub(crate) fn predict(
             found.unwrap_or((usize::MAX, f64::INFINITY))
         })
         .collect();
-    // The gap blend starts at the data from the fine GP's variance at the nearest training
-    // point (exact, one selected inversion) and grows with the distance to the calibrated
-    // gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
+    // The gap blend starts at the data from the fine GP's variance at the training points
+    // (exact, one selected inversion), carried between them by TIN, and grows with the
+    // distance to the calibrated gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
     // the gap variance the fine GP's own variance at every query.
     let at_data = fine.variance_at_data();
     let (mut out, gp_var) = if cfg.two_scale.gap_variance {
@@ -427,7 +427,7 @@ impl TwoScaleFit {
             } else {
                 spread.max(noise_var) * d / extent.max(f64::MIN_POSITIVE)
             };
-            // Never below the latent variance at the nearest point (above), nor zero.
+            // Never below TIN's latent variance through the data's (above), nor zero.
             let floor = data_var.max(MIN_LATENT_VARIANCE * noise_var.max(spread));
             var.push((blend.var - noise + uncalibrated).max(floor));
             distance.push(d);
