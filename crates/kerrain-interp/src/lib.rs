@@ -360,21 +360,27 @@ impl Located<'_> {
     /// Barycentric interpolation of `value` (per vertex index); outside the hull,
     /// `at_points` (per training point) at the nearest training point.
     fn value(&self, at_points: &[f64], value: impl Fn(usize) -> f64) -> f64 {
-        match self {
-            Located::Inside(weights) => weights
-                .iter()
-                .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * w),
-            Located::Outside(nearest) => nearest.map_or(f64::NAN, |j| at_points[j]),
-        }
+        self.weighted(at_points, value, |w| w)
     }
 
     /// `Σ w² value` over the query's vertices; outside the hull, `at_points` at the
     /// nearest training point.
     fn squared_weights(&self, at_points: &[f64], value: impl Fn(usize) -> f64) -> f64 {
+        self.weighted(at_points, value, |w| w * w)
+    }
+
+    /// `Σ weight(w) value` over the query's vertices; outside the hull, `at_points` at the
+    /// nearest training point.
+    fn weighted(
+        &self,
+        at_points: &[f64],
+        value: impl Fn(usize) -> f64,
+        weight: impl Fn(f64) -> f64,
+    ) -> f64 {
         match self {
             Located::Inside(weights) => weights
                 .iter()
-                .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * w * w),
+                .fold(0.0, |sum, &(v, w)| sum + value(v.index()) * weight(w)),
             Located::Outside(nearest) => nearest.map_or(f64::NAN, |j| at_points[j]),
         }
     }

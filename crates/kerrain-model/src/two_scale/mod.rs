@@ -41,7 +41,7 @@ use std::sync::{Arc, OnceLock};
 
 use faer::Par;
 use kerrain_geom::{GridIndex, Xy};
-use kerrain_interp::{Interpolator, Tin};
+use kerrain_interp::Tin;
 
 use blend::GapBlend;
 use field::CoarseField;
@@ -127,8 +127,9 @@ pub(crate) fn predict(
         .collect();
     // The gap blend starts at the data from the fine GP's variance at the training points
     // (exact, one selected inversion), carried between them by TIN, and grows with the
-    // distance to the calibrated gap errors; the fine GP's mean is never needed (TIN carries the detail). Without
-    // the gap variance the fine GP's own variance at every query.
+    // distance to the calibrated gap errors; the fine GP's mean is never needed (TIN
+    // carries the detail). Without the gap variance the fine GP's own variance at every
+    // query.
     let at_data = fine.variance_at_data();
     let (mut out, gp_var) = if cfg.two_scale.gap_variance {
         (fine.diagnostics(), None)
@@ -209,12 +210,12 @@ pub(crate) fn predict_without_fine(
     })
 }
 
-/// TIN at queries and what [`TwoScaleFit::tin_and_linear`] was asked for with it: TIN
-/// through the coarse trend at the vertices, and TIN's latent variance.
+/// TIN at queries, TIN through the coarse trend at the vertices (where the blend bends) and
+/// TIN's latent variance ([`TwoScaleFit::tin_and_linear`]).
 struct TinAt {
     tin: Vec<f64>,
     linear: Option<Vec<f64>>,
-    var: Option<Vec<f64>>,
+    var: Vec<f64>,
 }
 
 /// The blend's output at a set of queries.
@@ -274,15 +275,15 @@ impl TwoScaleFit {
         noise_var.min(self.blend.near_data_var().unwrap_or(f64::INFINITY))
     }
 
-    /// TIN over `triangulated` (built on the absolute `vertices`) at the local `queries`;
-    /// where the blend bends, TIN through the coarse trend at the vertices; and, given the
-    /// vertices' latent variances `var`, TIN's latent variance ([`Tin::predict_with_variance`]):
-    /// each query located once for all.
+    /// TIN over `triangulated` (built on the absolute `vertices`, with latent variances
+    /// `var`) at the local `queries`: its value, TIN through the coarse trend at the
+    /// vertices where the blend bends, and its latent variance
+    /// ([`Tin::predict_with_variance`]), each query located once for all.
     fn tin_and_linear(
         &self,
         triangulated: &Tin,
         vertices: &[[f64; 3]],
-        var: Option<&[f64]>,
+        var: &[f64],
         queries: &[Xy],
     ) -> Result<TinAt, ModelError> {
         let coarse = if self.blend.bends() {
@@ -291,18 +292,8 @@ impl TwoScaleFit {
         } else {
             None
         };
-        let (tin, linear, var) = match (var, coarse) {
-            (Some(var), coarse) => {
-                let (tin, linear, tin_var) =
-                    triangulated.predict_with_variance(coarse.as_deref(), var, queries);
-                (tin, linear, Some(tin_var))
-            }
-            (None, Some(coarse)) => {
-                let (tin, linear) = triangulated.predict_pair(&coarse, queries);
-                (tin, Some(linear), None)
-            }
-            (None, None) => (triangulated.predict(queries), None, None),
-        };
+        let (tin, linear, var) =
+            triangulated.predict_with_variance(coarse.as_deref(), var, queries);
         Ok(TinAt { tin, linear, var })
     }
 
@@ -347,8 +338,7 @@ impl TwoScaleFit {
             mut tin,
             linear: mut linear_coarse,
             var: tin_var,
-        } = self.tin_and_linear(&triangulated, &vertices.xyz, Some(&vertex_var), &qs)?;
-        let tin_var = tin_var.expect("asked for");
+        } = self.tin_and_linear(&triangulated, &vertices.xyz, &vertex_var, &qs)?;
         let nearest: Vec<(usize, f64)> = qs
             .iter()
             .zip(nearest)
@@ -387,7 +377,12 @@ impl TwoScaleFit {
                 tin: far,
                 linear: far_linear,
                 ..
-            } = self.tin_and_linear(&gap_tin, &vertices.gap_vertices, None, &at)?;
+            } = self.tin_and_linear(
+                &gap_tin,
+                &vertices.gap_vertices,
+                &vec![noise; vertices.gap_vertices.len()],
+                &at,
+            )?;
             for (&(i, lambda), v) in deep.iter().zip(&far) {
                 tin[i] += lambda * (v - tin[i]);
             }
