@@ -2,6 +2,7 @@
 //! Each test gets its own temporary directory (see `Dir`).
 
 mod cli;
+mod cliffs;
 mod hostile;
 mod paper;
 mod run;

@@ -267,19 +267,21 @@ pub struct ExperimentArgs {
 #[derive(Args, Debug)]
 pub struct SynthArgs {
     /// Which terrain: `paper` (the paper's Fig. 2 artificial terrain), `surface`
-    /// (lidar-like jittered points over a slope with a curved step and a kerb) or `campus`
-    /// (a robot's scan of a campus: buildings, stairs, kerbs, ramp, trees, shadows).
+    /// (lidar-like jittered points over a slope with a curved step and a kerb), `campus`
+    /// (a robot's scan of a campus: buildings, stairs, kerbs, ramp, trees, shadows) or
+    /// `quarry` (400 x 400 m of benches between near-vertical faces 10-50 m high).
     pub scene: String,
     /// `campus` only: area (and points) relative to the default 300 x 150 m, 530,000 points.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
-    /// `surface` only: number of points.
-    #[arg(long, default_value_t = 10000)]
-    pub points: usize,
+    /// `surface` and `quarry` only: number of points (default 10,000; `quarry`: 40,000).
+    #[arg(long)]
+    pub points: Option<usize>,
     /// `surface` only: points per m².
     #[arg(long, default_value_t = 2.0)]
     pub density: f64,
-    /// White-noise standard deviation added to the heights (default 0.3; `campus`: 0.02).
+    /// White-noise standard deviation added to the heights (default 0.3; `campus`: 0.02;
+    /// `quarry`: 0.05).
     #[arg(long)]
     pub noise: Option<f64>,
     /// Fraction of cells removed at random.
@@ -288,7 +290,9 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Output directory: train.xyz, grid.xyz (x y true-z), removed.txt; `campus`:
-    /// points.xyz and truth.tif (ground at 0.1 m, NoData inside buildings, EPSG:32632).
+    /// points.xyz and truth.tif (ground at 0.1 m, NoData inside buildings, EPSG:32632);
+    /// `quarry`: points.xyz, truth.tif (ground at 0.5 m, EPSG:32632) and scene.json (pit
+    /// centre, each face's radius and height).
     #[arg(long)]
     pub out: PathBuf,
 }

@@ -12,7 +12,8 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         "paper" => {}
         "surface" => return surface(a),
         "campus" => return campus(a),
-        other => bail!("unknown scene '{other}' (expected: paper, surface, campus)"),
+        "quarry" => return quarry(a),
+        other => bail!("unknown scene '{other}' (expected: paper, surface, campus, quarry)"),
     }
     let noise = a.noise.unwrap_or(0.3);
     let s = paper::sample(noise, a.removed, a.seed);
@@ -47,11 +48,12 @@ pub fn run(a: &SynthArgs) -> Result<()> {
 }
 
 fn surface(a: &SynthArgs) -> Result<()> {
-    let pts = kerrain_synth::surface::jittered(a.points, a.density, a.noise.unwrap_or(0.3), a.seed);
+    let points = a.points.unwrap_or(10_000);
+    let pts = kerrain_synth::surface::jittered(points, a.density, a.noise.unwrap_or(0.3), a.seed);
     std::fs::create_dir_all(&a.out)?;
     let header = format!(
         "# kerrain synth surface --points {} --density {} --noise {} --seed {}",
-        a.points,
+        points,
         a.density,
         a.noise.unwrap_or(0.3),
         a.seed
@@ -82,8 +84,7 @@ fn campus(a: &SynthArgs) -> Result<()> {
             scene.ground(q[0], q[1]).map_or(nodata, |z| z as f32)
         })
         .collect();
-    let epsg = kerrain_io::geotiff::Epsg(32632);
-    kerrain_io::geotiff::write(&a.out.join("truth.tif"), &grid, &truth, epsg, nodata)?;
+    write_truth(a, &grid, &truth, nodata)?;
     eprintln!(
         "kerrain: synth campus: {} points, {} buildings, {} trees, {} scan positions -> {}",
         pts.len(),
@@ -92,5 +93,58 @@ fn campus(a: &SynthArgs) -> Result<()> {
         scene.path.len(),
         a.out.display()
     );
+    Ok(())
+}
+
+fn quarry(a: &SynthArgs) -> Result<()> {
+    use kerrain_synth::quarry::{Quarry, SIDE};
+    let scene = Quarry::new(a.seed);
+    let pts = scene.scan(a.points.unwrap_or(40_000), a.noise.unwrap_or(0.05), a.seed);
+    std::fs::create_dir_all(&a.out)?;
+    let header = format!(
+        "# {}: {} points over {SIDE:.0} x {SIDE:.0} m (local metres; EPSG:32632 by convention)",
+        crate::command_line(),
+        pts.len(),
+    );
+    write_points(&a.out.join("points.xyz"), &header, &pts, Some(3))?;
+    let grid = kerrain_geom::RasterGrid::covering([0.0, 0.0, SIDE, SIDE], 0.5);
+    let truth: Vec<f32> = (0..grid.rows)
+        .flat_map(|r| (0..grid.cols).map(move |c| (r, c)))
+        .map(|(r, c)| {
+            let q = grid.centre(r, c);
+            scene.ground(q[0], q[1]) as f32
+        })
+        .collect();
+    write_truth(a, &grid, &truth, -9999.0)?;
+    let scene_json = serde_json::json!({
+        "centre": scene.centre,
+        "faces": scene.faces.iter().map(|&(radius, height)| {
+            serde_json::json!({"radius": radius, "height": height})
+        }).collect::<Vec<_>>(),
+        "face_width": kerrain_synth::quarry::FACE_WIDTH,
+    });
+    write_atomic(&a.out.join("scene.json"), |w| {
+        writeln!(w, "{}", serde_json::to_string_pretty(&scene_json)?)?;
+        Ok(())
+    })?;
+    let faces: Vec<String> = scene.faces.iter().map(|(_, h)| format!("{h:.0}")).collect();
+    eprintln!(
+        "kerrain: synth quarry: {} points, faces of {} m -> {}",
+        pts.len(),
+        faces.join(", "),
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// The scene's ground truth as `truth.tif` in the output directory.
+fn write_truth(
+    a: &SynthArgs,
+    grid: &kerrain_geom::RasterGrid,
+    truth: &[f32],
+    nodata: f32,
+) -> Result<()> {
+    let epsg = kerrain_io::geotiff::Epsg(32632);
+    kerrain_io::geotiff::write(&a.out.join("truth.tif"), grid, truth, epsg, nodata)?;
     Ok(())
 }

@@ -5,7 +5,9 @@
 //!   for benchmarks.
 //! * [`campus`]: a robot's scan of a campus (buildings, stairs, kerbs, a ramp, trees,
 //!   scanner shadows) with its ground-truth raster.
+//! * [`quarry`]: benches between near-vertical faces 10-50 m high, for the map at cliffs.
 
 pub mod campus;
 pub mod paper;
+pub mod quarry;
 pub mod surface;
