@@ -3,8 +3,9 @@
 # and candidate value, `kerrain eval --methods adaptive` on every real split (the other keys
 # at their defaults); then, for each split, the value with the best score on the other five
 # splits is scored on it (scripts/loo-summary.py). Keys that move the mean are scored by the
-# geometric mean of the MSE ratios, `covered` (variances only) by the mean NLPD and, from the
-# same runs, by the mean distance of the held-out coverage from 0.95.
+# geometric mean of the MSE ratios; keys of the variances only (`covered`, `variance_floor`,
+# `disagreement_groups`, `largest_variance_gap`) by the mean distance of the held-out coverage from 0.95 and, from
+# the same runs, by the mean NLPD.
 # Writes out/loo/<key>/<value>/<split>.json (kept: a rerun evaluates only what is missing)
 # and docs/results/loo-defaults.md. Needs ../shared/data and the splits of
 # scripts/real-splits.sh.
@@ -24,9 +25,16 @@ splits=(
 keys=(
   "block|mse|3 4.5 6 9 12"
   "max_weight|mse|0.25 0.5 0.75 1"
-  "covered|nlpd|0.9 0.93 0.95 0.97"
   "covered|cover|0.9 0.93 0.95 0.97"
+  "covered|nlpd|0.9 0.93 0.95 0.97"
   "taper_factor|mse|0.75 1 1.25 1.5 2"
+  "largest_gap|mse|0.03 0.06 0.12 0.16 0.2 0.25 0.3"
+  "largest_variance_gap|cover|0.03 0.06 0.12 0.2"
+  "largest_variance_gap|nlpd|0.03 0.06 0.12 0.2"
+  "variance_floor|cover|0.001 0.003 0.01 0.03"
+  "variance_floor|nlpd|0.001 0.003 0.01 0.03"
+  "disagreement_groups|cover|1 2 4 8"
+  "disagreement_groups|nlpd|1 2 4 8"
 )
 one_key() {
   local key=$1 by=$2

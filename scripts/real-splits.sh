@@ -49,7 +49,7 @@ done
   echo "Jacksboro (an SRTM DEM, 75 m cells) is the one above 1.0: one of its six test occlusions, a"
   echo "wedge over terrain higher than its edges, holds 70 % of the default model's squared error there"
   echo "(scripts/occlusion-regions.py), while on its own artificial gaps the bent TIN beats TIN in every"
-  echo "distance bin; split again with seeds 1-3 the same data give 0.85-1.11"
+  echo "distance bin; split again with seeds 1-3 the same data gave 0.85-1.11 at MODEL_REVISION 10"
   echo "(scripts/split-spread.sh). Autzen's test shadows lie on the river bank, where errors"
   echo "grow faster with the distance to the data than on the artificial gaps spread over the whole area:"
   echo "variances calibrated per group of the TIN-trend disagreement alone cover too little there; with"

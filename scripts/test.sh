@@ -5,6 +5,7 @@
 #   2. cargo test over the whole workspace (unit tests, tests/tests.rs end-to-end, and the
 #      readers' mutation test, crates/kerrain-io/tests/mutation.rs, which prints its line
 #      "mutation: N cases (...): E clean errors, K Ok, 0 panics, ...").
+#      Then the API docs, with every broken or private intra-doc link an error.
 #   3. The independent checks on the release binary: scikit-learn (check_sklearn.py) and
 #      LAS/LAZ files written by laspy (check_las.py), PointCloud2 MCAP files written by
 #      mcap-ros2-support (check_mcap.py), COPC files written by copclib (check_copc.py),
@@ -31,6 +32,7 @@ fi
 python3 -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 mkdir -p target
 cargo test --workspace 2>&1 | tee target/test.log
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 grep '^mutation: ' target/test.log
 cargo build --release --quiet
 python3 tests/python/check_sklearn.py target/release/kerrain

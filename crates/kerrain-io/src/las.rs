@@ -2,7 +2,7 @@
 //! applied by it). A file that holds fewer points than its header declares is an error,
 //! not a short read.
 //!
-//! Checked before the `las` crate sees the file ([`precheck`]): an uncompressed file must
+//! Checked before the `las` crate sees the file (`precheck`): an uncompressed file must
 //! hold the point records its header declares; a LAZ chunk table may not declare more
 //! chunks than the file's bytes can hold (the `laz` crate allocates the table from that
 //! count); an extended VLR may not be longer than the file. After the header: every scale

@@ -21,6 +21,9 @@ pub struct ModelConfig {
     pub two_scale: TwoScaleConfig,
 }
 
+/// Most disagreement groups a bin may be split into (`two_scale.disagreement_groups`).
+const MAX_DISAGREEMENT_GROUPS: usize = 64;
+
 /// The two-scale model (`--method adaptive`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -54,25 +57,49 @@ pub struct TwoScaleConfig {
     /// The fine GP's taper radius in units of `sigma_max` with the sparse solver, unless
     /// `solver.taper_factor` sets one for every method (the paper's methods:
     /// [`SolverConfig::TAPER_FACTOR`]). The fine GP only denoises near the data (TIN and the
-    /// trend carry the gaps). 1.25: chosen leave one dataset out among 0.75-2, five of the
-    /// six folds pick it (docs/results/loo-defaults.md); the factor's fill, and so the
-    /// tiles' time, falls with it (docs/results/performance.md).
+    /// trend carry the gaps). 1.25: chosen leave one dataset out among 0.75-2 (the folds
+    /// pick 1.25, 1.5 or 2, all six splits 1.25, and every value's ratios are within 0.004
+    /// of one another; docs/results/loo-defaults.md); the factor's fill, and so the tiles'
+    /// time, falls with it (docs/results/performance.md).
     pub taper_factor: f64,
     /// Seed of the artificial gaps and calibration windows the blend is fitted on. Another
     /// seed draws other gaps: the spread of a map's figures over seeds is how much of them
     /// is the draw (`scripts/seed-spread.sh`, docs/results/whole-map.md).
     pub gap_seed: u64,
     /// The largest weight of a trend against TIN in the gap blend, in `(0, 1]`. 0.5: chosen
-    /// leave one dataset out on the real splits, in five of the six folds (jacksboro's picks
-    /// 0.75; docs/results/loo-defaults.md).
+    /// leave one dataset out on the real splits, in four of the six folds (topography's and
+    /// jacksboro's pick 0.75; docs/results/loo-defaults.md).
     pub max_weight: f64,
     /// The fraction of the artificial gaps' errors that 2 predicted standard deviations
     /// cover, in each disagreement group and by the pooled line (`[0.5, 1)`). A bin's
     /// variance is the larger of the two, so it covers more than either. 0.95: left one
     /// dataset out by the held-out coverage's distance from 0.95 the folds pick 0.93 or
     /// 0.95, and all six splits 0.95 by a near tie with 0.93; by the mean NLPD five folds
-    /// pick 0.97, which covers three splits more than 0.98 (docs/results/loo-defaults.md).
+    /// pick 0.97, which covers two splits 0.98 or more (docs/results/loo-defaults.md).
     pub covered: f64,
+    /// No distance bin's calibrated variance is below this fraction of the bin's mean
+    /// squared artificial-gap error, in `(0, 1)`: a group of small errors (flat ground)
+    /// beside a bin's large ones (walls) must not predict certainty. 0.01: left one dataset
+    /// out, the held-out coverage picks 0.001 in every fold, by lone-star's alone (0.972
+    /// against 0.974) at the cost of its NLPD (0.76 -> 2.2), and the mean NLPD picks 0.03;
+    /// at 0.001 the synthetic campus's smallest-sd fifth falls below 0.85 with one learning
+    /// seed (docs/results/loo-defaults.md, docs/results/whole-map.md).
+    pub variance_floor: f64,
+    /// Groups of a distance bin's artificial-gap errors by the disagreement of TIN and the
+    /// coarse trend, each calibrated on its own (at least one; fewer where a bin has too
+    /// few errors). 4: chosen leave one dataset out (docs/results/loo-defaults.md).
+    pub disagreement_groups: usize,
+    /// Radius of the largest artificial gap the blend's weights are fitted on, as a fraction
+    /// of the calibrated set's bounding-box diagonal, in `(0, 0.5]` (the smallest is 2
+    /// spacings). 0.2: chosen leave one dataset out, in every fold
+    /// (docs/results/loo-defaults.md).
+    pub largest_gap: f64,
+    /// The same for the gaps the variances are calibrated on (a second set of gaps, cut
+    /// where it differs from `largest_gap`). 0.06: on the largest gaps a bin's errors are
+    /// ruled by ground far from any wall, and the variance's growth with the disagreement
+    /// falls with them (docs/results/whole-map.md); chosen leave one dataset out by the
+    /// held-out coverage (docs/results/loo-defaults.md).
+    pub largest_variance_gap: f64,
 }
 
 impl Default for TwoScaleConfig {
@@ -88,6 +115,10 @@ impl Default for TwoScaleConfig {
             gap_seed: 0,
             max_weight: 0.5,
             covered: 0.95,
+            variance_floor: 0.01,
+            disagreement_groups: 4,
+            largest_gap: 0.2,
+            largest_variance_gap: 0.06,
         }
     }
 }
@@ -416,6 +447,29 @@ impl ModelConfig {
                 "two_scale.covered",
                 format!("must be in [0.5, 1), got {}", t.covered),
             );
+        }
+        if !(t.variance_floor > 0.0 && t.variance_floor < 1.0) {
+            return err(
+                "two_scale.variance_floor",
+                format!("must be in (0, 1), got {}", t.variance_floor),
+            );
+        }
+        if !(1..=MAX_DISAGREEMENT_GROUPS).contains(&t.disagreement_groups) {
+            return err(
+                "two_scale.disagreement_groups",
+                format!(
+                    "must be in 1..={MAX_DISAGREEMENT_GROUPS}, got {}",
+                    t.disagreement_groups
+                ),
+            );
+        }
+        for (key, v) in [
+            ("two_scale.largest_gap", t.largest_gap),
+            ("two_scale.largest_variance_gap", t.largest_variance_gap),
+        ] {
+            if !(v > 0.0 && v <= 0.5) {
+                return err(key, format!("must be in (0, 0.5], got {v}"));
+            }
         }
         if t.fine == crate::Method::TwoScale || !t.fine.is_gp() {
             return err(

@@ -9,10 +9,10 @@ use crate::{GlobalFit, Method, ModelConfig, ModelError};
 /// window and saved model changes only with it. It must change whenever the numerics do
 /// (a test of kerrain-pipeline pins it to the hash of a reference tile's output), so that
 /// tiles computed by another revision are recomputed, never mixed into one raster.
-pub const MODEL_REVISION: u32 = 10;
+pub const MODEL_REVISION: u32 = 11;
 
 const MAGIC: &[u8; 8] = b"KRNMODEL";
-const FORMAT_VERSION: u32 = 6;
+const FORMAT_VERSION: u32 = 7;
 /// Magic, format version and payload hash.
 const HEADER_BYTES: usize = 8 + 4 + 8;
 /// Most bytes a saved model's payload is decoded into (bincode's bound on the lengths in

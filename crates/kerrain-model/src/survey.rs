@@ -278,7 +278,7 @@ impl GlobalFit {
     /// [`GlobalFit::learn_detaching_thinned`] from a map's points read off `map` (in
     /// canonical order, of median spacing `spacing`) rather than held: the same fit, bit
     /// for bit, as from a training set of the same points. A map of up to
-    /// [`two_scale::CALIBRATION_POINTS`] points is read into one (its gap blend is
+    /// `two_scale::CALIBRATION_POINTS` points is read into one (its gap blend is
     /// calibrated on all of them); a larger one is swept once for the mean height, the
     /// knots, the thinned points and the footprint, and read again only where the
     /// learning samples lie (the stationary patches, the calibration windows), so that

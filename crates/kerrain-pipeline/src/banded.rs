@@ -14,8 +14,8 @@
 //!
 //! Memory: a pass holds the points of the bands within its reach (a band is `BAND_ROWS`
 //! cell rows across the map's width, 24 bytes a point), and indexes them one column of
-//! `BLOCK_COLUMNS` cells at a time ([`Columns`]); the spill's buffers ([`SPILL_POINTS`]) and
-//! at most [`SELECT_VALUES`] distances; never the whole map.
+//! `BLOCK_COLUMNS` cells at a time (`Columns`); the spill's buffers (`SPILL_POINTS`) and
+//! at most `SELECT_VALUES` distances; never the whole map.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -103,7 +103,7 @@ fn io_context(path: &Path) -> impl Fn() -> String + '_ {
 }
 
 /// The input's points sorted into bands as they are read: each band's points gather in a
-/// buffer; when the buffers hold [`SPILL_POINTS`] together, all are appended to one file
+/// buffer; when the buffers hold `SPILL_POINTS` together, all are appended to one file
 /// as blocks.
 pub struct RawSpill {
     path: PathBuf,
@@ -341,7 +341,7 @@ impl BandedWriter {
 /// [`kerrain_geom::median_spacing`] of all of `set`'s points in coordinates relative to
 /// `origin`, with the same value: each band's distances are computed among the bands within
 /// a reach (first `reach` metres), column by column of `column` metres with the points
-/// within the reach of the column ([`Columns::each`]), the reach doubled until every
+/// within the reach of the column (`Columns::each`), the reach doubled until every
 /// distance is within it (no point beyond can be nearer) or every band is read (then among
 /// all points at once); the distances go to `scratch` and the median is selected there.
 pub fn median_spacing(
@@ -522,7 +522,7 @@ impl Columns {
 }
 
 /// The `k`-th smallest (0-based) of the non-negative f64 values in `path`, selected on
-/// disk ([`select_within`] with [`SELECT_VALUES`] in memory).
+/// disk (`select_within` with `SELECT_VALUES` in memory).
 pub fn select(path: &Path, k: u64) -> Result<f64> {
     select_within(path, k, SELECT_VALUES)
 }

@@ -5,7 +5,7 @@
 //! Built in two passes over the plan's points: they are spilled into strips of x (one
 //! file, [`RawSpill`]), then each strip is sorted on its own and appended to the canonical
 //! file. The strips cover disjoint, increasing ranges of x, so strip after strip is the
-//! order one sort of all gives. The strips are about [`STRIP_POINTS`] points each on a
+//! order one sort of all gives. The strips are about `STRIP_POINTS` points each on a
 //! map of even density; what is held is one strip.
 
 use std::fs::File;

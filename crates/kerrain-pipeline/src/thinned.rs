@@ -66,7 +66,7 @@ const GATHER_RECORDS: u64 = 1 << 19;
 /// The model's thinned points written as they are made, a run at a time in the model's
 /// order: the runs go to a scratch file, and [`ThinnedWriter::finish`] writes the
 /// bucketed file from it, gathering the records of consecutive buckets up to
-/// [`GATHER_RECORDS`] at a time, so that what is held is one such group, never the points.
+/// `GATHER_RECORDS` at a time, so that what is held is one such group, never the points.
 /// The file is written under a temporary name and renamed to its hash: a killed learn
 /// leaves no half-written file under the name a model points to.
 pub struct ThinnedWriter {

@@ -96,7 +96,7 @@ fn output_only_edits_reuse_every_tile_and_a_model_revision_reuses_none() {
 
 /// The checkpoint of tile 4 of the CI job, as bytes of its mean and variance: the output
 /// of the model's numerics that `MODEL_REVISION` stands for.
-const PINNED: (u32, u64) = (10, 0xd270_e672_6423_1d37);
+const PINNED: (u32, u64) = (11, 0xaf52_f08c_c621_6a4b);
 
 #[test]
 fn the_model_revision_is_pinned_to_a_reference_tiles_output() {

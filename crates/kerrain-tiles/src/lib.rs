@@ -184,8 +184,8 @@ pub struct Stitcher {
 }
 
 /// Differences of two tiles' means at overlap cells (m): the largest, and all of them
-/// counted in bins of [`DISAGREEMENT_BINS_PER_OCTAVE`] per octave from
-/// [`DISAGREEMENT_SMALLEST`] m (bin 0: anything smaller).
+/// counted in bins of `DISAGREEMENT_BINS_PER_OCTAVE` per octave from
+/// `DISAGREEMENT_SMALLEST` m (bin 0: anything smaller).
 #[derive(Clone, Debug, Default)]
 pub struct Disagreements {
     max: f64,

@@ -3,8 +3,9 @@
 
 use std::collections::BTreeMap;
 
-use super::gaps::{GapBins, GapError};
+use super::gaps::{GapError, GapSets};
 use super::params::*;
+use crate::config::TwoScaleConfig;
 
 /// Blend weights and predictive variance as functions of the distance to the data,
 /// piecewise linear between the fitted bins; beyond the last one the weights stay and the
@@ -125,11 +126,19 @@ pub(super) fn balanced_weight(bin: &[GapError], trend: Trend, max_weight: f64) -
 }
 
 impl GapBlend {
-    /// Fitted with weights up to `max_weight` and variances whose 2 sd cover `covered` of
-    /// the errors (`two_scale.max_weight`, `two_scale.covered`).
-    pub(super) fn fit(bins: &GapBins, max_weight: f64, covered: f64) -> Self {
+    /// Fitted with weights up to `two_scale.max_weight` on `sets.weights` and variances
+    /// whose 2 sd cover `two_scale.covered` of the errors of `sets.variance()` (a distance
+    /// bin too small there: of the weights' errors), in `two_scale.disagreement_groups`
+    /// groups, at least `two_scale.variance_floor` of a bin's mean squared error.
+    pub(super) fn fit(sets: &GapSets, t: &TwoScaleConfig) -> Self {
+        let (max_weight, covered) = (t.max_weight, t.covered);
         let mut out = Self::empty();
-        for bin in bins.bins.iter().filter(|b| b.len() >= MIN_BIN_POINTS) {
+        let fitted = sets.weights.bins.iter().enumerate();
+        for (k, bin) in fitted.filter(|(_, b)| b.len() >= MIN_BIN_POINTS) {
+            let calibrated = match &sets.variance().bins[k] {
+                v if v.len() >= MIN_BIN_POINTS => v,
+                _ => bin,
+            };
             // The trend that brings the blend's error furthest below TIN's (the coarse
             // trend on a tie: nothing to bend).
             let [coarse, bent] = [Trend::Coarse, Trend::Bent].map(|t| {
@@ -139,7 +148,7 @@ impl GapBlend {
             let (_, w, trend) = if bent.0 < coarse.0 { bent } else { coarse };
             // (δ², e²) per gap point, δ = TIN - coarse: where the data and the coarse trend
             // disagree the blend is less sure.
-            let mut pairs: Vec<(f64, f64)> = bin
+            let mut pairs: Vec<(f64, f64)> = calibrated
                 .iter()
                 .map(|g| {
                     let e = (1.0 - w) * g.tin + w * trend.error(g);
@@ -160,7 +169,7 @@ impl GapBlend {
             // of every cell of flat ground. The cap lowers the whole line (its slope kept),
             // so it no longer covers `covered` of the bin's errors on its own.
             let [a, b] = pooled_line(&pairs, covered);
-            let groups = calibrated_by_disagreement(&mut pairs, covered);
+            let groups = calibrated_by_disagreement(&mut pairs, t);
             out.pooled.push([a.min(groups[0].1), b]);
             out.var.push(groups);
         }
@@ -320,23 +329,24 @@ fn pooled_line(pairs: &[(f64, f64)], covered: f64) -> [f64; 2] {
 }
 
 /// A bin's variance of a new measurement as a function of the squared disagreement `δ²`:
-/// the bin's `(δ², e²)` pairs in [`DISAGREEMENT_GROUPS`] groups of equal size by `δ²`
+/// the bin's `(δ², e²)` pairs in `two_scale.disagreement_groups` groups of equal size by `δ²`
 /// (fewer when the bin is small, each at least [`MIN_BIN_POINTS`]); in each group the
-/// variance at which 2 standard deviations cover `covered` of its errors, at the group's
+/// variance at which 2 standard deviations cover `two_scale.covered` of its errors, at the group's
 /// median `δ²`, made non-decreasing in `δ²`. Calibrating each group on its own keeps the
 /// intervals honest where the disagreement is small (flat ground near the data) as well as
 /// where it is large; one least-squares line through all of a bin's errors put most of
 /// the variance on the disagreement and left flat ground with almost none (the bin's
 /// variance is the larger of this and [`pooled_line`], which holds where test gaps differ
 /// from the artificial ones as a whole, as autzen's river-bank shadows do). No variance is
-/// below [`MIN_VARIANCE_FRACTION`] of the bin's mean squared error.
-fn calibrated_by_disagreement(pairs: &mut [(f64, f64)], covered: f64) -> Vec<(f64, f64)> {
+/// below `two_scale.variance_floor` of the bin's mean squared error.
+fn calibrated_by_disagreement(pairs: &mut [(f64, f64)], t: &TwoScaleConfig) -> Vec<(f64, f64)> {
+    let covered = t.covered;
     // Stable: pairs of equal disagreement keep their (seeded, deterministic) order, so a
     // group is not biased towards small or large errors.
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let groups = (pairs.len() / MIN_BIN_POINTS).clamp(1, DISAGREEMENT_GROUPS);
+    let groups = (pairs.len() / MIN_BIN_POINTS).clamp(1, t.disagreement_groups);
     let mse = pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64;
-    let floor = (MIN_VARIANCE_FRACTION * mse).max(f64::MIN_POSITIVE);
+    let floor = (t.variance_floor * mse).max(f64::MIN_POSITIVE);
     let mut out: Vec<(f64, f64)> = Vec::with_capacity(groups);
     for g in 0..groups {
         let group = &pairs[g * pairs.len() / groups..(g + 1) * pairs.len() / groups];
@@ -375,6 +385,10 @@ mod tests {
     /// The defaults of `two_scale.max_weight` and `two_scale.covered`.
     const MAX_WEIGHT: f64 = 0.5;
     const COVERED: f64 = 0.95;
+
+    fn defaults() -> TwoScaleConfig {
+        TwoScaleConfig::default()
+    }
 
     #[test]
     fn gap_blend_starts_at_the_data_and_keeps_growing_past_the_last_bin() {
@@ -426,8 +440,8 @@ mod tests {
                 (delta2, e * e)
             })
             .collect();
-        let var = calibrated_by_disagreement(&mut pairs, COVERED);
-        assert_eq!(var.len(), DISAGREEMENT_GROUPS);
+        let var = calibrated_by_disagreement(&mut pairs, &defaults());
+        assert_eq!(var.len(), 4);
         assert!(var.windows(2).all(|w| w[0].1 <= w[1].1));
         for &(delta2, v) in &var {
             let group: Vec<f64> = pairs
@@ -469,9 +483,13 @@ mod tests {
                 group: k % 3,
             });
         }
-        let mut bins = GapBins::new();
-        bins.bins[0] = bin;
-        let blend = GapBlend::fit(&bins, 0.0, COVERED);
+        let mut bins = GapSets::new(&defaults());
+        bins.weights.bins[0] = bin;
+        let only_tin = TwoScaleConfig {
+            max_weight: 0.0,
+            ..defaults()
+        };
+        let blend = GapBlend::fit(&bins, &only_tin);
         let [a, b] = blend.pooled[1];
         let first = blend.var[1][0].1;
         assert!(a <= first && b > 0.0, "{a} {b} {first}");
@@ -479,7 +497,7 @@ mod tests {
         assert_eq!(blend.var_in(1, 0.0), first);
         // Without the cap the walls' share would set the variance of flat ground; the
         // line's slope is kept.
-        let mut pairs: Vec<(f64, f64)> = bins.bins[0]
+        let mut pairs: Vec<(f64, f64)> = bins.weights.bins[0]
             .iter()
             .map(|g| ((g.tin - g.coarse).powi(2), g.tin * g.tin))
             .collect();
@@ -488,7 +506,10 @@ mod tests {
             uncapped[0] > 10.0 * first && uncapped[1] == b,
             "{uncapped:?}"
         );
-        assert_eq!(calibrated_by_disagreement(&mut pairs, COVERED)[0].1, first);
+        assert_eq!(
+            calibrated_by_disagreement(&mut pairs, &defaults())[0].1,
+            first
+        );
     }
 
     #[test]
@@ -513,10 +534,14 @@ mod tests {
                 });
             }
         }
-        let defaults = crate::config::TwoScaleConfig::default();
+        let defaults = defaults();
         assert_eq!(
-            (defaults.max_weight, defaults.covered),
-            (MAX_WEIGHT, COVERED)
+            (
+                defaults.max_weight,
+                defaults.covered,
+                defaults.disagreement_groups
+            ),
+            (MAX_WEIGHT, COVERED, 4)
         );
         let (w, error) = balanced_weight(&bin, Trend::Coarse, MAX_WEIGHT);
         assert!(w < 0.05, "{w}");
@@ -547,5 +572,36 @@ mod tests {
         let (w, error) = balanced_weight(&bin, Trend::Coarse, MAX_WEIGHT);
         assert_eq!(w, MAX_WEIGHT);
         assert!((error - 0.25f64.powf(0.25)).abs() < 1e-12, "{error}");
+    }
+
+    #[test]
+    fn weights_come_from_the_weights_gaps_and_variances_from_the_variance_gaps() {
+        let errors = |tin: f64, coarse: f64| -> Vec<GapError> {
+            (0..90)
+                .map(|k| {
+                    let wiggle = if k % 2 == 0 { 1.0 } else { -1.0 };
+                    GapError {
+                        distance: 1.0,
+                        tin: tin * wiggle,
+                        coarse: coarse * wiggle,
+                        bent: tin * wiggle,
+                        group: k % 3,
+                    }
+                })
+                .collect()
+        };
+        let mut sets = GapSets::new(&defaults());
+        // Where the weights are fitted the coarse trend is exact; where the variances are
+        // calibrated TIN and the trend both miss by 0.1.
+        sets.weights.bins[0] = errors(1.0, 0.0);
+        sets.variance.as_mut().expect("two sizes of gaps").bins[0] = errors(0.1, 0.1);
+        let blend = GapBlend::fit(&sets, &defaults());
+        assert_eq!(blend.weight[1], [MAX_WEIGHT, 0.0]);
+        let var = blend.var_in(1, 0.0);
+        assert!((var - 0.01 / 4.0).abs() < 1e-12, "{var}");
+        // A bin the variance gaps do not reach is calibrated on the weights' errors.
+        sets.variance.as_mut().unwrap().bins[0].clear();
+        let var = GapBlend::fit(&sets, &defaults()).var_in(1, 0.0);
+        assert!((var - 0.25 / 4.0).abs() < 1e-12, "{var}");
     }
 }

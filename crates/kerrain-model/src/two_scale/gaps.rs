@@ -9,6 +9,7 @@ use kerrain_interp::Tin;
 use super::coarse::CoarseTrend;
 use super::knots::block_knots;
 use super::params::*;
+use crate::config::TwoScaleConfig;
 use crate::{ModelError, TrainingSet};
 
 /// How an artificial gap removed a point (or kept it).
@@ -46,11 +47,60 @@ pub(super) struct GapError {
     pub(super) group: usize,
 }
 
+/// The artificial gaps' errors the gap blend is fitted on: its weights on gaps up to
+/// `two_scale.largest_gap`, its variances on gaps up to `two_scale.largest_variance_gap`
+/// (the same errors where the two are equal). Both sets are cut from the same seeds.
+pub(super) struct GapSets {
+    pub(super) weights: GapBins,
+    pub(super) variance: Option<GapBins>,
+}
+
+impl GapSets {
+    pub(super) fn new(t: &TwoScaleConfig) -> Self {
+        Self {
+            weights: GapBins::new(t.largest_gap),
+            variance: (t.largest_variance_gap != t.largest_gap)
+                .then(|| GapBins::new(t.largest_variance_gap)),
+        }
+    }
+
+    /// The errors the variances are calibrated on.
+    pub(super) fn variance(&self) -> &GapBins {
+        self.variance.as_ref().unwrap_or(&self.weights)
+    }
+
+    /// [`GapBins::collect`] into each set.
+    pub(super) fn collect(
+        &mut self,
+        train: &TrainingSet,
+        denoised: &[f64],
+        block: f64,
+        hyper: &SeHyper,
+        seed: u64,
+    ) -> Result<(), ModelError> {
+        self.weights.collect(train, denoised, block, hyper, seed)?;
+        if let Some(v) = &mut self.variance {
+            v.collect(train, denoised, block, hyper, seed)?;
+        }
+        Ok(())
+    }
+
+    /// Adds `other`'s errors after this one's ([`GapBins::append`]).
+    pub(super) fn append(&mut self, other: GapSets) {
+        self.weights.append(other.weights);
+        if let (Some(mine), Some(theirs)) = (&mut self.variance, other.variance) {
+            mine.append(theirs);
+        }
+    }
+}
+
 /// Artificial-gap errors by distance bin.
 pub(super) struct GapBins {
     pub(super) bins: Vec<Vec<GapError>>,
     /// Rounds collected so far (each with its own group ids).
     pub(super) rounds: usize,
+    /// The largest gap's radius as a fraction of a set's bounding-box diagonal.
+    largest: f64,
 }
 
 impl GapBins {
@@ -66,10 +116,11 @@ impl GapBins {
         self.rounds += other.rounds;
     }
 
-    pub(super) fn new() -> Self {
+    pub(super) fn new(largest: f64) -> Self {
         Self {
             bins: vec![Vec::new(); BIN_EDGES.len() - 1],
             rounds: 0,
+            largest,
         }
     }
 
@@ -91,7 +142,7 @@ impl GapBins {
         let (lo, hi) = kerrain_geom::bounds(xy);
         let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
         let smallest = GAP_SMALLEST_SPACINGS * s;
-        let (r0, r1) = (smallest, (GAP_LARGEST_FRACTION * extent).max(smallest));
+        let (r0, r1) = (smallest, (self.largest * extent).max(smallest));
         for round in 0..GAP_ROUNDS {
             let seed = seed.wrapping_add(2 * round as u64);
             let mut removed = vec![GapShape::Kept; n];

@@ -12,7 +12,7 @@ use kerrain_gp::stationary::StationaryFit;
 use super::blend::GapBlend;
 use super::coarse::{CoarseSample, CoarseTrend};
 use super::field::CoarseField;
-use super::gaps::GapBins;
+use super::gaps::GapSets;
 use super::params::*;
 use super::table::KeepTable;
 use super::{Detached, TwoScaleFit};
@@ -174,7 +174,7 @@ pub(crate) type TrendTable<'a> = ((Xy, Xy), Option<&'a mut dyn KeepTable>);
 /// Calibrates the gap blend on all of the map's points, if it does so (`Ok(true)`), into
 /// the bins given, with the block, coarse hyperparameters and seed given.
 type CalibrateWhole<'a> =
-    dyn FnMut(&mut GapBins, f64, &kerrain_gp::SeHyper, u64) -> Result<bool, ModelError> + 'a;
+    dyn FnMut(&mut GapSets, f64, &kerrain_gp::SeHyper, u64) -> Result<bool, ModelError> + 'a;
 
 /// What [`learn_from_points`] and [`learn_from_map`] share: from canonical `points` (local
 /// about `origin`, in `frame`) and their [`MapSurvey`], the coarse hyperparameters and
@@ -223,7 +223,7 @@ fn learn_surveyed(
         None => CoarseField::condition(origin, knots, &knot_z, hyper, block, par)?,
     };
     drop(knot_z);
-    let mut bins = GapBins::new();
+    let mut bins = GapSets::new(&cfg.two_scale);
     if !calibrate_whole(&mut bins, block, &hyper, seed)? {
         let windows = crate::patches(points, CALIBRATION_WINDOWS, CALIBRATION_WINDOW_POINTS, seed)?;
         progress.message(&format!(
@@ -238,7 +238,7 @@ fn learn_surveyed(
                 .collect();
             let part = TrainingSet::part_of(&window, frame)?;
             let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
-            let mut window_bins = GapBins::new();
+            let mut window_bins = GapSets::new(&cfg.two_scale);
             window_bins.collect(&part, &fine.denoised(), block, &hyper, seed)?;
             Ok::<_, ModelError>(window_bins)
         });
@@ -246,7 +246,7 @@ fn learn_surveyed(
             bins.append(window_bins?);
         }
     }
-    let blend = GapBlend::fit(&bins, cfg.two_scale.max_weight, cfg.two_scale.covered);
+    let blend = GapBlend::fit(&bins, &cfg.two_scale);
     progress.message(&format!(
         "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
         stationary.hyper.signal_var.sqrt(),

@@ -5,11 +5,10 @@ pub(super) const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INF
 /// Fewest artificial-gap points a bin needs to be fitted.
 pub(super) const MIN_BIN_POINTS: usize = 20;
 /// Gaps (discs and strips, alternately) cut per round, with radii from
-/// `GAP_SMALLEST_SPACINGS` spacings to `GAP_LARGEST_FRACTION` of the set's bounding-box
+/// `GAP_SMALLEST_SPACINGS` spacings to `two_scale.largest_gap` of the set's bounding-box
 /// diagonal, log-spaced and permuted by `GAP_RADIUS_STRIDE` (coprime with `GAP_DISCS`).
 pub(super) const GAP_DISCS: usize = 16;
 pub(super) const GAP_SMALLEST_SPACINGS: f64 = 2.0;
-pub(super) const GAP_LARGEST_FRACTION: f64 = 0.06;
 pub(super) const GAP_RADIUS_STRIDE: usize = 7;
 /// Strip gaps: length in radii (width: one radius); headings step by the golden ratio's
 /// fraction of a half turn per gap and `GAP_HEADING_ROUND` per round.
@@ -26,11 +25,6 @@ pub(super) const WEIGHT_STEPS: usize = 50;
 /// The variances are calibrated so that this many predicted standard deviations cover
 /// `two_scale.covered` of a distance bin's artificial-gap errors.
 pub(super) const COVERED_SDS: f64 = 2.0;
-/// Groups of a distance bin's gap errors by the disagreement of TIN and the coarse trend,
-/// each calibrated on its own (`blend::calibrated_by_disagreement`).
-pub(super) const DISAGREEMENT_GROUPS: usize = 4;
-/// No calibrated variance below this fraction of its bin's mean squared gap error.
-pub(super) const MIN_VARIANCE_FRACTION: f64 = 0.01;
 /// The gap blend is calibrated on all training points up to this many (where the fine GP
 /// fitted on all of them is reused for prediction), else on `CALIBRATION_WINDOWS` windows of
 /// the `CALIBRATION_WINDOW_POINTS` points nearest to seeded centres: the fine GP's factor is
