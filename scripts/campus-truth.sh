@@ -6,8 +6,7 @@
 # Usage: scripts/campus-truth.sh SCALE [SEED...]   (default seeds: 0 1 2). Needs tifffile and
 # imagecodecs (the rasters use the floating-point predictor). OVERHANG_RADIUS=R sets
 # `mls.overhang_radius` (0: keep the points over other surfaces); COVERED=C sets
-# `two_scale.covered` in the model preset, TWO_SCALE="KEY = V; KEY = V" any `[two_scale]` keys
-# (not with COVERED).
+# `two_scale.covered` in the model preset, TWO_SCALE="KEY = V; KEY = V" any `[two_scale]` keys.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=$1
@@ -26,8 +25,8 @@ echo "| stationary.seed | learned noise sd (m) | MSE | cover 2σ | by fifth of p
 echo "|---|---|---|---|---|---|---|---|---|"
 for seed in "${seeds[@]}"; do
   printf '[stationary]\nseed = %s\n' "$seed" >"$dir/model-$seed.toml"
-  [ -z "${COVERED:-}" ] || printf '[two_scale]\ncovered = %s\n' "$COVERED" >>"$dir/model-$seed.toml"
-  [ -z "${TWO_SCALE:-}" ] || printf '[two_scale]\n%s\n' "${TWO_SCALE//; /$'\n'}" >>"$dir/model-$seed.toml"
+  keys=${TWO_SCALE:-}${COVERED:+${TWO_SCALE:+;}covered = $COVERED}
+  [ -z "$keys" ] || printf '[two_scale]\n%s\n' "$(tr ';' '\n' <<<"$keys" | sed 's/^ *//')" >>"$dir/model-$seed.toml"
   cat >"$dir/job-$seed.toml" <<EOF
 [input]
 path = "scene/points.xyz"

@@ -4,8 +4,8 @@
 # at their defaults); then, for each split, the value with the best score on the other five
 # splits is scored on it (scripts/loo-summary.py). Keys that move the mean are scored by the
 # geometric mean of the MSE ratios; keys of the variances only (`covered`, `variance_floor`,
-# `disagreement_groups`, `largest_variance_gap`) by the mean distance of the held-out coverage from 0.95 and, from
-# the same runs, by the mean NLPD.
+# `disagreement_groups`, `largest_variance_gap`) by the mean distance of the held-out
+# coverage from 0.95 and, from the same runs, by the mean NLPD.
 # Writes out/loo/<key>/<value>/<split>.json (kept: a rerun evaluates only what is missing)
 # and docs/results/loo-defaults.md. Needs ../shared/data and the splits of
 # scripts/real-splits.sh.

@@ -15,9 +15,11 @@ seeds=("$@")
 [ ${#seeds[@]} -gt 0 ] || seeds=(0 1 2 3 4 5)
 for seed in "${seeds[@]}"; do
   dir=out/quarry/$seed
-  [ -f "$dir/tin.pred" ] && continue
-  $K synth quarry --seed "$seed" --out "$dir" 2>/dev/null
-  python3 scripts/make-split.py "$dir/points.xyz" "$dir/split" >/dev/null
+  # The scene and its split are kept; the model's figures are always recomputed.
+  if [ ! -f "$dir/split/test.xyz" ]; then
+    $K synth quarry --seed "$seed" --out "$dir" 2>/dev/null
+    python3 scripts/make-split.py "$dir/points.xyz" "$dir/split" >/dev/null
+  fi
   $K eval --train "$dir/split/train.xyz" --test "$dir/split/test.xyz" \
     --methods adaptive,tin,idw,standard --out "$dir/eval" >/dev/null 2>&1
   for m in adaptive tin; do

@@ -81,13 +81,15 @@ pub struct TwoScaleConfig {
     /// squared artificial-gap error, in `(0, 1)`: a group of small errors (flat ground)
     /// beside a bin's large ones (walls) must not predict certainty. 0.01: left one dataset
     /// out, the held-out coverage picks 0.001 in every fold, by lone-star's alone (0.972
-    /// against 0.974) at the cost of its NLPD (0.76 -> 2.2), and the mean NLPD picks 0.03;
+    /// against 0.974) at the cost of its NLPD (0.76 -> 2.4), and the mean NLPD picks 0.03;
     /// at 0.001 the synthetic campus's smallest-sd fifth falls below 0.85 with one learning
     /// seed (docs/results/loo-defaults.md, docs/results/whole-map.md).
     pub variance_floor: f64,
     /// Groups of a distance bin's artificial-gap errors by the disagreement of TIN and the
     /// coarse trend, each calibrated on its own (at least one; fewer where a bin has too
-    /// few errors). 4: chosen leave one dataset out (docs/results/loo-defaults.md).
+    /// few errors). 4: left one dataset out, all six splits' held-out coverage picks it,
+    /// narrowly against 2 (the folds pick 1, 2 or 4); the mean NLPD picks 2
+    /// (docs/results/loo-defaults.md).
     pub disagreement_groups: usize,
     /// Radius of the largest artificial gap the blend's weights are fitted on, as a fraction
     /// of the calibrated set's bounding-box diagonal, in `(0, 0.5]` (the smallest is 2
@@ -95,7 +97,8 @@ pub struct TwoScaleConfig {
     /// (docs/results/loo-defaults.md).
     pub largest_gap: f64,
     /// The same for the gaps the variances are calibrated on (a second set of gaps, cut
-    /// where it differs from `largest_gap`). 0.06: on the largest gaps a bin's errors are
+    /// where it differs from `largest_gap`; a distance bin these gaps do not fill is
+    /// calibrated on the weights' errors). 0.06: on the largest gaps a bin's errors are
     /// ruled by ground far from any wall, and the variance's growth with the disagreement
     /// falls with them (docs/results/whole-map.md); chosen leave one dataset out by the
     /// held-out coverage (docs/results/loo-defaults.md).
@@ -481,5 +484,44 @@ impl ModelConfig {
             return err("stationary.max_points", "must be at least 3".into());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_gap_blend_keys_out_of_range_are_refused_by_name() {
+        let refused = |edit: fn(&mut TwoScaleConfig)| {
+            let mut cfg = ModelConfig::default();
+            edit(&mut cfg.two_scale);
+            cfg.validate().err().map(|e| e.key)
+        };
+        assert_eq!(refused(|_| {}), None);
+        assert_eq!(
+            refused(|t| t.variance_floor = 0.0),
+            Some("two_scale.variance_floor")
+        );
+        assert_eq!(
+            refused(|t| t.variance_floor = 1.0),
+            Some("two_scale.variance_floor")
+        );
+        assert_eq!(
+            refused(|t| t.disagreement_groups = 0),
+            Some("two_scale.disagreement_groups")
+        );
+        assert_eq!(
+            refused(|t| t.disagreement_groups = MAX_DISAGREEMENT_GROUPS + 1),
+            Some("two_scale.disagreement_groups")
+        );
+        assert_eq!(
+            refused(|t| t.largest_gap = 0.6),
+            Some("two_scale.largest_gap")
+        );
+        assert_eq!(
+            refused(|t| t.largest_variance_gap = f64::NAN),
+            Some("two_scale.largest_variance_gap")
+        );
     }
 }

@@ -129,7 +129,9 @@ impl GapBlend {
     /// Fitted with weights up to `two_scale.max_weight` on `sets.weights` and variances
     /// whose 2 sd cover `two_scale.covered` of the errors of `sets.variance()` (a distance
     /// bin too small there: of the weights' errors), in `two_scale.disagreement_groups`
-    /// groups, at least `two_scale.variance_floor` of a bin's mean squared error.
+    /// groups, at least `two_scale.variance_floor` of a bin's mean squared error. A bin sits
+    /// at the median distance of the weights' errors in it, its variance too (the smaller
+    /// gaps' errors lie nearer the data within the bin).
     pub(super) fn fit(sets: &GapSets, t: &TwoScaleConfig) -> Self {
         let (max_weight, covered) = (t.max_weight, t.covered);
         let mut out = Self::empty();
@@ -141,9 +143,9 @@ impl GapBlend {
             };
             // The trend that brings the blend's error furthest below TIN's (the coarse
             // trend on a tie: nothing to bend).
-            let [coarse, bent] = [Trend::Coarse, Trend::Bent].map(|t| {
-                let (w, error) = balanced_weight(bin, t, max_weight);
-                (error, w, t)
+            let [coarse, bent] = [Trend::Coarse, Trend::Bent].map(|trend| {
+                let (w, error) = balanced_weight(bin, trend, max_weight);
+                (error, w, trend)
             });
             let (_, w, trend) = if bent.0 < coarse.0 { bent } else { coarse };
             // (δ², e²) per gap point, δ = TIN - coarse: where the data and the coarse trend
@@ -386,8 +388,10 @@ mod tests {
     const MAX_WEIGHT: f64 = 0.5;
     const COVERED: f64 = 0.95;
 
-    fn defaults() -> TwoScaleConfig {
-        TwoScaleConfig::default()
+    use TwoScaleConfig as Config;
+
+    fn defaults() -> Config {
+        Config::default()
     }
 
     #[test]
@@ -441,7 +445,7 @@ mod tests {
             })
             .collect();
         let var = calibrated_by_disagreement(&mut pairs, &defaults());
-        assert_eq!(var.len(), 4);
+        assert_eq!(var.len(), defaults().disagreement_groups);
         assert!(var.windows(2).all(|w| w[0].1 <= w[1].1));
         for &(delta2, v) in &var {
             let group: Vec<f64> = pairs
@@ -485,7 +489,7 @@ mod tests {
         }
         let mut bins = GapSets::new(&defaults());
         bins.weights.bins[0] = bin;
-        let only_tin = TwoScaleConfig {
+        let only_tin = Config {
             max_weight: 0.0,
             ..defaults()
         };
@@ -590,6 +594,14 @@ mod tests {
                 })
                 .collect()
         };
+        let one = Config {
+            largest_variance_gap: defaults().largest_gap,
+            ..defaults()
+        };
+        assert!(
+            GapSets::new(&one).variance.is_none(),
+            "equal sizes: one set"
+        );
         let mut sets = GapSets::new(&defaults());
         // Where the weights are fitted the coarse trend is exact; where the variances are
         // calibrated TIN and the trend both miss by 0.1.

@@ -85,11 +85,14 @@ impl GapSets {
         Ok(())
     }
 
-    /// Adds `other`'s errors after this one's ([`GapBins::append`]).
+    /// Adds `other`'s errors after this one's ([`GapBins::append`]); both come from the
+    /// same config, so both hold a variance set or neither does.
     pub(super) fn append(&mut self, other: GapSets) {
         self.weights.append(other.weights);
-        if let (Some(mine), Some(theirs)) = (&mut self.variance, other.variance) {
-            mine.append(theirs);
+        match (&mut self.variance, other.variance) {
+            (Some(mine), Some(theirs)) => mine.append(theirs),
+            (None, None) => {}
+            _ => unreachable!("gap sets of two configs"),
         }
     }
 }

@@ -5,8 +5,9 @@ pub(super) const BIN_EDGES: [f64; 7] = [0.0, 1.5, 3.0, 6.0, 12.0, 24.0, f64::INF
 /// Fewest artificial-gap points a bin needs to be fitted.
 pub(super) const MIN_BIN_POINTS: usize = 20;
 /// Gaps (discs and strips, alternately) cut per round, with radii from
-/// `GAP_SMALLEST_SPACINGS` spacings to `two_scale.largest_gap` of the set's bounding-box
-/// diagonal, log-spaced and permuted by `GAP_RADIUS_STRIDE` (coprime with `GAP_DISCS`).
+/// `GAP_SMALLEST_SPACINGS` spacings to a fraction of the set's bounding-box diagonal
+/// (`two_scale.largest_gap` for the weights, `two_scale.largest_variance_gap` for the
+/// variances), log-spaced and permuted by `GAP_RADIUS_STRIDE` (coprime with `GAP_DISCS`).
 pub(super) const GAP_DISCS: usize = 16;
 pub(super) const GAP_SMALLEST_SPACINGS: f64 = 2.0;
 pub(super) const GAP_RADIUS_STRIDE: usize = 7;
