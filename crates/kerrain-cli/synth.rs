@@ -75,16 +75,9 @@ fn campus(a: &SynthArgs) -> Result<()> {
         scene.depth
     );
     write_points(&a.out.join("points.xyz"), &header, &pts, Some(3))?;
-    let grid = kerrain_geom::RasterGrid::covering([0.0, 0.0, scene.width, scene.depth], 0.1);
-    let nodata = -9999.0f32;
-    let truth: Vec<f32> = (0..grid.rows)
-        .flat_map(|r| (0..grid.cols).map(move |c| (r, c)))
-        .map(|(r, c)| {
-            let q = grid.centre(r, c);
-            scene.ground(q[0], q[1]).map_or(nodata, |z| z as f32)
-        })
-        .collect();
-    write_truth(a, &grid, &truth, nodata)?;
+    write_truth(a, [scene.width, scene.depth], 0.1, |x, y| {
+        scene.ground(x, y)
+    })?;
     eprintln!(
         "kerrain: synth campus: {} points, {} buildings, {} trees, {} scan positions -> {}",
         pts.len(),
@@ -107,15 +100,7 @@ fn quarry(a: &SynthArgs) -> Result<()> {
         pts.len(),
     );
     write_points(&a.out.join("points.xyz"), &header, &pts, Some(3))?;
-    let grid = kerrain_geom::RasterGrid::covering([0.0, 0.0, SIDE, SIDE], 0.5);
-    let truth: Vec<f32> = (0..grid.rows)
-        .flat_map(|r| (0..grid.cols).map(move |c| (r, c)))
-        .map(|(r, c)| {
-            let q = grid.centre(r, c);
-            scene.ground(q[0], q[1]) as f32
-        })
-        .collect();
-    write_truth(a, &grid, &truth, -9999.0)?;
+    write_truth(a, [SIDE, SIDE], 0.5, |x, y| Some(scene.ground(x, y)))?;
     let scene_json = serde_json::json!({
         "centre": scene.centre,
         "faces": scene.faces.iter().map(|&(radius, height)| {
@@ -137,14 +122,24 @@ fn quarry(a: &SynthArgs) -> Result<()> {
     Ok(())
 }
 
-/// The scene's ground truth as `truth.tif` in the output directory.
+/// The scene's ground truth over `[0, size]` in cells of `cell` m as `truth.tif` in the
+/// output directory, NoData where `ground` has no height.
 fn write_truth(
     a: &SynthArgs,
-    grid: &kerrain_geom::RasterGrid,
-    truth: &[f32],
-    nodata: f32,
+    size: [f64; 2],
+    cell: f64,
+    ground: impl Fn(f64, f64) -> Option<f64>,
 ) -> Result<()> {
+    let grid = kerrain_geom::RasterGrid::covering([0.0, 0.0, size[0], size[1]], cell);
+    let nodata = -9999.0f32;
+    let truth: Vec<f32> = (0..grid.rows)
+        .flat_map(|r| (0..grid.cols).map(move |c| (r, c)))
+        .map(|(r, c)| {
+            let q = grid.centre(r, c);
+            ground(q[0], q[1]).map_or(nodata, |z| z as f32)
+        })
+        .collect();
     let epsg = kerrain_io::geotiff::Epsg(32632);
-    kerrain_io::geotiff::write(&a.out.join("truth.tif"), grid, truth, epsg, nodata)?;
+    kerrain_io::geotiff::write(&a.out.join("truth.tif"), &grid, &truth, epsg, nodata)?;
     Ok(())
 }
