@@ -354,3 +354,28 @@ fn info_and_reduce_read_text_points_and_reject_bad_files() {
         assert_fails_cleanly(&out, needles, &target);
     }
 }
+
+#[test]
+fn synth_refuses_numbers_and_options_its_scene_cannot_use() {
+    let d = Dir::new("synth-refusals");
+    let out = d.path("scene");
+    for (args, needle) in [
+        (&["quarry", "--noise", "inf"][..], "--noise inf"),
+        (&["campus", "--noise=-0.5"], "--noise -0.5"),
+        (&["campus", "--scale", "1000"], "--scale 1000"),
+        (&["campus", "--scale", "0"], "--scale 0"),
+        (&["quarry", "--scale", "2"], "--scale: the quarry scene"),
+        (
+            &["surface", "--points", "1000000000000"],
+            "--points 1000000000000",
+        ),
+        (&["surface", "--density", "0"], "--density 0"),
+        (&["paper", "--removed", "1"], "--removed 1"),
+        (&["paper", "--points", "5"], "--points: the paper scene"),
+        (&["moon"], "unknown scene 'moon'"),
+    ] {
+        let mut all = vec!["synth", "--out", s(&out)];
+        all.extend_from_slice(args);
+        assert_fails_cleanly(&kerrain(&all), &[needle], &out);
+    }
+}

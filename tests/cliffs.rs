@@ -25,12 +25,7 @@ fn quarry_faces_stay_sharp_and_do_not_bend_the_benches_beside_them() {
     // Held out: one point in ten, and every point within 30 m of a point on the third
     // face (a gap the face crosses).
     let (r3, _) = q.faces[2];
-    let on_face = {
-        let c = q.centre;
-        let u = [200.0 - c[0], 200.0 - c[1]];
-        let n = u[0].hypot(u[1]);
-        [c[0] + r3 * u[0] / n, c[1] + r3 * u[1] / n]
-    };
+    let on_face = q.toward_centre(r3);
     let (mut train, mut test) = (String::new(), String::new());
     for (k, p) in points.iter().enumerate() {
         let line = format!("{:.3} {:.3} {:.4}\n", p[0], p[1], p[2]);

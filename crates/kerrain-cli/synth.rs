@@ -7,14 +7,78 @@ use kerrain_synth::paper;
 
 use crate::cli::SynthArgs;
 
-pub fn run(a: &SynthArgs) -> Result<()> {
-    match a.scene.as_str() {
-        "paper" => {}
-        "surface" => return surface(a),
-        "campus" => return campus(a),
-        "quarry" => return quarry(a),
-        other => bail!("unknown scene '{other}' (expected: paper, surface, campus, quarry)"),
+/// Largest `--scale` of the campus (its points and its truth raster grow with the area:
+/// 8.5 million points and 72 million truth cells at 16).
+const MAX_CAMPUS_SCALE: f64 = 16.0;
+/// Most points `--points` may ask of a scene.
+const MAX_POINTS: usize = 10_000_000;
+const SCENES: [&str; 4] = ["paper", "surface", "campus", "quarry"];
+
+/// Refuses numbers a scene cannot use and options it does not take, naming the option.
+fn check(a: &SynthArgs) -> Result<()> {
+    let scene = a.scene.as_str();
+    if !SCENES.contains(&scene) {
+        bail!("unknown scene '{scene}' (expected: {})", SCENES.join(", "));
     }
+    let takes = |option: &str| match option {
+        "scale" => scene == "campus",
+        "points" => matches!(scene, "surface" | "quarry"),
+        "density" => scene == "surface",
+        "removed" => scene == "paper",
+        _ => unreachable!("not an option of synth"),
+    };
+    let given = [
+        ("scale", a.scale != 1.0),
+        ("points", a.points.is_some()),
+        ("density", a.density != 2.0),
+        ("removed", a.removed != 0.0),
+    ];
+    if let Some((option, _)) = given.iter().find(|(o, given)| *given && !takes(o)) {
+        bail!("--{option}: the {scene} scene does not take it");
+    }
+    if let Some(noise) = a.noise {
+        if !(noise.is_finite() && noise >= 0.0) {
+            bail!("--noise {noise}: must be a finite standard deviation, 0 or more");
+        }
+    }
+    if !(a.scale > 0.0 && a.scale <= MAX_CAMPUS_SCALE) {
+        bail!(
+            "--scale {}: must be above 0 and at most {MAX_CAMPUS_SCALE}",
+            a.scale
+        );
+    }
+    if let Some(points) = a.points {
+        if !(3..=MAX_POINTS).contains(&points) {
+            bail!("--points {points}: must be 3 to {MAX_POINTS}");
+        }
+    }
+    if !(a.density.is_finite() && a.density > 0.0) {
+        bail!(
+            "--density {}: must be a finite number of points per m², above 0",
+            a.density
+        );
+    }
+    if !(0.0..1.0).contains(&a.removed) {
+        bail!(
+            "--removed {}: must be a fraction from 0 to below 1",
+            a.removed
+        );
+    }
+    Ok(())
+}
+
+pub fn run(a: &SynthArgs) -> Result<()> {
+    check(a)?;
+    match a.scene.as_str() {
+        "paper" => paper(a),
+        "surface" => surface(a),
+        "campus" => campus(a),
+        "quarry" => quarry(a),
+        _ => unreachable!("check refuses other scenes"),
+    }
+}
+
+fn paper(a: &SynthArgs) -> Result<()> {
     let noise = a.noise.unwrap_or(0.3);
     let s = paper::sample(noise, a.removed, a.seed);
     std::fs::create_dir_all(&a.out)?;

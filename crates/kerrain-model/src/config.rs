@@ -75,7 +75,7 @@ pub struct TwoScaleConfig {
     /// variance is the larger of the two, so it covers more than either. 0.95: left one
     /// dataset out by the held-out coverage's distance from 0.95 the folds pick 0.93 or
     /// 0.95, and all six splits 0.95 by a near tie with 0.93; by the mean NLPD five folds
-    /// pick 0.97, which covers two splits 0.98 or more (docs/results/loo-defaults.md).
+    /// pick 0.97, which covers three splits 0.98 or more (docs/results/loo-defaults.md).
     pub covered: f64,
     /// No distance bin's calibrated variance is below this fraction of the bin's mean
     /// squared artificial-gap error, in `(0, 1)`: a group of small errors (flat ground)
@@ -87,9 +87,9 @@ pub struct TwoScaleConfig {
     pub variance_floor: f64,
     /// Groups of a distance bin's artificial-gap errors by the disagreement of TIN and the
     /// coarse trend, each calibrated on its own (at least one; fewer where a bin has too
-    /// few errors). 4: left one dataset out, all six splits' held-out coverage picks it,
-    /// narrowly against 2 (the folds pick 1, 2 or 4); the mean NLPD picks 2
-    /// (docs/results/loo-defaults.md).
+    /// few errors). 4: the coverage's distance from 0.95 over all six splits picks it,
+    /// narrowly against 2; left one dataset out the folds pick 1, 2 or 4 (two of six pick
+    /// 4), and the mean NLPD picks 2 (docs/results/loo-defaults.md).
     pub disagreement_groups: usize,
     /// Radius of the largest artificial gap the blend's weights are fitted on, as a fraction
     /// of the calibrated set's bounding-box diagonal, in `(0, 0.5]` (the smallest is 2

@@ -17,6 +17,16 @@ const BENCH_WIDTHS: (f64, f64) = (15.0, 40.0);
 /// Distance of the pit centre from the square's centre (m): the faces are arcs of radius
 /// about this, so their direction varies across the square.
 const PIT_DISTANCES: (f64, f64) = (250.0, 450.0);
+/// The faces' radii start this much (m) short of the square's centre, seen from the pit;
+/// each face lies a bench's width beyond the one before.
+const FIRST_BENCH_SHORT: f64 = 120.0;
+/// The hillside's rise per metre east and north.
+const HILLSIDE_SLOPE: [f64; 2] = [0.02, 0.01];
+/// A spoil heap: a Gaussian bump of this height (m) at this centre (m), `exp(-r² / SPREAD)`
+/// (`SPREAD` in m², a standard deviation of 20 m).
+const SPOIL_HEIGHT: f64 = 3.0;
+const SPOIL_CENTRE: [f64; 2] = [60.0, 330.0];
+const SPOIL_SPREAD: f64 = 800.0;
 
 /// One seeded quarry.
 pub struct Quarry {
@@ -36,8 +46,8 @@ impl Quarry {
             0.5 * SIDE + distance * bearing.cos(),
             0.5 * SIDE + distance * bearing.sin(),
         ];
-        // The benches start 120 m short of the square's centre, seen from the pit.
-        let mut radius = distance - 120.0;
+        // The benches start short of the square's centre, seen from the pit.
+        let mut radius = distance - FIRST_BENCH_SHORT;
         let faces = (0..FACES)
             .map(|_| {
                 radius += uniform(BENCH_WIDTHS);
@@ -47,15 +57,25 @@ impl Quarry {
         Self { centre, faces }
     }
 
-    /// The ground's height at `x, y`: lower by each face's height inside its circle,
-    /// linearly across the face's width.
+    /// The ground's height at `x, y`: the hillside, lower by each face's height inside its
+    /// circle (linearly across the face's width), plus the spoil heap.
     pub fn ground(&self, x: f64, y: f64) -> f64 {
         let r = (x - self.centre[0]).hypot(y - self.centre[1]);
-        let mut z = 0.02 * x + 0.01 * y;
+        let mut z = HILLSIDE_SLOPE[0] * x + HILLSIDE_SLOPE[1] * y;
         for &(radius, height) in &self.faces {
             z -= height * ((radius - r) / FACE_WIDTH + 0.5).clamp(0.0, 1.0);
         }
-        z + 3.0 * (-((x - 60.0).powi(2) + (y - 330.0).powi(2)) / 800.0).exp()
+        let (dx, dy) = (x - SPOIL_CENTRE[0], y - SPOIL_CENTRE[1]);
+        z + SPOIL_HEIGHT * (-(dx.powi(2) + dy.powi(2)) / SPOIL_SPREAD).exp()
+    }
+
+    /// The point at `radius` from the pit centre on the line towards the square's centre
+    /// (on a face where `radius` is the face's).
+    pub fn toward_centre(&self, radius: f64) -> [f64; 2] {
+        let c = self.centre;
+        let u = [0.5 * SIDE - c[0], 0.5 * SIDE - c[1]];
+        let n = u[0].hypot(u[1]);
+        [c[0] + radius * u[0] / n, c[1] + radius * u[1] / n]
     }
 
     /// Horizontal distance from `x, y` to the nearest face's middle (m).
@@ -103,13 +123,11 @@ mod tests {
                 );
                 assert!((10.0..=50.0).contains(&height));
                 // Across the face the ground drops by its height (less the hillside's slope).
-                let (c, d) = (q.centre, radius);
                 let at = |t: f64| {
-                    let u = [0.5 * SIDE - c[0], 0.5 * SIDE - c[1]];
-                    let n = u[0].hypot(u[1]);
-                    q.ground(c[0] + t * u[0] / n, c[1] + t * u[1] / n)
+                    let p = q.toward_centre(t);
+                    q.ground(p[0], p[1])
                 };
-                let drop = at(d + FACE_WIDTH) - at(d - FACE_WIDTH);
+                let drop = at(radius + FACE_WIDTH) - at(radius - FACE_WIDTH);
                 assert!(
                     (drop - height).abs() < 0.2,
                     "seed {seed}: {drop} vs {height}"

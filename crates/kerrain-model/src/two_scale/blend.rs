@@ -127,7 +127,7 @@ pub(super) fn balanced_weight(bin: &[GapError], trend: Trend, max_weight: f64) -
 
 impl GapBlend {
     /// Fitted with weights up to `two_scale.max_weight` on `sets.weights` and variances
-    /// whose 2 sd cover `two_scale.covered` of the errors of `sets.variance()` (a distance
+    /// whose 2 sd cover `two_scale.covered` of the errors of `sets.for_variances()` (a distance
     /// bin too small there: of the weights' errors), in `two_scale.disagreement_groups`
     /// groups, at least `two_scale.variance_floor` of a bin's mean squared error. A bin sits
     /// at the median distance of the weights' errors in it, its variance too (the smaller
@@ -137,7 +137,7 @@ impl GapBlend {
         let mut out = Self::empty();
         let fitted = sets.weights.bins.iter().enumerate();
         for (k, bin) in fitted.filter(|(_, b)| b.len() >= MIN_BIN_POINTS) {
-            let calibrated = match &sets.variance().bins[k] {
+            let calibrated = match &sets.for_variances().bins[k] {
                 v if v.len() >= MIN_BIN_POINTS => v,
                 _ => bin,
             };
@@ -487,13 +487,13 @@ mod tests {
                 group: k % 3,
             });
         }
-        let mut bins = GapSets::new(&defaults());
-        bins.weights.bins[0] = bin;
+        let mut sets = GapSets::new(&defaults());
+        sets.weights.bins[0] = bin;
         let only_tin = Config {
             max_weight: 0.0,
             ..defaults()
         };
-        let blend = GapBlend::fit(&bins, &only_tin);
+        let blend = GapBlend::fit(&sets, &only_tin);
         let [a, b] = blend.pooled[1];
         let first = blend.var[1][0].1;
         assert!(a <= first && b > 0.0, "{a} {b} {first}");
@@ -501,7 +501,7 @@ mod tests {
         assert_eq!(blend.var_in(1, 0.0), first);
         // Without the cap the walls' share would set the variance of flat ground; the
         // line's slope is kept.
-        let mut pairs: Vec<(f64, f64)> = bins.weights.bins[0]
+        let mut pairs: Vec<(f64, f64)> = sets.weights.bins[0]
             .iter()
             .map(|g| ((g.tin - g.coarse).powi(2), g.tin * g.tin))
             .collect();
@@ -599,20 +599,20 @@ mod tests {
             ..defaults()
         };
         assert!(
-            GapSets::new(&one).variance.is_none(),
+            GapSets::new(&one).own_variance.is_none(),
             "equal sizes: one set"
         );
         let mut sets = GapSets::new(&defaults());
         // Where the weights are fitted the coarse trend is exact; where the variances are
         // calibrated TIN and the trend both miss by 0.1.
         sets.weights.bins[0] = errors(1.0, 0.0);
-        sets.variance.as_mut().expect("two sizes of gaps").bins[0] = errors(0.1, 0.1);
+        sets.own_variance.as_mut().expect("two sizes of gaps").bins[0] = errors(0.1, 0.1);
         let blend = GapBlend::fit(&sets, &defaults());
         assert_eq!(blend.weight[1], [MAX_WEIGHT, 0.0]);
         let var = blend.var_in(1, 0.0);
         assert!((var - 0.01 / 4.0).abs() < 1e-12, "{var}");
         // A bin the variance gaps do not reach is calibrated on the weights' errors.
-        sets.variance.as_mut().unwrap().bins[0].clear();
+        sets.own_variance.as_mut().unwrap().bins[0].clear();
         let var = GapBlend::fit(&sets, &defaults()).var_in(1, 0.0);
         assert!((var - 0.25 / 4.0).abs() < 1e-12, "{var}");
     }

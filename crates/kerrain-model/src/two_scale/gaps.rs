@@ -52,21 +52,22 @@ pub(super) struct GapError {
 /// (the same errors where the two are equal). Both sets are cut from the same seeds.
 pub(super) struct GapSets {
     pub(super) weights: GapBins,
-    pub(super) variance: Option<GapBins>,
+    /// The variances' own errors, where their gaps differ from the weights'.
+    pub(super) own_variance: Option<GapBins>,
 }
 
 impl GapSets {
     pub(super) fn new(t: &TwoScaleConfig) -> Self {
         Self {
             weights: GapBins::new(t.largest_gap),
-            variance: (t.largest_variance_gap != t.largest_gap)
+            own_variance: (t.largest_variance_gap != t.largest_gap)
                 .then(|| GapBins::new(t.largest_variance_gap)),
         }
     }
 
     /// The errors the variances are calibrated on.
-    pub(super) fn variance(&self) -> &GapBins {
-        self.variance.as_ref().unwrap_or(&self.weights)
+    pub(super) fn for_variances(&self) -> &GapBins {
+        self.own_variance.as_ref().unwrap_or(&self.weights)
     }
 
     /// [`GapBins::collect`] into each set.
@@ -79,7 +80,7 @@ impl GapSets {
         seed: u64,
     ) -> Result<(), ModelError> {
         self.weights.collect(train, denoised, block, hyper, seed)?;
-        if let Some(v) = &mut self.variance {
+        if let Some(v) = &mut self.own_variance {
             v.collect(train, denoised, block, hyper, seed)?;
         }
         Ok(())
@@ -89,7 +90,7 @@ impl GapSets {
     /// same config, so both hold a variance set or neither does.
     pub(super) fn append(&mut self, other: GapSets) {
         self.weights.append(other.weights);
-        match (&mut self.variance, other.variance) {
+        match (&mut self.own_variance, other.own_variance) {
             (Some(mine), Some(theirs)) => mine.append(theirs),
             (None, None) => {}
             _ => unreachable!("gap sets of two configs"),

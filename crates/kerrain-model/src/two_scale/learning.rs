@@ -123,12 +123,12 @@ pub(crate) fn learn_from_points<'t>(
         progress,
         par,
         None,
-        &mut |bins, block, hyper, seed| {
+        &mut |sets, block, hyper, seed| {
             if train.len() > calibrate_up_to {
                 return Ok(false);
             }
             let fine = FittedGp::fit_fine(train, stationary, cfg, progress)?;
-            bins.collect(train, &fine.denoised(), block, hyper, seed)?;
+            sets.collect(train, &fine.denoised(), block, hyper, seed)?;
             whole = Some(fine);
             Ok(true)
         },
@@ -172,7 +172,7 @@ pub(crate) fn learn_from_map(
 pub(crate) type TrendTable<'a> = ((Xy, Xy), Option<&'a mut dyn KeepTable>);
 
 /// Calibrates the gap blend on all of the map's points, if it does so (`Ok(true)`), into
-/// the bins given, with the block, coarse hyperparameters and seed given.
+/// the gap sets given, with the block, coarse hyperparameters and seed given.
 type CalibrateWhole<'a> =
     dyn FnMut(&mut GapSets, f64, &kerrain_gp::SeHyper, u64) -> Result<bool, ModelError> + 'a;
 
@@ -223,8 +223,8 @@ fn learn_surveyed(
         None => CoarseField::condition(origin, knots, &knot_z, hyper, block, par)?,
     };
     drop(knot_z);
-    let mut bins = GapSets::new(&cfg.two_scale);
-    if !calibrate_whole(&mut bins, block, &hyper, seed)? {
+    let mut sets = GapSets::new(&cfg.two_scale);
+    if !calibrate_whole(&mut sets, block, &hyper, seed)? {
         let windows = crate::patches(points, CALIBRATION_WINDOWS, CALIBRATION_WINDOW_POINTS, seed)?;
         progress.message(&format!(
             "adaptive: calibrating the gap blend on {} windows of {CALIBRATION_WINDOW_POINTS} points",
@@ -238,15 +238,15 @@ fn learn_surveyed(
                 .collect();
             let part = TrainingSet::part_of(&window, frame)?;
             let fine = FittedGp::fit_fine(&part, stationary, cfg, &Silent)?;
-            let mut window_bins = GapSets::new(&cfg.two_scale);
-            window_bins.collect(&part, &fine.denoised(), block, &hyper, seed)?;
-            Ok::<_, ModelError>(window_bins)
+            let mut window_sets = GapSets::new(&cfg.two_scale);
+            window_sets.collect(&part, &fine.denoised(), block, &hyper, seed)?;
+            Ok::<_, ModelError>(window_sets)
         });
-        for window_bins in collected {
-            bins.append(window_bins?);
+        for window_sets in collected {
+            sets.append(window_sets?);
         }
     }
-    let blend = GapBlend::fit(&bins, &cfg.two_scale);
+    let blend = GapBlend::fit(&sets, &cfg.two_scale);
     progress.message(&format!(
         "adaptive: fine GP sd {:.3} m, noise sd {:.3} m; coarse GP sd {:.3} m, length-scales {:.2} / {:.2} m, noise sd {:.3} m, {} window(s); {}",
         stationary.hyper.signal_var.sqrt(),

@@ -373,6 +373,8 @@ impl TwoScaleFit {
             let gindex = GridIndex::new(&gk, cell);
             let at: Vec<Xy> = deep.iter().map(|&(i, _)| qs[i]).collect();
             let gap_tin = Tin::new(&gindex, &gz);
+            // Only the gap TIN's heights are used (deep in gaps the blend's bins give the
+            // variance), so any vertex variance does; the noise keeps the call the same.
             let TinAt {
                 tin: far,
                 linear: far_linear,
