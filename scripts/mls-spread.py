@@ -34,33 +34,45 @@ def cell_keys(x, y):
     return ix * 1_000_003 + iy
 
 
+class LowestLevels:
+    """Per cell of the raw lone-star scan (sorted keys `cells`): its lowest point `lowest`,
+    and the count `k` and spread `s` (standard deviation) of its lowest level."""
+
+    def __init__(self, data):
+        las = laspy.read(f"{data}/gh/lone_star_tls/lone-star.laz")
+        x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)
+        key = cell_keys(x, y)
+        order = np.lexsort((z, key))
+        key, z = key[order], z[order]
+        cells, start, count = np.unique(key, return_index=True, return_counts=True)
+        cell = np.repeat(np.arange(len(cells)), count)
+        # A new level starts where a cell's sorted heights jump by more than LEVEL_GAP: the
+        # lowest level is a cell's heights before its first jump.
+        jump = np.zeros(len(z), dtype=bool)
+        jump[1:] = (np.diff(z) > LEVEL_GAP) & (cell[1:] == cell[:-1])
+        jumps = np.cumsum(jump)
+        level = jumps == jumps[start][cell]
+        self.cells, self.lowest = cells, z[start]
+        self.k = np.bincount(cell, weights=level.astype(float))
+        mean = np.bincount(cell, weights=z * level) / self.k
+        self.s = np.sqrt(np.maximum(np.bincount(cell, weights=z * z * level) / self.k - mean**2, 0.0))
+
+    def find(self, points):
+        """Each point's cell index and whether the scan has that cell."""
+        key = cell_keys(points[:, 0], points[:, 1])
+        pos = np.minimum(np.searchsorted(self.cells, key), len(self.cells) - 1)
+        return pos, self.cells[pos] == key
+
+
 def main():
     data = sys.argv[1] if len(sys.argv) > 1 else "../shared/data"
-    las = laspy.read(f"{data}/gh/lone_star_tls/lone-star.laz")
-    x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)
-    key = cell_keys(x, y)
-    order = np.lexsort((z, key))
-    key, z = key[order], z[order]
-    cells, start, count = np.unique(key, return_index=True, return_counts=True)
-    cell = np.repeat(np.arange(len(cells)), count)
-    # A new level starts where a cell's sorted heights jump by more than LEVEL_GAP: the
-    # lowest level is a cell's heights before its first jump.
-    jump = np.zeros(len(z), dtype=bool)
-    jump[1:] = (np.diff(z) > LEVEL_GAP) & (cell[1:] == cell[:-1])
-    jumps = np.cumsum(jump)
-    level = jumps == jumps[start][cell]
-    k = np.bincount(cell, weights=level.astype(float))
-    mean = np.bincount(cell, weights=z * level) / k
-    spread = np.sqrt(np.maximum(np.bincount(cell, weights=z * z * level) / k - mean**2, 0.0))
-
+    levels = LowestLevels(data)
     train = np.loadtxt(f"{data}/gh/lone_star_tls/split/train.xyz")
-    tk = cell_keys(train[:, 0], train[:, 1])
-    pos = np.searchsorted(cells, tk)
-    found = (pos < len(cells)) & (cells[np.minimum(pos, len(cells) - 1)] == tk)
+    pos, found = levels.find(train)
     pos, train = pos[found], train[found]
-    k, s = k[pos], spread[pos]
+    k, s = levels.k[pos], levels.s[pos]
     print(f"training points matched to a cell of the raw scan: {found.mean():.4f}")
-    print(f"the cell's lowest point is the training height: {np.mean(np.abs(z[start][pos] - train[:, 2]) < 1e-3):.4f}")
+    print(f"the cell's lowest point is the training height: {np.mean(np.abs(levels.lowest[pos] - train[:, 2]) < 1e-3):.4f}")
 
     tree = cKDTree(train[:, :2])
     _, near = tree.query(train[:, :2], k=9)

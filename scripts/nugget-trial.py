@@ -6,7 +6,8 @@ training point's multi-level surface cell.
     python3 scripts/nugget-trial.py [SHARED_DATA_DIR]   (default ../shared/data)
 
 The spread `s` and count `k` of a training point's cell's lowest level come from the raw
-scan as in scripts/mls-spread.py (0.1 m cells, levels split at gaps over 0.5 m). In each
+scan by scripts/mls-spread.py's `LowestLevels` (0.1 m cells, levels split at gaps over
+0.5 m). In each
 of WINDOWS seeded windows (centred on held-out random points), a GP with a constant times
 squared-exponential kernel plus white noise is fitted by maximum likelihood on the
 training points within RADIUS, once per nugget:
@@ -42,44 +43,21 @@ mls_spread = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mls_spread)
 
 
-def cell_spread(data):
-    """Per raw-scan cell key: the count and spread of its lowest level (mls-spread.py's rule)."""
-    import laspy
-
-    las = laspy.read(f"{data}/gh/lone_star_tls/lone-star.laz")
-    x, y, z = np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)
-    key = mls_spread.cell_keys(x, y)
-    order = np.lexsort((z, key))
-    key, z = key[order], z[order]
-    cells, start, count = np.unique(key, return_index=True, return_counts=True)
-    cell = np.repeat(np.arange(len(cells)), count)
-    jump = np.zeros(len(z), dtype=bool)
-    jump[1:] = (np.diff(z) > mls_spread.LEVEL_GAP) & (cell[1:] == cell[:-1])
-    jumps = np.cumsum(jump)
-    level = jumps == jumps[start][cell]
-    k = np.bincount(cell, weights=level.astype(float))
-    mean = np.bincount(cell, weights=z * level) / k
-    spread = np.sqrt(np.maximum(np.bincount(cell, weights=z * z * level) / k - mean**2, 0.0))
-    return cells, k, spread
-
-
 def main():
     data = sys.argv[1] if len(sys.argv) > 1 else "../shared/data"
     split = f"{data}/gh/lone_star_tls/split"
     train = np.loadtxt(f"{split}/train.xyz")
     test = np.loadtxt(f"{split}/test_random.xyz")
-    cells, k_all, s_all = cell_spread(data)
-    pos = np.searchsorted(cells, mls_spread.cell_keys(train[:, 0], train[:, 1]))
-    pos = np.minimum(pos, len(cells) - 1)
-    matched = cells[pos] == mls_spread.cell_keys(train[:, 0], train[:, 1])
+    levels = mls_spread.LowestLevels(data)
+
+    def count_and_spread(points):
+        """`k` and `s` of each point's raw-scan cell (1 and 0 where the scan has none)."""
+        pos, found = levels.find(points)
+        return np.where(found, levels.k[pos], 1.0), np.where(found, levels.s[pos], 0.0), found
+
+    k, s, matched = count_and_spread(train)
     print(f"training points matched to a raw-scan cell: {matched.mean():.4f}")
-    k = np.where(matched, k_all[pos], 1.0)
-    s = np.where(matched, s_all[pos], 0.0)
-    tpos = np.searchsorted(cells, mls_spread.cell_keys(test[:, 0], test[:, 1]))
-    tpos = np.minimum(tpos, len(cells) - 1)
-    tmatched = cells[tpos] == mls_spread.cell_keys(test[:, 0], test[:, 1])
-    k_test = np.where(tmatched, k_all[tpos], 1.0)
-    s_test = np.where(tmatched, s_all[tpos], 0.0)
+    k_test, s_test, _ = count_and_spread(test)
 
     train_tree = cKDTree(train[:, :2])
     test_tree = cKDTree(test[:, :2])

@@ -272,20 +272,20 @@ pub struct SynthArgs {
     /// `quarry` (400 x 400 m of benches between near-vertical faces 10-50 m high).
     pub scene: String,
     /// `campus` only: area (and points) relative to the default 300 x 150 m, 530,000 points.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = SynthArgs::SCALE)]
     pub scale: f64,
     /// `surface` and `quarry` only: number of points (default 10,000; `quarry`: 40,000).
     #[arg(long)]
     pub points: Option<usize>,
     /// `surface` only: points per m².
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = SynthArgs::DENSITY)]
     pub density: f64,
     /// White-noise standard deviation added to the heights (default 0.3; `campus`: 0.02;
     /// `quarry`: 0.05).
     #[arg(long)]
     pub noise: Option<f64>,
-    /// Fraction of cells removed at random.
-    #[arg(long, default_value_t = 0.0)]
+    /// `paper` only: fraction of cells removed at random.
+    #[arg(long, default_value_t = SynthArgs::REMOVED)]
     pub removed: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -295,6 +295,14 @@ pub struct SynthArgs {
     /// centre, each face's radius and height).
     #[arg(long)]
     pub out: PathBuf,
+}
+
+impl SynthArgs {
+    /// The defaults of the options only some scenes take: a value other than these was
+    /// given, and a scene that does not take the option refuses it.
+    pub const SCALE: f64 = 1.0;
+    pub const DENSITY: f64 = 2.0;
+    pub const REMOVED: f64 = 0.0;
 }
 
 /// What the multi-level surface reduction keeps of a cell's lowest level (`mls.statistic`).

@@ -28,10 +28,10 @@ fn check(a: &SynthArgs) -> Result<()> {
         _ => unreachable!("not an option of synth"),
     };
     let given = [
-        ("scale", a.scale != 1.0),
+        ("scale", a.scale != SynthArgs::SCALE),
         ("points", a.points.is_some()),
-        ("density", a.density != 2.0),
-        ("removed", a.removed != 0.0),
+        ("density", a.density != SynthArgs::DENSITY),
+        ("removed", a.removed != SynthArgs::REMOVED),
     ];
     if let Some((option, _)) = given.iter().find(|(o, given)| *given && !takes(o)) {
         bail!("--{option}: the {scene} scene does not take it");
